@@ -1,0 +1,14 @@
+"""coop-envs: Gymnasium environments for cooperative manipulation with impedance control.
+
+Importing the package registers ``CoopImpedance-v0`` (and, when the RL extra is installed,
+``CoopImpedanceResidual-v0``).
+"""
+
+from __future__ import annotations
+
+from gymnasium.envs.registration import register, registry
+
+__version__ = "0.1.0"
+
+if "CoopImpedance-v0" not in registry:
+    register(id="CoopImpedance-v0", entry_point="coop_envs.env:CoopImpedanceEnv")

@@ -1,0 +1,124 @@
+"""The controller's model of one Philips arm, in Pinocchio (spec system.md, controllers.md §1).
+
+Built programmatically from :class:`~coop_envs.params.ArmParams` and a base position, with the
+same structure as the MuJoCo arm that :mod:`coop_envs.scene` generates; passing parameters that
+differ from the plant's gives a mismatched model. Quantities after :meth:`ArmModel.update`:
+
+- ``M``: joint-space inertia (6x6, kg m^2), ``nle``: C(q, qd) qd + g(q) (N m), ``gravity()``: g(q);
+- ``p``, ``R``: end-effector (grasp) frame position (m) and rotation, world;
+- ``J``: geometric Jacobian (6x6), rows [linear; angular], world-aligned at the EE frame;
+- ``Jdot_qdot``: J_dot qd = [classical linear acceleration; angular acceleration] at qdd = 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from coop_envs.params import ArmParams, LinkParams
+
+Array = NDArray[np.float64]
+
+EE_FRAME = "ee"
+
+
+def _inertia(link: LinkParams) -> pin.Inertia:
+    return pin.Inertia(link.mass, np.asarray(link.com, dtype=float), np.diag(link.inertia))
+
+
+def build_arm_model(params: ArmParams, base_position: Array, gravity: Array) -> pin.Model:
+    """Pinocchio model of one arm with its base at ``base_position`` (m, world, unrotated).
+
+    ``gravity`` (m/s^2, world) sets the model's gravity; the thesis frame has it along -x.
+    """
+    model = pin.Model()
+    model.name = "philips_arm"
+    model.gravity = pin.Motion(np.asarray(gravity, dtype=float), np.zeros(3))
+    ident = np.eye(3)
+    axes = (pin.JointModelRZ, pin.JointModelRY, pin.JointModelRY, pin.JointModelRZ, pin.JointModelRY,
+            pin.JointModelRX)
+    offsets = (
+        np.asarray(base_position, dtype=float),
+        np.zeros(3),
+        np.array([-params.upper_arm_length, 0.0, 0.0]),
+        np.zeros(3),
+        np.array([0.0, 0.0, params.forearm_length]),
+        np.zeros(3),
+    )
+    parent = 0
+    for k, (joint, offset) in enumerate(zip(axes, offsets, strict=True)):
+        parent = model.addJoint(parent, joint(), pin.SE3(ident, offset), f"j{k + 1}")
+        if k == 1:
+            model.appendBodyToJoint(parent, _inertia(params.upper_arm), pin.SE3.Identity())
+        elif k == 3:
+            model.appendBodyToJoint(parent, _inertia(params.forearm), pin.SE3.Identity())
+    tip = pin.SE3(ident, np.array([0.0, 0.0, params.hand_length]))
+    model.appendBodyToJoint(parent, _inertia(params.hand), pin.SE3.Identity())
+    model.appendBodyToJoint(
+        parent, pin.Inertia(params.sensor_mass, tip.translation, np.zeros((3, 3))), pin.SE3.Identity()
+    )
+    model.addFrame(pin.Frame(EE_FRAME, parent, 0, tip, pin.FrameType.OP_FRAME))
+    return model
+
+
+class ArmModel:
+    """Rigid-body quantities of one arm at a given state, from Pinocchio (see module docstring)."""
+
+    def __init__(self, params: ArmParams, base_position: Array, gravity: Array) -> None:
+        self.params = params
+        self.model = build_arm_model(params, base_position, gravity)
+        self.data = self.model.createData()
+        self.frame_id = self.model.getFrameId(EE_FRAME)
+        self.M = np.zeros((6, 6))
+        self.nle = np.zeros(6)
+        self.J = np.zeros((6, 6))
+        self.Jdot_qdot = np.zeros(6)
+        self.p = np.zeros(3)
+        self.R = np.eye(3)
+        self._zero = np.zeros(6)
+        self._q = np.zeros(6)
+
+    def update(self, q: Array, v: Array) -> None:
+        """Compute M, nle, EE pose, J and J_dot qd at joint positions q (rad), velocities v (rad/s)."""
+        model, data = self.model, self.data
+        self._q[:] = q
+        pin.forwardKinematics(model, data, q, v, self._zero)
+        pin.crba(model, data, q)
+        pin.nonLinearEffects(model, data, q, v)
+        pin.updateFramePlacement(model, data, self.frame_id)
+        m = data.M
+        self.M[:] = np.triu(m) + np.triu(m, 1).T
+        self.nle[:] = data.nle
+        self.J[:] = pin.computeFrameJacobian(model, data, q, self.frame_id, pin.LOCAL_WORLD_ALIGNED)
+        acc = pin.getFrameClassicalAcceleration(model, data, self.frame_id, pin.LOCAL_WORLD_ALIGNED)
+        self.Jdot_qdot[:3] = acc.linear
+        self.Jdot_qdot[3:] = acc.angular
+        pose = data.oMf[self.frame_id]
+        self.p[:] = pose.translation
+        self.R[:] = pose.rotation
+
+    def forward(self, q: Array) -> tuple[Array, Array]:
+        """EE position (m) and rotation (world) at q, without touching the dynamic quantities."""
+        pin.framesForwardKinematics(self.model, self.data, q)
+        pose = self.data.oMf[self.frame_id]
+        return pose.translation.copy(), pose.rotation.copy()
+
+    def jacobian(self, q: Array) -> Array:
+        """Geometric EE Jacobian (6x6, [linear; angular], world-aligned) at q."""
+        return pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, pin.LOCAL_WORLD_ALIGNED)
+
+    def gravity(self, q: Array) -> Array:
+        """Gravity torques g(q) (N m)."""
+        return pin.computeGeneralizedGravity(self.model, self.data, q).copy()
+
+    def coriolis(self, q: Array, v: Array) -> Array:
+        """C(q, qd) qd (N m)."""
+        return pin.nonLinearEffects(self.model, self.data, q, v) - self.gravity(q)
+
+    def ee_inertia(self, q: Array) -> Array:
+        """Task-space inertia at the EE, (J M^-1 J^T)^-1 (T4.14), at q."""
+        m = pin.crba(self.model, self.data, q)
+        m = np.triu(m) + np.triu(m, 1).T
+        j = self.jacobian(q)
+        return np.linalg.inv(j @ np.linalg.solve(m, j.T))

@@ -1,0 +1,406 @@
+"""CoopImpedance-v0: the Gymnasium environment (physics + scenario task + observation/reward).
+
+Action: normalised actuator commands in [-1, 1]^(6N), scaled by ``SceneParams.action_scale()``
+(the joint torque limits of each Philips arm, or the force/moment limits of an ideal EE); values
+outside [-1, 1] are clipped (the count is ``info["action_clipped"]``); NaN/inf or a wrong shape
+raise ``ValueError`` and leave the simulation untouched.
+
+Observation: a flat float32 vector; ``env.unwrapped.obs_layout`` maps names to slices (see
+:func:`observation_layout` for the names, units and frames). It holds what a real set-up measures
+(joint encoders, wrist force/torque sensors, motion capture of the object, the wall's load cell)
+and the task's current commands; nothing privileged.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+from gymnasium.error import ResetNeeded
+from numpy.typing import NDArray
+
+from coop_envs.arm_model import ArmModel
+from coop_envs.config import from_dict, load_yaml, replace_nested
+from coop_envs.errors import InvalidActionError
+from coop_envs.geometry import internal_wrench, matrix_to_quat, quat_to_matrix, rotvec_to_matrix
+from coop_envs.kinematics import grasp_frames, seed_for, solve_ik
+from coop_envs.params import SceneParams, load_scene
+from coop_envs.physics import CoopPhysics
+from coop_envs.scenarios import References, ScenarioConfig, ScenarioReference, load_scenario
+from coop_envs.task import (
+    RewardWeights,
+    SensorNoise,
+    TerminationLimits,
+    damage,
+    pose_errors,
+    reward_terms,
+)
+
+Array = NDArray[np.float64]
+
+DEFAULT_SCENARIO = "wall_all_loops"
+
+
+@dataclass(frozen=True)
+class ObservationLayout:
+    """Names of the observation's parts and their slices; ``get(obs, name)`` reads one."""
+
+    slices: Mapping[str, slice]
+    size: int
+
+    def get(self, obs: NDArray[Any], name: str) -> NDArray[Any]:
+        """The part ``name`` of ``obs`` (works on a batch of observations, last axis)."""
+        return obs[..., self.slices[name]]
+
+
+def observation_layout(n_arms: int, arm_model: str) -> ObservationLayout:
+    """The observation's parts, in order (world axes throughout):
+
+    Philips arms: ``q`` (6N, rad), ``qd`` (6N, rad/s). Ideal arms: ``ee_pos`` (3N, m), ``ee_quat``
+    (4N, [w x y z]), ``ee_twist`` (6N, [m/s; rad/s]). Then for all: ``wrench`` (6N, measured h_i,
+    EE on object at the grasp, [N; N m]), ``object_pos`` (3, m), ``object_quat`` (4), ``object_vel``
+    (3, m/s), ``object_angvel`` (3, rad/s), ``contact_force`` (3, N, object on wall: load cell),
+    ``ref_pos`` (3, m), ``ref_rot`` (9, commanded rotation matrix, row-major), ``ref_vel`` (3),
+    ``ref_angvel`` (3), ``ref_acc`` (3, m/s^2), ``ref_angacc`` (3, rad/s^2), ``ref_internal_wrench``
+    (6N, desired h_I, N, N m), ``ref_contact_force`` (3, N), ``time`` (1, s).
+    """
+    parts: list[tuple[str, int]]
+    if arm_model == "philips":
+        parts = [("q", 6 * n_arms), ("qd", 6 * n_arms)]
+    else:
+        parts = [("ee_pos", 3 * n_arms), ("ee_quat", 4 * n_arms), ("ee_twist", 6 * n_arms)]
+    parts += [
+        ("wrench", 6 * n_arms),
+        ("object_pos", 3),
+        ("object_quat", 4),
+        ("object_vel", 3),
+        ("object_angvel", 3),
+        ("contact_force", 3),
+        ("ref_pos", 3),
+        ("ref_rot", 9),
+        ("ref_vel", 3),
+        ("ref_angvel", 3),
+        ("ref_acc", 3),
+        ("ref_angacc", 3),
+        ("ref_internal_wrench", 6 * n_arms),
+        ("ref_contact_force", 3),
+        ("time", 1),
+    ]
+    slices: dict[str, slice] = {}
+    start = 0
+    for name, n in parts:
+        slices[name] = slice(start, start + n)
+        start += n
+    return ObservationLayout(slices, start)
+
+
+def _as_config(cls: type, value: Any, name: str) -> Any:
+    """A config dataclass from an instance, a mapping, a YAML path or None (defaults)."""
+    if value is None:
+        return cls()
+    if isinstance(value, cls):
+        return value
+    if isinstance(value, Mapping):
+        return from_dict(cls, dict(value), name)
+    if isinstance(value, str | Path):
+        return load_yaml(cls, value)
+    raise InvalidActionError(f"{name}: expected {cls.__name__}, a mapping or a YAML path, got {type(value).__name__}")
+
+
+class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
+    """N arms holding a sphere against a compliant wall, tracking the scenario's commands.
+
+    Args:
+        scenario: scenario name (``coop-envs scenarios`` lists them) or path to a scenario YAML.
+        render_mode: None, ``"rgb_array"`` (offscreen) or ``"human"`` (passive MuJoCo viewer).
+        reward_weights, sensor_noise, limits: :class:`RewardWeights`, :class:`SensorNoise`,
+            :class:`TerminationLimits`, as instances, mappings or YAML paths.
+        scene: :class:`SceneParams`, a YAML path, or None (configs/scene/default.yaml).
+        scene_overrides: nested mapping of scene fields to replace, e.g. ``{"object": {"mass": 0.5}}``.
+        n_arms, arm_model: shortcuts for the scene fields of the same names (``"philips"``/``"ideal"``).
+        width, height: rendered image size (pixels).
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 50}
+
+    def __init__(
+        self,
+        scenario: str | Path = DEFAULT_SCENARIO,
+        render_mode: str | None = None,
+        reward_weights: RewardWeights | Mapping[str, float] | str | None = None,
+        sensor_noise: SensorNoise | Mapping[str, Any] | str | None = None,
+        limits: TerminationLimits | Mapping[str, float] | str | None = None,
+        scene: SceneParams | str | Path | None = None,
+        scene_overrides: Mapping[str, Any] | None = None,
+        n_arms: int | None = None,
+        arm_model: str | None = None,
+        width: int = 640,
+        height: int = 480,
+    ) -> None:
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode: expected one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.render_mode = render_mode
+        params = scene if isinstance(scene, SceneParams) else load_scene(scene)
+        overrides = dict(scene_overrides or {})
+        if n_arms is not None:
+            overrides["n_arms"] = n_arms
+        if arm_model is not None:
+            overrides["arm_model"] = arm_model
+        if "n_arms" in overrides and "grasp_directions" not in overrides:
+            overrides["grasp_directions"] = _ring_directions(int(overrides["n_arms"]))
+            if params.arm_model == "philips" and overrides.get("arm_model", params.arm_model) == "philips":
+                overrides.setdefault("base_positions", _ring_bases(int(overrides["n_arms"])))
+        self.scene: SceneParams = replace_nested(params, overrides, "scene_overrides")
+        self.reward_weights: RewardWeights = _as_config(RewardWeights, reward_weights, "reward_weights")
+        self.sensor_noise: SensorNoise = _as_config(SensorNoise, sensor_noise, "sensor_noise")
+        self.limits: TerminationLimits = _as_config(TerminationLimits, limits, "limits")
+        self.width, self.height = width, height
+
+        n = self.scene.n_arms
+        self.n_arms = n
+        self._set_scenario(scenario)
+        p0 = np.array(self.scenario.initial_pose.position)
+        self.physics = CoopPhysics(self.scene, p0, rotvec_to_matrix(np.array(self.scenario.initial_pose.rotvec)))
+        # The plant's true kinematics, used only to place the arms at their grasps at reset.
+        self._ik_arms = (
+            [ArmModel(self.scene.arm, np.array(b), np.array(self.scene.gravity)) for b in self.scene.base_positions]
+            if self.scene.arm_model == "philips"
+            else []
+        )
+        self.obs_layout = observation_layout(n, self.scene.arm_model)
+        self.action_scale = self.scene.action_scale()
+        self.action_space = spaces.Box(-1.0, 1.0, (6 * n,), np.float32)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (self.obs_layout.size,), np.float32)
+        self.dt = self.scene.timestep
+        self._refs = References.allocate(n)
+        self._obs = np.zeros(self.obs_layout.size)
+        self._bias = np.zeros(6 * n)
+        self._grasp_o = self.scene.grasp_points_object()
+        self._steps = 0
+        self._max_steps = 0
+        self._needs_reset = True
+        self._renderer: mujoco.Renderer | None = None
+        self._viewer: Any = None
+
+    # --- scenario ------------------------------------------------------------------------------
+    def _set_scenario(self, scenario: str | Path | ScenarioConfig) -> None:
+        cfg = scenario if isinstance(scenario, ScenarioConfig) else load_scenario(scenario)
+        self.scenario = cfg
+        self.reference = ScenarioReference(cfg, self.scene.grasp_points_object(), self.scene.wall.stiffness)
+
+    def torques_to_action(self, command: Array) -> NDArray[np.float32]:
+        """Physical actuator commands (N m, or N / N m for ideal EEs) to normalised actions."""
+        return (np.asarray(command, dtype=float) / self.action_scale).astype(np.float32)
+
+    def action_to_torques(self, action: Array) -> Array:
+        """Normalised actions (clipped to [-1, 1]) to physical actuator commands."""
+        return np.clip(np.asarray(action, dtype=float), -1.0, 1.0) * self.action_scale
+
+    # --- Gymnasium API -------------------------------------------------------------------------
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[NDArray[np.float32], dict[str, Any]]:
+        """Reset to the grasp configuration at the scenario's initial object pose.
+
+        ``options={"scenario": NAME}`` switches scenario. The actual object pose is the commanded
+        one plus the scenario's initial offset (fixed part plus seeded random part); the arms are
+        put on their grasps by IK (elbow-down), velocities zero, welds unstrained.
+        """
+        super().reset(seed=seed)
+        options = dict(options or {})
+        if "scenario" in options:
+            self._set_scenario(options.pop("scenario"))
+        if options:
+            raise ValueError(f"reset options: expected only 'scenario', got {sorted(options)}")
+        rng = self.np_random
+        self.reference.evaluate(0.0, self._refs)
+        dp, drv = self.reference.initial_offset(rng)
+        p_o = self._refs.p + dp
+        r_o = rotvec_to_matrix(drv) @ self._refs.R
+        frames = grasp_frames(self.scene, p_o, r_o)
+        ph = self.physics
+        ph.reset()
+        if self.scene.arm_model == "philips":
+            q = np.array(
+                [
+                    solve_ik(arm, p, r, seed_for(self.scene.base_positions[i]))
+                    for i, (arm, (p, r)) in enumerate(zip(self._ik_arms, frames, strict=True))
+                ]
+            )
+            ph.set_state(q, p_o, matrix_to_quat(r_o))
+        else:
+            ph.set_state(None, p_o, matrix_to_quat(r_o))
+            ph.set_ideal_ee_poses(np.array([f[0] for f in frames]), np.array([matrix_to_quat(f[1]) for f in frames]))
+        noise = self.sensor_noise
+        self._bias[:] = np.tile(np.concatenate([noise.force_bias, noise.torque_bias]), self.n_arms)
+        if noise.random_bias_std > 0:
+            self._bias += rng.normal(0.0, noise.random_bias_std, self._bias.shape)
+        self._steps = 0
+        self._max_steps = int(round(self.scenario.duration / self.dt))
+        self._needs_reset = False
+        obs = self._observe()
+        info = self._info(np.zeros(self.action_space.shape), 0, False)
+        return obs, info
+
+    def _validate_action(self, action: Any) -> Array:
+        try:
+            a = np.asarray(action, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise InvalidActionError(
+                f"action: expected a numeric array of shape {self.action_space.shape}, got {type(action).__name__}"
+            ) from exc
+        if a.shape != self.action_space.shape:
+            raise InvalidActionError(f"action: expected shape {self.action_space.shape}, got {a.shape}")
+        bad = np.flatnonzero(~np.isfinite(a))
+        if bad.size:
+            raise InvalidActionError(f"action: expected finite values, got {a[bad].tolist()} at entries {bad.tolist()}")
+        return a
+
+    def step(
+        self, action: NDArray[np.float32]
+    ) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
+        """Apply the action for one physics step (1 ms) and return obs, reward, terminated, truncated, info."""
+        if self._needs_reset:
+            raise ResetNeeded("Cannot call env.step() before calling env.reset()")
+        a = self._validate_action(action)
+        clipped = int(np.count_nonzero(np.abs(a) > 1.0))
+        a = np.clip(a, -1.0, 1.0)
+        self.reference.evaluate(self.physics.time, self._refs)
+        diverged = self.physics.step(a * self.action_scale, self._refs.disturbance)
+        self._steps += 1
+        obs = self._observe()
+        info = self._info(a, clipped, diverged)
+        reward = float(sum(info["reward_terms"].values()))
+        h_i = info["internal_wrench"]
+        terminated = (
+            diverged
+            or damage(self.limits, h_i)
+            or info["position_error"] > self.limits.max_position_error
+            or info["rotation_error"] > self.limits.max_rotation_error
+        )
+        truncated = not terminated and self._steps >= self._max_steps
+        if terminated or truncated:
+            self._needs_reset = True
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, bool(terminated), bool(truncated), info
+
+    # --- observation and info ------------------------------------------------------------------
+    def _observe(self) -> NDArray[np.float32]:
+        ph, refs, lay, obs = self.physics, self._refs, self.obs_layout.slices, self._obs
+        rng = self.np_random
+        noise = self.sensor_noise
+        self.reference.evaluate(ph.time, refs)
+        if ph.ideal:
+            d = ph.data
+            for i, b in enumerate(ph.ee_bodies):
+                obs[lay["ee_pos"]][3 * i : 3 * i + 3] = d.xpos[b]
+                obs[lay["ee_quat"]][4 * i : 4 * i + 4] = d.xquat[b]
+                jnt = ph.model.body_jntadr[b]
+                v = d.qvel[ph.model.jnt_dofadr[jnt] : ph.model.jnt_dofadr[jnt] + 6]
+                obs[lay["ee_twist"]][6 * i : 6 * i + 3] = v[:3]
+                obs[lay["ee_twist"]][6 * i + 3 : 6 * i + 6] = d.xmat[b].reshape(3, 3) @ v[3:]
+        else:
+            obs[lay["q"]] = ph.arm_q().ravel()
+            obs[lay["qd"]] = ph.arm_qd().ravel()
+        wrench = ph.ee_wrenches().ravel() + self._bias
+        if noise.force_std > 0 or noise.torque_std > 0:
+            std = np.tile(np.array([noise.force_std] * 3 + [noise.torque_std] * 3), self.n_arms)
+            wrench = wrench + rng.normal(0.0, 1.0, wrench.shape) * std
+        obs[lay["wrench"]] = wrench
+        pos, quat = ph.object_position(), ph.object_quat()
+        if noise.mocap_position_std > 0 or noise.mocap_rotation_std > 0:
+            pos = pos + rng.normal(0.0, noise.mocap_position_std, 3)
+            rot = rotvec_to_matrix(rng.normal(0.0, noise.mocap_rotation_std, 3)) @ quat_to_matrix(quat)
+            quat = matrix_to_quat(rot)
+        obs[lay["object_pos"]] = pos
+        obs[lay["object_quat"]] = quat
+        twist = ph.object_twist()
+        obs[lay["object_vel"]] = twist[:3]
+        obs[lay["object_angvel"]] = twist[3:]
+        obs[lay["contact_force"]] = ph.wall_force()
+        obs[lay["ref_pos"]] = refs.p
+        obs[lay["ref_rot"]] = refs.R.ravel()
+        obs[lay["ref_vel"]] = refs.v
+        obs[lay["ref_angvel"]] = refs.w
+        obs[lay["ref_acc"]] = refs.a
+        obs[lay["ref_angacc"]] = refs.dw
+        obs[lay["ref_internal_wrench"]] = refs.h_int
+        obs[lay["ref_contact_force"]] = refs.f_contact
+        obs[lay["time"]] = ph.time
+        return obs.astype(np.float32)
+
+    def true_internal_wrench(self) -> Array:
+        """h_I = (I - G^+ G) h (T3.43) on the simulated (noise-free) wrenches and true grasp geometry."""
+        ph = self.physics
+        r = ph.grasp_points() - ph.object_position()
+        return internal_wrench(ph.ee_wrenches().ravel(), r)
+
+    def _info(self, action: Array, clipped: int, diverged: bool) -> dict[str, Any]:
+        ph, refs = self.physics, self._refs
+        h_i = self.true_internal_wrench()
+        f_c = ph.wall_force()
+        pos_err, rot_err = pose_errors(ph.object_position(), ph.object_rotation(), refs.p, refs.R)
+        terms = reward_terms(
+            self.reward_weights, h_i, refs.h_int, f_c, refs.f_contact, pos_err, rot_err, action
+        )
+        drift = ph.grasp_drift()
+        return {
+            "reward_terms": terms,
+            "internal_wrench": h_i,
+            "internal_wrench_desired": refs.h_int.copy(),
+            "contact_force": f_c,
+            "contact_force_commanded": refs.f_contact.copy(),
+            "position_error": pos_err,
+            "rotation_error": rot_err,
+            "grasp_drift_position": float(drift[:, 0].max()),
+            "grasp_drift_rotation": float(drift[:, 1].max()),
+            "torque": action * self.action_scale,
+            "action_clipped": clipped,
+            "diverged": diverged,
+            "time": ph.time,
+        }
+
+    # --- rendering -----------------------------------------------------------------------------
+    def render(self) -> NDArray[np.uint8] | None:
+        """An RGB image (height, width, 3) from the overview camera, or update the human viewer."""
+        if self.render_mode == "rgb_array":
+            if self._renderer is None:
+                self._renderer = mujoco.Renderer(self.physics.model, self.height, self.width)
+            self._renderer.update_scene(self.physics.data, camera="overview")
+            return self._renderer.render()
+        if self.render_mode == "human":
+            if self._viewer is None:
+                import mujoco.viewer
+
+                self._viewer = mujoco.viewer.launch_passive(self.physics.model, self.physics.data)
+            self._viewer.sync()
+        return None
+
+    def close(self) -> None:
+        """Release the renderer and viewer."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
+
+
+def _ring_directions(n: int) -> tuple[tuple[float, float, float], ...]:
+    """Grasp directions of n arms spread evenly around the object's x axis, starting at +y."""
+    return tuple(
+        (0.0, round(math.cos(2 * math.pi * k / n), 12), round(math.sin(2 * math.pi * k / n), 12)) for k in range(n)
+    )
+
+
+def _ring_bases(n: int) -> tuple[tuple[float, float, float], ...]:
+    """Base positions for n Philips arms, 0.21 m from the object's axis, matching _ring_directions."""
+    return tuple((0.0, 0.21 * d[1], 0.21 * d[2]) for d in _ring_directions(n))

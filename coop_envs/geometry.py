@@ -1,0 +1,130 @@
+"""Rotations, orientation errors and grasp-matrix algebra (thesis ch. 3, spec controllers.md).
+
+Conventions: vectors and wrenches in world axes; a wrench is [force (N); moment (N m)]; a twist is
+[linear velocity (m/s); angular velocity (rad/s)]; rotation matrices map body to world axes.
+Everything here is plain numpy on small arrays and allocation-light enough for a 1 kHz loop.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+
+def skew(x: Array) -> Array:
+    """S(x): the 3x3 skew-symmetric matrix with S(x) y = x cross y."""
+    return np.array([[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]])
+
+
+def orientation_error(r_a: Array, r_b: Array) -> Array:
+    """e(R_a, R_b) = 1/2 (n_a x n_b + s_a x s_b + a_a x a_b) (T3.13), world axes.
+
+    Equals sin(angle) * axis of the rotation R_b R_a^T that takes frame a to frame b.
+    """
+    return 0.5 * (
+        np.cross(r_a[:, 0], r_b[:, 0]) + np.cross(r_a[:, 1], r_b[:, 1]) + np.cross(r_a[:, 2], r_b[:, 2])
+    )
+
+
+def orientation_error_jacobian(r_a: Array, r_b: Array) -> Array:
+    """L(R_a, R_b) = -1/2 sum_k S(b_k) S(a_k) (T3.16), so d/dt e = L^T w_b - L w_a."""
+    out = np.zeros((3, 3))
+    for k in range(3):
+        out -= skew(r_b[:, k]) @ skew(r_a[:, k])
+    return 0.5 * out
+
+
+def rotvec_to_matrix(rv: Array) -> Array:
+    """Exponential map: rotation vector (rad, world axes) to rotation matrix (Rodrigues)."""
+    theta = float(np.sqrt(rv @ rv))
+    if theta < 1e-12:
+        return np.eye(3) + skew(rv)
+    k = skew(rv / theta)
+    return np.eye(3) + np.sin(theta) * k + (1.0 - np.cos(theta)) * (k @ k)
+
+
+def matrix_to_rotvec(r: Array) -> Array:
+    """Logarithm map: rotation matrix to rotation vector (rad), for angles below pi."""
+    c = np.clip(0.5 * (np.trace(r) - 1.0), -1.0, 1.0)
+    theta = float(np.arccos(c))
+    w = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    if theta < 1e-9:
+        return 0.5 * w
+    return theta / (2.0 * np.sin(theta)) * w
+
+
+def quat_to_matrix(q: Array) -> Array:
+    """Unit quaternion [w, x, y, z] (MuJoCo order) to rotation matrix."""
+    w, x, y, z = q
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def matrix_to_quat(r: Array) -> Array:
+    """Rotation matrix to unit quaternion [w, x, y, z] with w >= 0."""
+    tr = np.trace(r)
+    if tr > 0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        q = np.array([0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s])
+    else:
+        i = int(np.argmax(np.diag(r)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(1.0 + r[i, i] - r[j, j] - r[k, k])
+        q = np.empty(4)
+        q[0] = (r[k, j] - r[j, k]) / s
+        q[1 + i] = 0.25 * s
+        q[1 + j] = (r[j, i] + r[i, j]) / s
+        q[1 + k] = (r[k, i] + r[i, k]) / s
+    q /= np.linalg.norm(q)
+    return q if q[0] >= 0 else -q
+
+
+def grasp_matrix(r: Array) -> Array:
+    """G = [G_1 ... G_n], G_i = [[I, 0], [S(r_i), I]] (T3.9); r: (n, 3) grasp vectors p_i - p_o.
+
+    G maps the stacked wrenches h = [h_1; ...; h_n] (at the grasp points) to the net wrench on the
+    object about its centre. Shape (6, 6n).
+    """
+    n = r.shape[0]
+    g = np.zeros((6, 6 * n))
+    for i in range(n):
+        g[0:3, 6 * i : 6 * i + 3] = np.eye(3)
+        g[3:6, 6 * i : 6 * i + 3] = skew(r[i])
+        g[3:6, 6 * i + 3 : 6 * i + 6] = np.eye(3)
+    return g
+
+
+def grasp_pinv(g: Array) -> Array:
+    """Moore-Penrose inverse G^+ = G^T (G G^T)^-1 (G has full row rank for n >= 1)."""
+    return g.T @ np.linalg.inv(g @ g.T)
+
+
+def internal_wrench(h: Array, r: Array) -> Array:
+    """h_I = (I - G^+ G) h (T3.43): the part of the stacked wrenches in the null space of G.
+
+    h: stacked EE-on-object wrenches, shape (6n,); r: grasp vectors, shape (n, 3). Returns (6n,).
+    """
+    g = grasp_matrix(r)
+    return h - grasp_pinv(g) @ (g @ h)
+
+
+def min_jerk(s: float) -> tuple[float, float, float]:
+    """Minimum-jerk (quintic) blend at normalised time s in [0, 1]: value, d/ds, d2/ds2."""
+    if s <= 0.0:
+        return 0.0, 0.0, 0.0
+    if s >= 1.0:
+        return 1.0, 0.0, 0.0
+    s2 = s * s
+    s3 = s2 * s
+    return (
+        10 * s3 - 15 * s3 * s + 6 * s3 * s2,
+        30 * s2 - 60 * s3 + 30 * s3 * s,
+        60 * s - 180 * s2 + 120 * s3,
+    )

@@ -1,0 +1,62 @@
+"""Inverse kinematics to the grasp configuration and the grasp frames of the sphere.
+
+The grasp frame of arm i in the object frame has origin r_i^o (on the sphere's surface) and
+rotation :func:`coop_envs.scene.grasp_rotation`. IK is Newton's method with a damped least-squares
+step on the 6-D pose error, started from the elbow-down seed of the arm's side (deterministic).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from coop_envs.arm_model import ArmModel
+from coop_envs.errors import CoopEnvsError
+from coop_envs.geometry import orientation_error
+from coop_envs.params import SceneParams
+from coop_envs.scene import grasp_rotation
+
+Array = NDArray[np.float64]
+
+# Elbow-down seed of the right arm (base at +y) for a grasp on the sphere's +y side [rad]; the
+# left arm's seed is its mirror image through the x-z plane (joints about z and x change sign).
+RIGHT_ARM_SEED = np.array([-0.22, -0.2, -0.15, 0.24, 0.35, 1.65])
+_MIRROR = np.array([-1.0, 1.0, 1.0, -1.0, 1.0, -1.0])
+
+
+def grasp_frames(scene: SceneParams, p_o: Array, r_o: Array) -> list[tuple[Array, Array]]:
+    """World poses (position m, rotation) of every grasp frame for object pose (p_o, R_o = r_o)."""
+    r_obj = scene.grasp_points_object()
+    return [
+        (p_o + r_o @ r_obj[i], r_o @ grasp_rotation(scene.grasp_directions[i])) for i in range(scene.n_arms)
+    ]
+
+
+def solve_ik(
+    arm: ArmModel, p_target: Array, r_target: Array, seed: Array, tol: float = 1e-12, max_iter: int = 200
+) -> Array:
+    """Joint angles (rad) putting the EE frame at (p_target, r_target), started from ``seed``.
+
+    Raises CoopEnvsError if the pose error does not fall below ``tol`` (m, rad) in ``max_iter``.
+    """
+    q = np.array(seed, dtype=float)
+    err = np.inf
+    for _ in range(max_iter):
+        p, r = arm.forward(q)
+        e = np.concatenate([p_target - p, orientation_error(r, r_target)])
+        err = float(np.max(np.abs(e)))
+        if err < tol:
+            return q
+        jac = arm.jacobian(q)
+        q = q + np.linalg.solve(jac.T @ jac + 1e-10 * np.eye(6), jac.T @ e)
+    raise CoopEnvsError(f"IK did not converge to the grasp pose: residual {err:.3g} (expected < {tol:g})")
+
+
+def seed_for(base_position: tuple[float, float, float]) -> Array:
+    """The elbow-down IK seed of an arm whose base is at ``base_position`` (m, world)."""
+    return RIGHT_ARM_SEED * (_MIRROR if base_position[1] < 0 else 1.0)
+
+
+def manipulability(jac: Array) -> float:
+    """Yoshikawa's manipulability sqrt(det(J J^T)) of a 6x6 geometric Jacobian."""
+    return float(np.sqrt(max(np.linalg.det(jac @ jac.T), 0.0)))

@@ -1,0 +1,220 @@
+"""Typed, frozen parameters of the simulated set-up (spec system.md); loadable from YAML.
+
+Frames: world frame of the thesis, x up (gravity along -x), z towards the wall. Every arm shares the
+same kinematic structure; its base is placed by translation only (the bases are not rotated: the
+left arm's posture is the mirror of the right arm's through its joint angles, which is equivalent
+to the thesis's base rotated by pi about x_0 with alpha_2 = pi).
+
+Arm structure (zero configuration: upper arm hanging along -x, elbow bent 90 deg, forearm and hand
+pointing along +z), joints in order:
+
+====  ======================  =====  ========================================
+ j    name                    axis   located at
+====  ======================  =====  ========================================
+ 1    shoulder roll           z      shoulder (base origin)
+ 2    shoulder pitch          y      shoulder
+ 3    elbow pitch             y      elbow, a2 = 0.32 m below the shoulder
+ 4    forearm yaw             z      elbow (axis along the forearm)
+ 5    wrist pitch             y      wrist, d4 = 0.28 m along the forearm
+ 6    wrist yaw               x      wrist
+====  ======================  =====  ========================================
+
+The end-effector frame T_i is at the hand tip, a6 = 0.20 m from the wrist along the hand. Joints
+1-2, 3-4 and 5-6 intersect, so links 1, 3, 5 of the thesis have no body here (their mass is zero
+in the thesis); the DH structure of table 4.1 (alpha = +-pi/2 between these pairs) is preserved.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from coop_envs.config import CONFIG_ROOT, load_yaml, non_negative, positive
+from coop_envs.errors import ConfigError
+
+Vec3 = tuple[float, float, float]
+
+
+def _check_vec(name: str, value: tuple[float, ...], n: int) -> None:
+    if len(value) != n:
+        raise ConfigError(f"{name}: expected {n} numbers, got {len(value)}")
+
+
+@dataclass(frozen=True)
+class LinkParams:
+    """Rigid link: mass (kg), centre of mass (m) and diagonal inertia about it (kg m^2), body frame.
+
+    Body frames are world-aligned at the zero configuration (see module docstring).
+    """
+
+    mass: float
+    com: Vec3
+    inertia: Vec3
+
+    def __post_init__(self) -> None:
+        positive("mass", self.mass)
+        for i, v in enumerate(self.inertia):
+            positive(f"inertia[{i}]", v)
+
+
+@dataclass(frozen=True)
+class ArmParams:
+    """One Philips Experimental Robot Arm (6 DOF, spec system.md tables 4.1/4.2).
+
+    Inertias are the thesis's (table 4.2, appendix C) re-expressed in our body frames: the upper arm
+    lies along x (I_xx small), the forearm and the hand along z (I_zz small).
+    """
+
+    upper_arm_length: float = 0.32  # a2 [m]
+    forearm_length: float = 0.28  # d4 [m]
+    hand_length: float = 0.20  # a6 [m], wrist to end-effector frame (grasp point)
+    upper_arm: LinkParams = LinkParams(2.9, (-0.16, 0.0, 0.0), (4.0e-3, 2.67e-2, 2.67e-2))
+    forearm: LinkParams = LinkParams(0.8, (0.0, 0.0, 0.14), (5.4e-3, 5.4e-3, 4.225e-4))
+    hand: LinkParams = LinkParams(0.2, (0.0, 0.0, 0.05), (3.467e-4, 2.641e-4, 1.307e-4))
+    # Force/torque sensor body between hand and grasp: negligible mass [kg], point-like.
+    sensor_mass: float = 1e-4
+    # Joint torque limits [N m], joints 1..6. Not in the thesis: generous, documented choice
+    # (nominal scenarios peak at a few N m; see `coop-envs scenarios --peak-torque`).
+    torque_limit: tuple[float, float, float, float, float, float] = (40.0, 40.0, 20.0, 10.0, 10.0, 10.0)
+    # Plant-only joint friction (the thesis neglects it): viscous [N m s/rad], Coulomb [N m].
+    joint_damping: float = 0.0
+    joint_frictionloss: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("upper_arm_length", "forearm_length", "hand_length", "sensor_mass"):
+            positive(name, getattr(self, name))
+        _check_vec("torque_limit", self.torque_limit, 6)
+        for i, v in enumerate(self.torque_limit):
+            positive(f"torque_limit[{i}]", v)
+        non_negative("joint_damping", self.joint_damping)
+        non_negative("joint_frictionloss", self.joint_frictionloss)
+
+    def scaled(self, mass_factor: float) -> ArmParams:
+        """Copy with every link mass and inertia multiplied by ``mass_factor`` (model mismatch)."""
+
+        def s(link: LinkParams) -> LinkParams:
+            return LinkParams(link.mass * mass_factor, link.com, tuple(mass_factor * i for i in link.inertia))
+
+        return ArmParams(
+            self.upper_arm_length,
+            self.forearm_length,
+            self.hand_length,
+            s(self.upper_arm),
+            s(self.forearm),
+            s(self.hand),
+            self.sensor_mass,
+            self.torque_limit,
+            self.joint_damping,
+            self.joint_frictionloss,
+        )
+
+
+@dataclass(frozen=True)
+class ObjectParams:
+    """The grasped rigid sphere: radius (m), mass (kg); inertia (2/5) m r^2 (kg m^2) each axis."""
+
+    radius: float = 0.1
+    mass: float = 0.1
+
+    def __post_init__(self) -> None:
+        positive("radius", self.radius)
+        positive("mass", self.mass)
+
+    @property
+    def inertia(self) -> float:
+        """Principal moment of inertia (kg m^2)."""
+        return 0.4 * self.mass * self.radius**2
+
+
+@dataclass(frozen=True)
+class WallParams:
+    """Compliant frictionless wall z_w = position (thesis eq. 5.8).
+
+    ``model``: ``"linear"`` is the thesis's spring-damper, force S d + B d_dot while penetrating d>0
+    (the force is never allowed to pull: clipped at zero); ``"hunt_crossley"`` is
+    S d^n (1 + lambda d_dot), the thesis's recommended alternative without the impact jump.
+    """
+
+    position: float = 0.4  # z_env [m]
+    stiffness: float = 1.0e4  # S_env [N/m] (hunt_crossley: N/m^n)
+    damping: float = 1.0  # B_env [N s/m]
+    model: str = "linear"
+    hc_exponent: float = 1.5  # n, hunt_crossley only
+    hc_lambda: float = 0.1  # lambda [s/m], hunt_crossley only
+    enabled: bool = True
+
+    def __post_init__(self) -> None:
+        positive("stiffness", self.stiffness)
+        non_negative("damping", self.damping)
+        if self.model not in ("linear", "hunt_crossley"):
+            raise ConfigError(f"model: expected 'linear' or 'hunt_crossley', got {self.model!r}")
+
+
+@dataclass(frozen=True)
+class WeldParams:
+    """Soft weld of each grasp (MuJoCo equality): solref (time constant s, damping ratio), solimp."""
+
+    solref: tuple[float, float] = (0.002, 1.0)
+    solimp: tuple[float, float, float, float, float] = (0.99, 0.999, 0.001, 0.5, 2.0)
+
+
+@dataclass(frozen=True)
+class SceneParams:
+    """Everything that defines the simulated scene. Positions in m (world), time in s."""
+
+    n_arms: int = 2
+    arm_model: str = "philips"
+    arm: ArmParams = ArmParams()
+    # Base positions of the arms (m, world). Default: right arm y = +0.21, left arm y = -0.21.
+    base_positions: tuple[Vec3, ...] = ((0.0, 0.21, 0.0), (0.0, -0.21, 0.0))
+    object: ObjectParams = ObjectParams()
+    wall: WallParams = WallParams()
+    weld: WeldParams = WeldParams()
+    gravity: Vec3 = (-9.81, 0.0, 0.0)  # [m/s^2], thesis frame: x up
+    timestep: float = 0.001  # [s], 1 kHz physics
+    integrator: str = "implicitfast"
+    # Grasp points on the sphere, as unit directions in the object frame (scaled by the radius).
+    grasp_directions: tuple[Vec3, ...] = ((0.0, 1.0, 0.0), (0.0, -1.0, 0.0))
+    ideal_ee_mass: float = 1.0  # [kg], "ideal" free-floating end-effectors only
+    ideal_ee_inertia: float = 0.01  # [kg m^2], "ideal" end-effectors only
+    ideal_force_limit: float = 50.0  # [N], action scale of an ideal EE's commanded force
+    ideal_moment_limit: float = 5.0  # [N m], action scale of an ideal EE's commanded moment
+
+    def __post_init__(self) -> None:
+        if not 2 <= self.n_arms <= 6:
+            raise ConfigError(f"n_arms: expected 2 to 6, got {self.n_arms}")
+        if self.arm_model not in ("philips", "ideal"):
+            raise ConfigError(f"arm_model: expected 'philips' or 'ideal', got {self.arm_model!r}")
+        if self.arm_model == "philips" and self.n_arms != len(self.base_positions):
+            raise ConfigError(
+                f"base_positions: expected {self.n_arms} positions, got {len(self.base_positions)}"
+            )
+        if len(self.grasp_directions) != self.n_arms:
+            raise ConfigError(
+                f"grasp_directions: expected {self.n_arms} directions, got {len(self.grasp_directions)}"
+            )
+        for name in ("timestep", "ideal_ee_mass", "ideal_ee_inertia", "ideal_force_limit", "ideal_moment_limit"):
+            positive(name, getattr(self, name))
+        if self.integrator not in ("Euler", "implicitfast", "implicit", "RK4"):
+            raise ConfigError(f"integrator: expected a MuJoCo integrator name, got {self.integrator!r}")
+
+    def action_scale(self) -> np.ndarray:
+        """Physical value of action 1.0 per actuator: joint torque limits (N m) of every arm, or for
+        ideal EEs the force (N) and moment (N m) limits; shape (6 n_arms,)."""
+        if self.arm_model == "philips":
+            per_arm = np.asarray(self.arm.torque_limit, dtype=float)
+        else:
+            per_arm = np.array([self.ideal_force_limit] * 3 + [self.ideal_moment_limit] * 3)
+        return np.tile(per_arm, self.n_arms)
+
+    def grasp_points_object(self) -> np.ndarray:
+        """Grasp points r_i^o in the object frame (m), shape (n_arms, 3)."""
+        d = np.asarray(self.grasp_directions, dtype=float)
+        return self.object.radius * d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def load_scene(path: str | Path | None = None) -> SceneParams:
+    """Scene parameters from a YAML file (default: configs/scene/default.yaml)."""
+    return load_yaml(SceneParams, path or CONFIG_ROOT / "scene" / "default.yaml")

@@ -1,0 +1,215 @@
+"""The physics layer: MuJoCo model and data of a scene, with named accessors (dm_control style).
+
+It knows nothing of tasks, rewards or Gymnasium. Conventions (spec system.md): world axes; wrench
+h_i = [force N; moment N m] that end-effector i exerts on the object at its grasp point; the wall
+force f_ext is the force the object exerts on the wall (what a load cell in the wall measures);
+the object's twist is [linear m/s; angular rad/s], both in world axes.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from coop_envs.geometry import orientation_error
+from coop_envs.params import SceneParams, WallParams
+from coop_envs.scene import JOINT_NAMES, build_mjcf
+
+Array = NDArray[np.float64]
+
+_DIVERGENCE_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQACC,
+)
+
+
+def wall_force(wall: WallParams, z: float, z_dot: float, radius: float) -> float:
+    """Normal force (N, along +z) the sphere exerts on the wall (thesis eq. 5.8), never pulling.
+
+    Penetration d = z + radius - z_env (m); linear: S d + B d_dot; Hunt-Crossley: S d^n (1 + lambda d_dot).
+    """
+    d = z + radius - wall.position
+    if d <= 0.0 or not wall.enabled:
+        return 0.0
+    if wall.model == "linear":
+        f = wall.stiffness * d + wall.damping * z_dot
+    else:
+        f = wall.stiffness * d**wall.hc_exponent * (1.0 + wall.hc_lambda * z_dot)
+    return max(f, 0.0)
+
+
+class CoopPhysics:
+    """MuJoCo model + data of one scene; per-arm joint, sensor and site indices by name."""
+
+    def __init__(self, scene: SceneParams, object_position: Array, object_rotation: Array) -> None:
+        self.scene = scene
+        self.model = mujoco.MjModel.from_xml_string(build_mjcf(scene, object_position, object_rotation))
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        n = scene.n_arms
+        self.n_arms = n
+        self.ideal = scene.arm_model == "ideal"
+        self.object_body = m.body("object").id
+        obj_joint = m.joint("object")
+        self.object_qpos = slice(obj_joint.qposadr[0], obj_joint.qposadr[0] + 7)
+        self.object_dof = slice(obj_joint.dofadr[0], obj_joint.dofadr[0] + 6)
+        if self.ideal:
+            self.ee_bodies = np.array([m.body(f"arm{i}_ee").id for i in range(n)])
+            self.arm_qpos = np.zeros((n, 0), dtype=int)
+            self.arm_dof = np.zeros((n, 0), dtype=int)
+        else:
+            names = [[f"arm{i}_{j}" for j in JOINT_NAMES] for i in range(n)]
+            self.arm_qpos = np.array([[m.joint(nm).qposadr[0] for nm in row] for row in names])
+            self.arm_dof = np.array([[m.joint(nm).dofadr[0] for nm in row] for row in names])
+        self.arm_sites = np.array([m.site(f"arm{i}_grasp").id for i in range(n)])
+        self.object_sites = np.array([m.site(f"object_grasp{i}").id for i in range(n)])
+        self.force_adr = np.array([m.sensor(f"arm{i}_force").adr[0] for i in range(n)])
+        self.torque_adr = np.array([m.sensor(f"arm{i}_torque").adr[0] for i in range(n)])
+        self.weld_ids = np.array([m.equality(f"grasp{i}").id for i in range(n)])
+        self._qpos_backup = np.zeros(m.nq)
+        self._qvel_backup = np.zeros(m.nv)
+        self._wall_force = 0.0
+        self._wrenches = np.zeros((n, 6))
+
+    # --- state -----------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Default state, warning counters cleared."""
+        mujoco.mj_resetData(self.model, self.data)
+
+    def set_state(self, q_arms: Array | None, object_position: Array, object_quat: Array) -> None:
+        """Arm joint angles (n, 6) (ignored for ideal arms), object pose; zero velocities; forward()."""
+        d = self.data
+        d.qvel[:] = 0.0
+        if q_arms is not None and not self.ideal:
+            d.qpos[self.arm_qpos] = q_arms
+        d.qpos[self.object_qpos] = np.concatenate([object_position, object_quat])
+        mujoco.mj_forward(self.model, d)
+
+    def set_ideal_ee_poses(self, positions: Array, quats: Array) -> None:
+        """Place the ideal end-effector bodies (free joints) at given world poses."""
+        for i, b in enumerate(self.ee_bodies):
+            adr = self.model.jnt_qposadr[self.model.body_jntadr[b]]
+            self.data.qpos[adr : adr + 3] = positions[i]
+            self.data.qpos[adr + 3 : adr + 7] = quats[i]
+        mujoco.mj_forward(self.model, self.data)
+
+    @property
+    def time(self) -> float:
+        """Simulation time (s)."""
+        return float(self.data.time)
+
+    # --- stepping --------------------------------------------------------------------------------
+    def step(self, command: Array, disturbance: Array | None = None) -> bool:
+        """Advance one physics step; return True (state restored to before the step) if it diverged.
+
+        ``command``: joint torques (N m) of all arms, shape (6n,), for Philips arms; for ideal arms
+        the wrench (N, N m, world, at the EE) applied to each EE body, shape (6n,).
+        ``disturbance``: wrench (N, N m, world) on the object's centre, shape (6,).
+        """
+        m, d = self.model, self.data
+        z, z_dot = d.qpos[self.object_qpos.start + 2], d.qvel[self.object_dof.start + 2]
+        self._wall_force = wall_force(self.scene.wall, float(z), float(z_dot), self.scene.object.radius)
+        xfrc = d.xfrc_applied
+        xfrc[self.object_body] = 0.0 if disturbance is None else disturbance
+        xfrc[self.object_body, 2] -= self._wall_force
+        if self.ideal:
+            xfrc[self.ee_bodies] = command.reshape(self.n_arms, 6)
+        else:
+            d.ctrl[:] = command
+        self._qpos_backup[:] = d.qpos
+        self._qvel_backup[:] = d.qvel
+        before = [d.warning[w].number for w in _DIVERGENCE_WARNINGS]
+        t = d.time
+        mujoco.mj_step(m, d)
+        after = [d.warning[w].number for w in _DIVERGENCE_WARNINGS]
+        if after != before or not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
+            d.qpos[:] = self._qpos_backup
+            d.qvel[:] = self._qvel_backup
+            d.time = t
+            mujoco.mj_forward(m, d)
+            return True
+        return False
+
+    # --- measurements ----------------------------------------------------------------------------
+    def arm_q(self) -> Array:
+        """Joint angles (rad), shape (n, 6)."""
+        return self.data.qpos[self.arm_qpos]
+
+    def arm_qd(self) -> Array:
+        """Joint velocities (rad/s), shape (n, 6)."""
+        return self.data.qvel[self.arm_dof]
+
+    def ee_wrenches(self) -> Array:
+        """h_i from the force/torque sensors (wrench EE i exerts on the object, world, at the grasp).
+
+        The sensors give the force and torque the hand exerts on the sensor body, in site axes; the
+        sensor body's mass is negligible, so this is the wrench passed on through the weld.
+        """
+        s = self.data.sensordata
+        for i in range(self.n_arms):
+            rot = self.data.site_xmat[self.arm_sites[i]].reshape(3, 3)
+            self._wrenches[i, :3] = rot @ s[self.force_adr[i] : self.force_adr[i] + 3]
+            self._wrenches[i, 3:] = rot @ s[self.torque_adr[i] : self.torque_adr[i] + 3]
+        return self._wrenches
+
+    def weld_wrenches(self) -> Array:
+        """h_i from the weld constraints' forces (for cross-checking the sensors), shape (n, 6).
+
+        The generalised constraint force each weld applies to the object's free joint, converted
+        to a wrench at the grasp point in world axes.
+        """
+        m, d = self.model, self.data
+        out = np.zeros((self.n_arms, 6))
+        rot_o = d.xmat[self.object_body].reshape(3, 3)
+        p_o = d.xpos[self.object_body]
+        for i, eq in enumerate(self.weld_ids):
+            rows = np.flatnonzero((d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY) & (d.efc_id == eq))
+            jac = d.efc_J.reshape(d.nefc, m.nv)[rows][:, self.object_dof]
+            gen = jac.T @ d.efc_force[rows]
+            force = gen[:3]
+            moment_o = rot_o @ gen[3:]  # free joint: angular dofs in the body frame
+            r = d.site_xpos[self.arm_sites[i]] - p_o
+            out[i, :3] = force
+            out[i, 3:] = moment_o - np.cross(r, force)
+        return out
+
+    def wall_force(self) -> Array:
+        """Force the object exerts on the wall (N, world), from the current state."""
+        z = self.data.qpos[self.object_qpos.start + 2]
+        z_dot = self.data.qvel[self.object_dof.start + 2]
+        return np.array([0.0, 0.0, wall_force(self.scene.wall, float(z), float(z_dot), self.scene.object.radius)])
+
+    def object_position(self) -> Array:
+        """Object centre (m, world)."""
+        return self.data.qpos[self.object_qpos.start : self.object_qpos.start + 3]
+
+    def object_quat(self) -> Array:
+        """Object orientation, unit quaternion [w, x, y, z]."""
+        return self.data.qpos[self.object_qpos.start + 3 : self.object_qpos.stop]
+
+    def object_rotation(self) -> Array:
+        """Object rotation matrix (body to world)."""
+        return self.data.xmat[self.object_body].reshape(3, 3)
+
+    def object_twist(self) -> Array:
+        """Object twist [v (m/s); w (rad/s)], both world axes."""
+        v = self.data.qvel[self.object_dof]
+        return np.concatenate([v[:3], self.object_rotation() @ v[3:]])
+
+    def grasp_points(self) -> Array:
+        """World positions (m) of the arms' grasp sites, shape (n, 3)."""
+        return self.data.site_xpos[self.arm_sites]
+
+    def grasp_drift(self) -> Array:
+        """Weld violation per arm: [position m, orientation rad], shape (n, 2)."""
+        d = self.data
+        out = np.zeros((self.n_arms, 2))
+        for i in range(self.n_arms):
+            a, b = self.arm_sites[i], self.object_sites[i]
+            out[i, 0] = np.linalg.norm(d.site_xpos[a] - d.site_xpos[b])
+            ra, rb = d.site_xmat[a].reshape(3, 3), d.site_xmat[b].reshape(3, 3)
+            out[i, 1] = np.linalg.norm(orientation_error(ra, rb))
+        return out
+
