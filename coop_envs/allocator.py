@@ -74,6 +74,17 @@ def constraint_bias(p: Array, w_o: Array) -> Array:
     return b.ravel()
 
 
+def rigid_bias(p: Array, p_o: Array, w_o: Array) -> Array:
+    """b = [S(w_o)^2 r_1; 0; ...; S(w_o)^2 r_N; 0] (m/s^2, rad/s^2), r_i = p_i - p_o (R26 b', R33, R34).
+
+    The EE accelerations of a rigid motion with angular velocity w_o (rad/s) and zero object
+    acceleration, so that xdd = G^T xdd_o + b; Abar b = bbar. Returns (6N,).
+    """
+    b = np.zeros((p.shape[0], 6))
+    b[:, 0:3] = (p - p_o) @ (skew(w_o) @ skew(w_o)).T
+    return b.ravel()
+
+
 def _block_diag_inverse(m_blocks: Array) -> Array:
     """M^-1 for M = blkdiag(M_1, ..., M_N); m_blocks: (N, 6, 6). Returns (6N, 6N)."""
     n = m_blocks.shape[0]
@@ -127,9 +138,7 @@ def internal_wrench_reduced(h_sum: Array, p: Array, p_o: Array, w_o: Array, m_bl
     applied wrench minus the centripetal term. Every wrench that would accelerate the object counts
     as internal here, so the result is in general not in Ker(G). Inputs as for definitions 1, 2.
     """
-    b = np.zeros((p.shape[0], 6))
-    s2 = skew(w_o) @ skew(w_o)
-    b[:, 0:3] = (p - p_o) @ s2.T
+    b = rigid_bias(p, p_o, w_o).reshape(-1, 6)
     return h_sum - np.einsum("nij,nj->ni", m_blocks, b).ravel()
 
 

@@ -177,7 +177,9 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.obs_layout = observation_layout(n, self.scene.arm_model)
         self.action_scale = self.scene.action_scale()
         self.action_space = spaces.Box(-1.0, 1.0, (6 * n,), np.float32)
-        self.observation_space = spaces.Box(-np.inf, np.inf, (self.obs_layout.size,), np.float32)
+        # Bounds: the whole finite float32 range (Gymnasium's checker rejects infinite bounds).
+        big = float(np.finfo(np.float32).max)
+        self.observation_space = spaces.Box(-big, big, (self.obs_layout.size,), np.float32)
         self.dt = self.scene.timestep
         self._refs = References.allocate(n)
         self._obs = np.zeros(self.obs_layout.size)
@@ -378,9 +380,9 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             return self._renderer.render()
         if self.render_mode == "human":
             if self._viewer is None:
-                import mujoco.viewer
+                from mujoco import viewer  # a plain `import mujoco.viewer` here would shadow the module
 
-                self._viewer = mujoco.viewer.launch_passive(self.physics.model, self.physics.data)
+                self._viewer = viewer.launch_passive(self.physics.model, self.physics.data)
             self._viewer.sync()
         return None
 

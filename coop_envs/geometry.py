@@ -128,3 +128,12 @@ def min_jerk(s: float) -> tuple[float, float, float]:
         30 * s2 - 60 * s3 + 30 * s3 * s,
         60 * s - 180 * s2 + 120 * s3,
     )
+
+
+def orientation_error_jacobian_dot(r_a: Array, r_b: Array, w_a: Array, w_b: Array) -> Array:
+    """Time derivative of L(R_a, R_b) when the frames turn with angular velocities w_a, w_b (world)."""
+    out = np.zeros((3, 3))
+    for k in range(3):
+        a, b = r_a[:, k], r_b[:, k]
+        out -= skew(np.cross(w_b, b)) @ skew(a) + skew(b) @ skew(np.cross(w_a, a))
+    return 0.5 * out

@@ -1,0 +1,154 @@
+"""Typed, validated configuration of the cascade controller (configs/controllers/NAME.yaml).
+
+Defaults are the thesis's values (spec controllers.md). Gains are diagonals of 6x6 matrices over
+[translation x y z; rotation x y z]. Positive definiteness of diagonal matrices = all entries > 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from coop_envs.config import CONFIG_ROOT, load_yaml, positive
+from coop_envs.errors import ConfigError, UnknownNameError
+from coop_envs.params import ArmParams
+
+Vec6 = tuple[float, float, float, float, float, float]
+
+CONTROLLER_DIR = CONFIG_ROOT / "controllers"
+
+
+def _pd(name: str, diag: tuple[float, ...]) -> None:
+    if len(diag) != 6:
+        raise ConfigError(f"{name}: expected 6 diagonal entries, got {len(diag)}")
+    bad = [v for v in diag if not v > 0]
+    if bad:
+        raise ConfigError(f"{name}: expected a positive definite (all entries > 0) diagonal, got {list(diag)}")
+
+
+@dataclass(frozen=True)
+class MotionLoopConfig:
+    """Task-space inverse dynamics (T3.18, T3.19): K_p [1/s^2], K_v [1/s] (error dynamics T3.23)."""
+
+    kp: Vec6 = (100.0,) * 6
+    kv: Vec6 = (12.0,) * 6
+
+    def __post_init__(self) -> None:
+        _pd("motion.kp", self.kp)
+        _pd("motion.kv", self.kv)
+
+
+@dataclass(frozen=True)
+class InternalLoopConfig:
+    """Internal-force impedance per arm (T3.33), tuned by T4.14-T4.17 at the initial configuration.
+
+    D_i = (J M^-1 J^T)^-1 = Q Q^T, S_i = Q S_0 Q^T, B_i = 2 Q B_0 S_0^(1/2) Q^T, all times ``scale``.
+    S_0 [1/s^2] (eigenfrequencies sqrt(S_0) rad/s), B_0 [-] (1 = critical damping).
+    """
+
+    enabled: bool = True
+    s0: Vec6 = (100.0,) * 6
+    b0: Vec6 = (1.0,) * 6
+    scale: float = 1.0  # thesis fig. 4.7: D_i, B_i, S_i all x10
+    # First-order low-pass on the measured internal wrench [Hz] (0 = off). The thesis's loop is
+    # continuous-time; at 1 kHz with one-step-old sensor data and soft welds, the force-to-
+    # acceleration path D_i^-1 (with D_i from q_i0) is an algebraic loop that oscillates at
+    # ~170 Hz once the EE inertia drifts from its q_i0 value; the filter removes that.
+    filter_hz: float = 100.0
+
+    def __post_init__(self) -> None:
+        _pd("internal.s0", self.s0)
+        _pd("internal.b0", self.b0)
+        positive("internal.scale", self.scale)
+        if self.filter_hz < 0:
+            raise ConfigError(f"internal.filter_hz: expected >= 0, got {self.filter_hz}")
+
+
+@dataclass(frozen=True)
+class EnvironmentModel:
+    """The controller's own model of the wall (T5.8); may differ from the plant's."""
+
+    wall_position: float = 0.4  # z_env [m]
+    stiffness: float = 1.0e4  # S_env [N/m]
+    damping: float = 1.0  # B_env [N s/m]
+    object_radius: float = 0.1  # [m]
+    contact_directions: Vec6 = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0)  # diagonal of the selection Sigma
+
+    def __post_init__(self) -> None:
+        positive("environment.stiffness", self.stiffness)
+        positive("environment.object_radius", self.object_radius)
+
+
+@dataclass(frozen=True)
+class ObjectLoopConfig:
+    """Object impedance (T5.1, T5.14): D_o [kg], B_o [N s/m], S_o [N/m] (rotation: per rad).
+
+    ``stiffness_net`` = S_o - Sigma S_env and ``damping_net`` = B_o - Sigma B_env must be positive
+    definite (T5.14); the loop adds Sigma S_env, Sigma B_env of its environment model.
+    ``form``: ``"model"`` is the thesis's form (desired contact force from the wall model at x_od),
+    ``"measured"`` replaces it by the wall's measured contact force (load cell observation).
+    """
+
+    enabled: bool = True
+    form: Literal["model", "measured"] = "model"
+    inertia: Vec6 = (0.1,) * 6
+    damping_net: Vec6 = (6.28,) * 6
+    stiffness_net: Vec6 = (98.7,) * 6
+
+    def __post_init__(self) -> None:
+        _pd("object.inertia", self.inertia)
+        _pd("object.damping_net", self.damping_net)
+        _pd("object.stiffness_net", self.stiffness_net)
+
+
+@dataclass(frozen=True)
+class CascadeConfig:
+    """The whole cascade: loops, the controller's models of the arms and of the environment."""
+
+    name: str = "all_loops"
+    description: str = ""
+    motion: MotionLoopConfig = field(default_factory=MotionLoopConfig)
+    internal: InternalLoopConfig = field(default_factory=InternalLoopConfig)
+    object: ObjectLoopConfig = field(default_factory=ObjectLoopConfig)
+    environment: EnvironmentModel = field(default_factory=EnvironmentModel)
+    arm: ArmParams = field(default_factory=ArmParams)  # the controller's model of every arm
+    base_positions: tuple[tuple[float, float, float], ...] = ((0.0, 0.21, 0.0), (0.0, -0.21, 0.0))
+    gravity: tuple[float, float, float] = (-9.81, 0.0, 0.0)
+    timestep: float = 0.001  # [s], control period (= physics step)
+    # Damped inverse of J: used when |det J| < singular_det; damping lambda [-] (Nakamura-Hanafusa).
+    singular_det: float = 1e-4
+    damping_lambda: float = 0.02
+
+    def __post_init__(self) -> None:
+        positive("timestep", self.timestep)
+        positive("singular_det", self.singular_det)
+        positive("damping_lambda", self.damping_lambda)
+
+    def s_o(self) -> np.ndarray:
+        """S_o = (S_o - Sigma S_env) + Sigma S_env, diagonal (6,)."""
+        sel = np.asarray(self.environment.contact_directions)
+        return np.asarray(self.object.stiffness_net) + sel * self.environment.stiffness
+
+    def b_o(self) -> np.ndarray:
+        """B_o = (B_o - Sigma B_env) + Sigma B_env, diagonal (6,)."""
+        sel = np.asarray(self.environment.contact_directions)
+        return np.asarray(self.object.damping_net) + sel * self.environment.damping
+
+
+def list_controller_configs() -> dict[str, str]:
+    """Names of configs/controllers/*.yaml with their descriptions."""
+    return {p.stem: load_controller_config(p).description for p in sorted(CONTROLLER_DIR.glob("*.yaml"))}
+
+
+def load_controller_config(name_or_path: str | Path) -> CascadeConfig:
+    """A controller config by name (configs/controllers/NAME.yaml) or by path to a YAML file."""
+    path = Path(name_or_path)
+    if path.suffix not in (".yaml", ".yml"):
+        path = CONTROLLER_DIR / f"{name_or_path}.yaml"
+        if not path.exists():
+            valid = sorted(p.stem for p in CONTROLLER_DIR.glob("*.yaml"))
+            raise UnknownNameError(f"unknown controller config {name_or_path!r}; valid names: {valid}")
+    return load_yaml(CascadeConfig, path)

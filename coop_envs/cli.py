@@ -1,0 +1,197 @@
+"""The ``coop-envs`` command line.
+
+Every subcommand is a function ``_cmd_<name>(args) -> int`` registered in :func:`_build_parser`;
+heavy modules (MuJoCo, Pinocchio) are imported inside the commands, after :func:`main` has chosen
+a headless OpenGL backend, so ``coop-envs --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from coop_envs.errors import CoopEnvsError
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    import numpy as np
+    from numpy.typing import NDArray
+
+    from coop_envs.env import CoopImpedanceEnv
+
+    Policy = Callable[[NDArray[np.float32]], NDArray[np.float32]]
+
+_PEAK_TORQUE_HELP = (
+    "also print, for each scenario run on Philips arms, the peak joint torque (N m) and the minimum "
+    "manipulability over its commanded motion: reference IK on a 10 ms grid, joint velocities and "
+    "accelerations by finite differences, tau = M qdd + C qd + g + J^T h_i with h = G^+ w_o + h_Id, "
+    "w_o the object wrench the commanded motion, contact force and disturbance need. Open loop: the "
+    "object is assumed on its command and the wall force equal to its command "
+    "(see coop_envs.reference_demand)"
+)
+
+
+def _uses_ideal_arms(controller: str) -> bool:
+    """The report's scenarios (controller configs ``ideal_*``) are meant for ideal end-effectors."""
+    return controller.startswith("ideal")
+
+
+def _cmd_scenarios(args: argparse.Namespace) -> int:
+    """Print every scenario's name and description, optionally with its reference-motion demand."""
+    from coop_envs.scenarios import list_scenarios, load_scenario
+
+    scenarios = list_scenarios()
+    width = max(map(len, scenarios))
+    if not args.peak_torque:
+        for name, description in scenarios.items():
+            print(f"{name:<{width}}  {description}")
+        return 0
+
+    from coop_envs.params import load_scene
+    from coop_envs.reference_demand import reference_demand
+
+    scene = load_scene()
+    print(f"{'scenario':<{width}}  {'peak torque [N m]':>17}  {'min manipulability':>18}  description")
+    for name, description in scenarios.items():
+        config = load_scenario(name)
+        if _uses_ideal_arms(config.controller):
+            cells = f"{'-':>17}  {'-':>18}"
+        else:
+            demand = reference_demand(scene, config)
+            cells = f"{demand.peak_torque:>17.3f}  {demand.min_manipulability:>18.4f}"
+        print(f"{name:<{width}}  {cells}  {description}")
+    return 0
+
+
+def _policy(name: str, env: CoopImpedanceEnv) -> Policy:
+    """The action function of policy ``name`` for ``env``: ``zero`` or ``cascade`` (baselines)."""
+    import numpy as np
+
+    if name == "zero":
+        zero = np.zeros(env.action_space.shape, dtype=np.float32)
+        return lambda obs: zero
+    try:
+        from baselines.cascade import CascadePolicy  # type: ignore[import-not-found]
+    except ImportError as exc:
+        raise CoopEnvsError(f"policy 'cascade' needs baselines.cascade.CascadePolicy, not available: {exc}") from exc
+    policy = CascadePolicy(env)
+    policy.reset()
+    return policy.act
+
+
+def _frame_writer(suffix: str) -> Callable[[Path, list[NDArray[np.uint8]], float], None]:
+    """A function writing frames (uint8 RGB) to ``.png`` (the last frame) or ``.gif`` (Pillow), or to
+    ``.mp4`` (imageio + imageio-ffmpeg, checked here so that a missing backend fails before the rollout).
+    """
+    if suffix in (".png", ".gif"):
+        from PIL import Image
+
+        def write_pil(path: Path, frames: list[NDArray[np.uint8]], fps: float) -> None:
+            if suffix == ".png":
+                Image.fromarray(frames[-1]).save(path)
+                return
+            images = [Image.fromarray(f) for f in frames]
+            images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0)
+
+        return write_pil
+    try:
+        import imageio.v2 as imageio
+        import imageio_ffmpeg  # noqa: F401 - imageio's MP4 backend
+    except ImportError as exc:
+        raise CoopEnvsError(
+            "writing MP4 needs imageio and imageio-ffmpeg: pip install imageio imageio-ffmpeg "
+            "(or write a .gif or .png instead)"
+        ) from exc
+
+    def write_mp4(path: Path, frames: list[NDArray[np.uint8]], fps: float) -> None:
+        imageio.mimsave(path, frames, fps=fps)
+
+    return write_mp4
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    """Roll out a policy on a scenario and write the last frame (PNG) or a video (GIF, MP4)."""
+    out = Path(args.out)
+    suffix = out.suffix.lower()
+    if suffix not in (".png", ".mp4", ".gif"):
+        raise CoopEnvsError(f"--out: expected a .png, .mp4 or .gif file, got {out.name!r}")
+    if args.fps <= 0:
+        raise CoopEnvsError(f"--fps: expected a positive number, got {args.fps}")
+    write = _frame_writer(suffix)
+    video = suffix != ".png"
+
+    from coop_envs.env import CoopImpedanceEnv
+
+    env = CoopImpedanceEnv(scenario=args.scenario, render_mode="rgb_array")
+    try:
+        act = _policy(args.policy, env)
+        duration = env.scenario.duration if args.duration is None else args.duration
+        n_steps = max(round(duration / env.dt), 1)
+        every = max(round(1.0 / (args.fps * env.dt)), 1)
+        obs, _ = env.reset(seed=args.seed)
+        frames = [env.render()] if video else []
+        for k in range(1, n_steps + 1):
+            obs, _, terminated, truncated, info = env.step(act(obs))
+            done = terminated or truncated
+            if video and (k % every == 0 or done):
+                frames.append(env.render())
+            if done:
+                reason = "diverged" if info["diverged"] else ("ended" if truncated else "terminated")
+                print(f"episode {reason} at t = {info['time']:.3f} s")
+                break
+        if not video:
+            frames = [env.render()]
+        out.parent.mkdir(parents=True, exist_ok=True)
+        write(out, frames, args.fps)
+    finally:
+        env.close()
+    print(f"wrote {out}")
+    return 0
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every subcommand registered."""
+    parser = argparse.ArgumentParser(prog="coop-envs", description="Cooperative-manipulation environments.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("scenarios", help="list the scenarios", description="List the scenarios.")
+    p.add_argument("--peak-torque", action="store_true", help=_PEAK_TORQUE_HELP)
+    p.set_defaults(func=_cmd_scenarios)
+
+    p = sub.add_parser(
+        "render",
+        help="render a rollout to PNG / MP4 / GIF",
+        description=(
+            "Roll out a policy on a scenario. FILE.png gets the last frame; FILE.mp4 a video (needs "
+            "pip install imageio imageio-ffmpeg); FILE.gif an animated GIF (Pillow). Headless: "
+            "MUJOCO_GL defaults to osmesa when unset and there is no DISPLAY."
+        ),
+    )
+    p.add_argument("--scenario", required=True, help="scenario name (see `coop-envs scenarios`) or YAML path")
+    p.add_argument("--out", required=True, metavar="FILE", help="output file: .png, .mp4 or .gif")
+    p.add_argument("--policy", choices=("zero", "cascade"), default="zero", help="zero torques, or the cascade")
+    p.add_argument("--fps", type=float, default=30.0, help="video frame rate (default 30)")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="seconds (default: the scenario's)")
+    p.add_argument("--seed", type=int, default=0, help="reset seed (default 0)")
+    p.set_defaults(func=_cmd_render)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``coop-envs``; returns the exit status."""
+    if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+        os.environ["MUJOCO_GL"] = "osmesa"
+    args = _build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except CoopEnvsError as exc:
+        print(f"coop-envs {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
