@@ -27,6 +27,7 @@ from coop_envs.arm_model import ArmModel
 from coop_envs.env import ObservationLayout, observation_layout
 from coop_envs.errors import ConfigError
 from coop_envs.geometry import (
+    cross,
     grasp_matrix,
     orientation_error,
     orientation_error_jacobian,
@@ -153,13 +154,13 @@ class CascadeController:
         o = self.obj_d
         for i in range(self.n):
             r = o.R @ self.grasp_r[i]
-            wxr = np.cross(o.w, r)
+            wxr = cross(o.w, r)
             self.ee_d[i].set(
                 o.p + r,
                 o.R @ self.grasp_rot[i],
                 o.v + wxr,
                 o.w,
-                o.a + np.cross(o.dw, r) + np.cross(o.w, wxr),
+                o.a + cross(o.dw, r) + cross(o.w, wxr),
                 o.dw,
             )
 

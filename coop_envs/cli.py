@@ -68,17 +68,19 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def _policy(name: str, env: CoopImpedanceEnv) -> Policy:
-    """The action function of policy ``name`` for ``env``: ``zero`` or ``cascade`` (baselines)."""
+    """The action function of policy ``name`` for ``env``: ``zero``, or ``cascade`` (the baseline with
+    the scenario's own controller config)."""
     import numpy as np
 
     if name == "zero":
         zero = np.zeros(env.action_space.shape, dtype=np.float32)
         return lambda obs: zero
     try:
-        from baselines.cascade import CascadePolicy  # type: ignore[import-not-found]
+        from baselines.cascade import CascadePolicy
+        from baselines.config import load_controller_config
     except ImportError as exc:
-        raise CoopEnvsError(f"policy 'cascade' needs baselines.cascade.CascadePolicy, not available: {exc}") from exc
-    policy = CascadePolicy(env)
+        raise CoopEnvsError(f"policy 'cascade' needs the baselines package: {exc}") from exc
+    policy = CascadePolicy(load_controller_config(env.scenario.controller), env.n_arms)
     policy.reset()
     return policy.act
 
@@ -178,6 +180,10 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, metavar="S", help="seconds (default: the scenario's)")
     p.add_argument("--seed", type=int, default=0, help="reset seed (default 0)")
     p.set_defaults(func=_cmd_render)
+
+    from baselines.commands import add_parsers as add_baseline_parsers
+
+    add_baseline_parsers(sub)
     return parser
 
 

@@ -18,22 +18,48 @@ def skew(x: Array) -> Array:
     return np.array([[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]])
 
 
+def cross(a: Array, b: Array) -> Array:
+    """a x b for 3-vectors (numpy's np.cross costs ~20x more on tiny arrays)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def orientation_error(r_a: Array, r_b: Array) -> Array:
     """e(R_a, R_b) = 1/2 (n_a x n_b + s_a x s_b + a_a x a_b) (T3.13), world axes.
 
-    Equals sin(angle) * axis of the rotation R_b R_a^T that takes frame a to frame b.
+    Equals sin(angle) * axis of the rotation R_b R_a^T that takes frame a to frame b. Computed as
+    1/2 vee(R_b R_a^T - R_a R_b^T), since sum_k a_k x b_k = vee(R_b R_a^T - R_a R_b^T).
     """
-    return 0.5 * (
-        np.cross(r_a[:, 0], r_b[:, 0]) + np.cross(r_a[:, 1], r_b[:, 1]) + np.cross(r_a[:, 2], r_b[:, 2])
-    )
+    m = r_b @ r_a.T
+    return 0.5 * np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
 
 
 def orientation_error_jacobian(r_a: Array, r_b: Array) -> Array:
-    """L(R_a, R_b) = -1/2 sum_k S(b_k) S(a_k) (T3.16), so d/dt e = L^T w_b - L w_a."""
-    out = np.zeros((3, 3))
-    for k in range(3):
-        out -= skew(r_b[:, k]) @ skew(r_a[:, k])
-    return 0.5 * out
+    """L(R_a, R_b) = -1/2 sum_k S(b_k) S(a_k) (T3.16), so d/dt e = L^T w_b - L w_a.
+
+    Closed form: S(b) S(a) = a b^T - (a.b) I gives L = 1/2 (tr(R_a^T R_b) I - R_a R_b^T).
+    """
+    m = r_a @ r_b.T
+    out = -0.5 * m
+    tr = 0.5 * np.trace(m)
+    out[0, 0] += tr
+    out[1, 1] += tr
+    out[2, 2] += tr
+    return out
+
+
+def orientation_error_jacobian_dot(r_a: Array, r_b: Array, w_a: Array, w_b: Array) -> Array:
+    """Time derivative of L(R_a, R_b) when the frames turn with angular velocities w_a, w_b (world).
+
+    With M = R_a R_b^T, M_dot = S(w_a) M - M S(w_b), and L_dot = 1/2 (tr(M_dot) I - M_dot).
+    """
+    m = r_a @ r_b.T
+    m_dot = skew(w_a) @ m - m @ skew(w_b)
+    out = -0.5 * m_dot
+    tr = 0.5 * np.trace(m_dot)
+    out[0, 0] += tr
+    out[1, 1] += tr
+    out[2, 2] += tr
+    return out
 
 
 def rotvec_to_matrix(rv: Array) -> Array:
@@ -129,11 +155,3 @@ def min_jerk(s: float) -> tuple[float, float, float]:
         60 * s - 180 * s2 + 120 * s3,
     )
 
-
-def orientation_error_jacobian_dot(r_a: Array, r_b: Array, w_a: Array, w_b: Array) -> Array:
-    """Time derivative of L(R_a, R_b) when the frames turn with angular velocities w_a, w_b (world)."""
-    out = np.zeros((3, 3))
-    for k in range(3):
-        a, b = r_a[:, k], r_b[:, k]
-        out -= skew(np.cross(w_b, b)) @ skew(a) + skew(b) @ skew(np.cross(w_a, a))
-    return 0.5 * out
