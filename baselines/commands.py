@@ -98,7 +98,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     env = CoopImpedanceEnv(scenario=DEFAULT_SCENARIO)
     policy = CascadePolicy(load_controller_config(env.scenario.controller), env.n_arms)
     n = args.steps
-    obs, _ = env.reset(seed=0)
+    env.reset(seed=0)
     m, d = env.physics.model, env.physics.data
     state = (d.qpos.copy(), d.qvel.copy())
 

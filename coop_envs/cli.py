@@ -13,12 +13,13 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from coop_envs.errors import CoopEnvsError
 
 if TYPE_CHECKING:
     from collections.abc import Callable
 
-    import numpy as np
     from numpy.typing import NDArray
 
     from coop_envs.env import CoopImpedanceEnv
@@ -70,8 +71,6 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 def _policy(name: str, env: CoopImpedanceEnv) -> Policy:
     """The action function of policy ``name`` for ``env``: ``zero``, or ``cascade`` (the baseline with
     the scenario's own controller config)."""
-    import numpy as np
-
     if name == "zero":
         zero = np.zeros(env.action_space.shape, dtype=np.float32)
         return lambda obs: zero

@@ -56,7 +56,7 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
             return tuple(_convert(v, args[0], f"{where}[{i}]") for i, v in enumerate(value))
         if len(args) != len(value):
             raise ConfigError(f"{where}: expected a list of {len(args)} items, got {len(value)}")
-        return tuple(_convert(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+        return tuple(_convert(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True)))
     if origin is dict:
         kt, vt = get_args(tp)
         if not isinstance(value, dict):
@@ -103,7 +103,9 @@ def from_dict(cls: type[T], data: Any, where: str = "") -> T:
     try:
         return cls(**kwargs)
     except ConfigError as exc:
-        raise ConfigError(f"{name}: {exc}") if where and not str(exc).startswith(where) else exc
+        if where and not str(exc).startswith(where):
+            raise ConfigError(f"{name}: {exc}") from exc
+        raise
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{name}: {exc}") from exc
 

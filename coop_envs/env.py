@@ -17,7 +17,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import mujoco
@@ -128,7 +128,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         width, height: rendered image size (pixels).
     """
 
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 50}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 50}
 
     def __init__(
         self,
@@ -145,7 +145,8 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         height: int = 480,
     ) -> None:
         if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(f"render_mode: expected one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+            modes = self.metadata["render_modes"]
+            raise ValueError(f"render_mode: expected one of {modes} or None, got {render_mode!r}")
         self.render_mode = render_mode
         params = scene if isinstance(scene, SceneParams) else load_scene(scene)
         overrides = dict(scene_overrides or {})
@@ -245,7 +246,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         if noise.random_bias_std > 0:
             self._bias += rng.normal(0.0, noise.random_bias_std, self._bias.shape)
         self._steps = 0
-        self._max_steps = int(round(self.scenario.duration / self.dt))
+        self._max_steps = round(self.scenario.duration / self.dt)
         self._needs_reset = False
         obs = self._observe()
         info = self._info(np.zeros(self.action_space.shape), 0, False)
@@ -274,7 +275,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         a = self._validate_action(action)
         clipped = int(np.count_nonzero(np.abs(a) > 1.0))
         a = np.clip(a, -1.0, 1.0)
-        self.reference.evaluate(self.physics.time, self._refs)
+        # self._refs holds the references at the current time (filled by the last _observe).
         diverged = self.physics.step(a * self.action_scale, self._refs.disturbance)
         self._steps += 1
         obs = self._observe()

@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from coop_envs.arm_model import ArmModel
+from coop_envs.errors import ConfigError
 from coop_envs.geometry import grasp_matrix, grasp_pinv
 from coop_envs.kinematics import grasp_frames, manipulability, seed_for, solve_ik
 from coop_envs.params import SceneParams
@@ -60,10 +61,10 @@ class ReferenceDemand:
 def reference_demand(scene: SceneParams, scenario: ScenarioConfig, dt: float = 0.01) -> ReferenceDemand:
     """Torques and manipulability along ``scenario``'s commanded motion (see the module docstring).
 
-    ``scene`` must have Philips arms; raises CoopEnvsError if the IK fails along the way.
+    ``scene`` must have Philips arms (else ConfigError); raises CoopEnvsError if the IK fails on the way.
     """
     if scene.arm_model != "philips":
-        raise ValueError(f"scene.arm_model: expected 'philips', got {scene.arm_model!r}")
+        raise ConfigError(f"scene.arm_model: expected 'philips', got {scene.arm_model!r}")
     gravity = np.asarray(scene.gravity, dtype=float)
     arms = [ArmModel(scene.arm, np.asarray(b, dtype=float), gravity) for b in scene.base_positions]
     n = scene.n_arms

@@ -129,7 +129,7 @@ def test_tuning_identities() -> None:
     q0 = np.array([-0.22, -0.2, -0.15, 0.24, 0.35, 1.65])
     lam = arm.ee_inertia(q0)
     s0 = np.array([100.0, 200.0, 300.0, 400.0, 500.0, 600.0])
-    d, s, b = impedance_tuning(lam, s0, np.ones(6), 1.0)
+    d, s, _ = impedance_tuning(lam, s0, np.ones(6), 1.0)
     q = np.linalg.cholesky(d)
     assert np.allclose(q @ q.T, lam)
     eig = np.sort(np.linalg.eigvals(np.linalg.solve(d, s)).real)

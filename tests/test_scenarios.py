@@ -151,7 +151,7 @@ def test_nested_unknown_key_and_bad_value_name_file(tmp_path: Path) -> None:
         load_scenario(path)
     assert str(path) in str(info.value)
     path.write_text(head + "translation:\n  - {kind: min_jerk, duration: -0.5, amplitude: [0, 0, 1]}\n")
-    with pytest.raises(ConfigError, match="expected a positive number, got -0.5") as info:
+    with pytest.raises(ConfigError, match=r"expected a positive number, got -0\.5") as info:
         load_scenario(path)
     assert str(path) in str(info.value)
 
@@ -202,7 +202,7 @@ def test_squeeze_points_to_centre_and_is_internal(grasp: np.ndarray) -> None:
     assert not np.allclose(out.R, np.eye(3))
     h = out.h_int.reshape(-1, 2, 3)
     r_world = grasp @ out.R.T
-    for f, mu, r in zip(h[:, 0], h[:, 1], r_world):
+    for f, mu, r in zip(h[:, 0], h[:, 1], r_world, strict=True):
         np.testing.assert_allclose(f, -10.0 * r / np.linalg.norm(r), atol=1e-12)
         np.testing.assert_allclose(mu, 0.0, atol=1e-12)
     np.testing.assert_allclose(h[:, 0].sum(axis=0), 0.0, atol=1e-12)

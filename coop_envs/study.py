@@ -1,0 +1,322 @@
+"""The report's allocator study: null-space approach against the De Pascali allocator (spec scenarios.md).
+
+Runs every report scenario (``configs/scenarios/report_*.yaml``) on N ideal manipulators for each
+N and both approaches (``configs/controllers/ideal_nullspace.yaml``, ``ideal_allocator.yaml``) and
+measures the internal wrench against its desired value h^int,d (``info["internal_wrench_desired"]``):
+
+- definition 1 (null-space projection, T3.43): ``info["internal_wrench"]``;
+- definition 2 (De Pascali, R29), from the observation: P_M h with the measured wrenches h and the
+  plant's EE inertias, which equals R29 applied to the total EE wrench for a rigid grasp
+  (:func:`coop_envs.allocator.internal_wrench_gauss` with h^Sigma = h has no velocity-product term).
+
+Metrics per run and definition (forces in N, times in s):
+
+- ``deviation`` d(t) = max_i |f_I,i(t) - f_I,i^d(t)|, the worst arm's internal-force error;
+- ``settling_time_s``: time after the scenario's last motion change t_e (the latest start of a
+  translation or rotation component, 0 if that is beyond the horizon) until d(t) stays within the
+  2% band (2% of the largest desired internal force); 0 if it never leaves it, None if it has not
+  settled 0.1 s before the end of the run;
+- ``peak_deviation_N`` = max d(t) for t > t_e; ``peak_moment_deviation_Nm`` likewise for moments;
+- ``thd``: total harmonic distortion of the squeeze components s_i = -f_I,i . r_i/|r_i| during the
+  periodic part (one period after t_e to the end, whole periods of the scenario's sine frequency
+  f_0), linear trend removed: RMS of the harmonics 2 f_0 .. 20 f_0 over the RMS of the fundamental,
+  pooled over the arms; with the amplitudes ``fundamental_N`` and ``harmonics_N`` (RMS, N), since
+  the ratio is meaningless when the fundamental vanishes. None without periodic motion.
+
+Also per run: ``definition_gap_N`` = max_t,i |f_I,i (def. 1) - f_I,i (def. 2)|, and the final
+object pose errors. Writes study.json, study.md and one figure per scenario (like the report's
+figures 1-3) into the output directory.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from coop_envs.allocator import internal_wrench_gauss
+from coop_envs.scenarios import ScenarioConfig, load_scenario
+
+Array = NDArray[np.float64]
+
+REPORT_SCENARIOS = ("report_translation", "report_rotation_step", "report_rotation_pt1", "report_rotation_timevariant")
+APPROACHES = ("nullspace", "allocator")
+BAND = 0.02  # settling band, fraction of the largest desired internal force
+SETTLED_MARGIN = 0.1  # s: a run must stay in the band this long before its end to count as settled
+N_HARMONICS = 20  # harmonics 2 f_0 .. N_HARMONICS f_0 enter the THD
+
+
+@dataclass(frozen=True)
+class Rollout:
+    """Time series of one run, sampled after every env step (world axes).
+
+    t (T,) s; internal wrenches by definitions 1 and 2 and the desired one (T, N, 6) [N; N m];
+    inward unit grasp directions -r_i/|r_i| (T, N, 3); final object pose errors (m, rad).
+    """
+
+    t: Array
+    h_def1: Array
+    h_def2: Array
+    h_desired: Array
+    inward: Array
+    position_error: float
+    rotation_error: float
+
+
+def rollout(scenario: str, n_arms: int, approach: str, horizon: float | None, overrides: Mapping[str, Any]) -> Rollout:
+    """Run the ideal impedance controller ``ideal_<approach>`` on ``scenario`` for ``horizon`` s (None: all)."""
+    import gymnasium as gym
+
+    from baselines.ideal import IdealImpedancePolicy, load_ideal_config
+    from coop_envs.config import replace_nested
+
+    config = replace_nested(load_ideal_config(f"ideal_{approach}"), dict(overrides), "config_overrides")
+    env = gym.make("CoopImpedance-v0", n_arms=n_arms, arm_model="ideal", scenario=scenario).unwrapped
+    scene = env.scene
+    m_true = np.diag([scene.ideal_ee_mass] * 3 + [scene.ideal_ee_inertia] * 3)
+    m_blocks = np.repeat(m_true[None], n_arms, axis=0)
+    policy = IdealImpedancePolicy(config, n_arms)
+    obs, _ = env.reset(seed=0)
+    policy.reset()
+    lay = env.obs_layout
+    duration = env.scenario.duration if horizon is None else min(horizon, env.scenario.duration)
+    steps = max(round(duration / env.dt), 1)
+    t, h1, h2, hd, inward = (np.zeros(steps), *np.zeros((3, steps, n_arms, 6)), np.zeros((steps, n_arms, 3)))
+    info: dict[str, Any] = {}
+    for k in range(steps):
+        obs, _, terminated, truncated, info = env.step(policy.act(obs))
+        o = obs.astype(float)
+        p = lay.get(o, "ee_pos").reshape(n_arms, 3)
+        r = p - lay.get(o, "object_pos")
+        t[k] = info["time"]
+        h1[k] = info["internal_wrench"].reshape(n_arms, 6)
+        # P_M h: R29 with h^Sigma = h (the velocity-product term belongs to h^Sigma, not to h).
+        h2[k] = internal_wrench_gauss(lay.get(o, "wrench"), p, np.zeros(3), m_blocks).reshape(n_arms, 6)
+        hd[k] = info["internal_wrench_desired"].reshape(n_arms, 6)
+        inward[k] = -r / np.linalg.norm(r, axis=1, keepdims=True)
+        if terminated or truncated:
+            t, h1, h2, hd, inward = (x[: k + 1] for x in (t, h1, h2, hd, inward))
+            break
+    env.close()
+    return Rollout(t, h1, h2, hd, inward, float(info["position_error"]), float(info["rotation_error"]))
+
+
+def event_time(config: ScenarioConfig, end: float) -> float:
+    """The scenario's last motion change (s): latest start of a motion component before ``end``, else 0."""
+    starts = [c.start for c in (*config.translation, *config.rotation.components) if c.start < end]
+    return max(starts, default=0.0)
+
+
+def motion_frequency(config: ScenarioConfig) -> float | None:
+    """The frequency (Hz) of the scenario's sine components (the lowest one), None if it has none."""
+    freqs = [c.frequency for c in (*config.translation, *config.rotation.components) if c.kind == "sine_velocity"]
+    return min(freqs) if freqs else None
+
+
+def settling_time(t: Array, deviation: Array, band: float, t_event: float) -> float | None:
+    """Time (s) after ``t_event`` until ``deviation`` stays within ``band`` (see the module docstring)."""
+    after = t > t_event
+    outside = np.flatnonzero(after & (deviation > band))
+    if outside.size == 0:
+        return 0.0
+    last = t[outside[-1]]
+    if last > t[-1] - SETTLED_MARGIN:
+        return None
+    return float(last - t_event)
+
+
+def harmonic_distortion(t: Array, signal: Array, f0: float, start: float) -> dict[str, float] | None:
+    """THD of ``signal`` (T, N) over whole periods of ``f0`` (Hz) from ``start`` (s); None if none fit.
+
+    Each column is linearly detrended over the window, its spectrum taken by FFT; the bins at
+    k f0 give the amplitudes. Returns {"thd", "fundamental_N", "harmonics_N"} (RMS amplitudes pooled
+    over the columns).
+    """
+    dt = float(t[1] - t[0])
+    per_period = round(1.0 / (f0 * dt))
+    first = int(np.searchsorted(t, start))
+    periods = (len(t) - first) // per_period
+    if periods < 1:
+        return None
+    window = signal[first : first + periods * per_period]
+    x = np.arange(len(window))
+    trend = np.polynomial.polynomial.polyfit(x, window, 1)
+    window = window - np.polynomial.polynomial.polyval(x, trend).T
+    spectrum = np.abs(np.fft.rfft(window, axis=0)) * np.sqrt(2.0) / len(window)  # RMS amplitude per bin
+    bins = periods * np.arange(1, N_HARMONICS + 1)
+    bins = bins[bins < spectrum.shape[0]]
+    fundamental = float(np.sqrt(np.sum(spectrum[bins[0]] ** 2)))
+    harmonics = float(np.sqrt(np.sum(spectrum[bins[1:]] ** 2)))
+    return {
+        "thd": harmonics / fundamental if fundamental > 0 else float("inf"),
+        "fundamental_N": fundamental,
+        "harmonics_N": harmonics,
+    }
+
+
+def definition_metrics(run: Rollout, h: Array, t_event: float, f0: float | None) -> dict[str, Any]:
+    """Settling time, peak deviations and THD of one internal-wrench definition ``h`` (T, N, 6)."""
+    force_dev = np.linalg.norm(h[..., :3] - run.h_desired[..., :3], axis=2).max(axis=1)
+    moment_dev = np.linalg.norm(h[..., 3:] - run.h_desired[..., 3:], axis=2).max(axis=1)
+    band = BAND * float(np.linalg.norm(run.h_desired[..., :3], axis=2).max())
+    after = run.t > t_event
+    squeeze = np.einsum("tni,tni->tn", h[..., :3], run.inward)
+    thd = None if f0 is None else harmonic_distortion(run.t, squeeze, f0, t_event + 1.0 / f0)
+    return {
+        "band_N": band,
+        "settling_time_s": settling_time(run.t, force_dev, band, t_event),
+        "peak_deviation_N": float(force_dev[after].max()) if after.any() else 0.0,
+        "peak_moment_deviation_Nm": float(moment_dev[after].max()) if after.any() else 0.0,
+        "thd": None if thd is None else thd["thd"],
+        "fundamental_N": None if thd is None else thd["fundamental_N"],
+        "harmonics_N": None if thd is None else thd["harmonics_N"],
+    }
+
+
+def run_allocator_study(
+    out_dir: str | Path,
+    horizon: float | None = None,
+    n_arms_list: tuple[int, ...] = (2, 4),
+    config_overrides: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Run the study, write study.json, study.md and figures into ``out_dir``; return the JSON content.
+
+    ``horizon`` (s) cuts every run short (None: each scenario's duration); ``config_overrides``
+    replaces fields of both controller configs (e.g. the rotational gains).
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    overrides = dict(config_overrides or {})
+    runs: list[dict[str, Any]] = []
+    series: dict[tuple[str, int, str], Rollout] = {}
+    for name in REPORT_SCENARIOS:
+        config = load_scenario(name)
+        f0 = motion_frequency(config)
+        for n in n_arms_list:
+            for approach in APPROACHES:
+                run = rollout(name, n, approach, horizon, overrides)
+                series[name, n, approach] = run
+                t_event = event_time(config, float(run.t[-1]))
+                gap = np.linalg.norm(run.h_def1[..., :3] - run.h_def2[..., :3], axis=2).max()
+                runs.append(
+                    {
+                        "scenario": name,
+                        "n_arms": n,
+                        "approach": approach,
+                        "duration_s": float(run.t[-1]),
+                        "event_time_s": t_event,
+                        "motion_frequency_Hz": f0,
+                        "definition_1": definition_metrics(run, run.h_def1, t_event, f0),
+                        "definition_2": definition_metrics(run, run.h_def2, t_event, f0),
+                        "definition_gap_N": float(gap),
+                        "final_position_error_m": run.position_error,
+                        "final_rotation_error_rad": run.rotation_error,
+                    }
+                )
+    figures = [_plot_scenario(out / f"fig_{name}.png", name, n_arms_list, series) for name in REPORT_SCENARIOS]
+    result = {
+        "horizon_s": horizon,
+        "n_arms": list(n_arms_list),
+        "config_overrides": overrides,
+        "runs": runs,
+        "figures": [f.name for f in figures],
+    }
+    (out / "study.json").write_text(json.dumps(result, indent=2) + "\n")
+    (out / "study.md").write_text(markdown_table(runs))
+    return result
+
+
+def _fmt(value: float | None, digits: int = 3) -> str:
+    """A table cell: ``-`` for None (not settled / not applicable)."""
+    return "-" if value is None else f"{value:.{digits}g}"
+
+
+def markdown_table(runs: list[dict[str, Any]]) -> str:
+    """The study table (Markdown): one row per scenario, N and approach, both definitions."""
+    head = (
+        "| scenario | N | approach | settling def. 1 [s] | settling def. 2 [s] | peak dev. def. 1 [N] | "
+        "peak dev. def. 2 [N] | peak moment dev. [N m] | THD def. 1 | fundamental / harmonics def. 1 [N] | "
+        "THD def. 2 | def. 1-2 gap [N] |\n"
+    )
+    lines = [head, "|" + "---|" * 12 + "\n"]
+    for r in runs:
+        d1, d2 = r["definition_1"], r["definition_2"]
+        amplitudes = "-" if d1["thd"] is None else f"{_fmt(d1['fundamental_N'])} / {_fmt(d1['harmonics_N'])}"
+        lines.append(
+            f"| {r['scenario']} | {r['n_arms']} | {r['approach']} | {_fmt(d1['settling_time_s'])} | "
+            f"{_fmt(d2['settling_time_s'])} | {_fmt(d1['peak_deviation_N'])} | {_fmt(d2['peak_deviation_N'])} | "
+            f"{_fmt(d1['peak_moment_deviation_Nm'])} | {_fmt(d1['thd'])} | {amplitudes} | {_fmt(d2['thd'])} | "
+            f"{_fmt(r['definition_gap_N'])} |\n"
+        )
+    lines.append(
+        "\nSettling: 2% band around the desired internal force, measured from the last motion change; "
+        "'-' = not settled (or no periodic motion for THD). Definition 1: null-space projection of the "
+        "measured wrenches; definition 2: De Pascali (R29), P_M h.\n"
+    )
+    return "".join(lines)
+
+
+def _plot_scenario(
+    path: Path, name: str, n_arms_list: tuple[int, ...], series: Mapping[tuple[str, int, str], Rollout]
+) -> Path:
+    """Squeeze components per arm (def. 1 solid, def. 2 dashed, desired dotted): rows N, columns approach."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(n_arms_list), len(APPROACHES), figsize=(11, 3.2 * len(n_arms_list)), squeeze=False)
+    for row, n in enumerate(n_arms_list):
+        for col, approach in enumerate(APPROACHES):
+            run, ax = series[name, n, approach], axes[row, col]
+            for h, style in ((run.h_def1, "-"), (run.h_def2, "--")):
+                squeeze = np.einsum("tni,tni->tn", h[..., :3], run.inward)
+                for i in range(n):
+                    label = f"arm {i}" if style == "-" else None
+                    ax.plot(run.t, squeeze[:, i], style, color=f"C{i}", lw=1.0, label=label)
+            desired = np.einsum("tni,tni->tn", run.h_desired[..., :3], run.inward)
+            ax.plot(run.t, desired[:, 0], ":", color="k", lw=1.2, label="desired")
+            ax.set_title(f"{name}, N = {n}, {approach}")
+            ax.set_xlabel("t [s]")
+            ax.set_ylabel("squeeze force [N]")
+            ax.grid(True, alpha=0.3)
+        axes[row, 0].legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def add_study_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``study allocator [--out DIR] [--horizon S]`` on the CLI's subparsers."""
+    p = subparsers.add_parser("study", help="run a study", description="Run a study and write its results.")
+    studies = p.add_subparsers(dest="study", required=True, metavar="STUDY")
+    a = studies.add_parser(
+        "allocator",
+        help="null-space approach vs internal-force allocator (the report)",
+        description=(
+            "Run the report scenarios for N = 2 and 4 ideal manipulators with both approaches; write "
+            "study.json, study.md and figures (settling time, peak deviation, THD of the internal wrench)."
+        ),
+    )
+    a.add_argument("--out", default="results/allocator_study", metavar="DIR", help="output directory")
+    a.add_argument("--horizon", type=float, default=None, metavar="S", help="seconds per run (default: full)")
+    p.set_defaults(func=run_study_command)
+
+
+def run_study_command(args: argparse.Namespace) -> int:
+    """Run the study selected by ``args.study`` and print its table; returns the exit status."""
+    from coop_envs.errors import CoopEnvsError
+
+    if args.horizon is not None and not args.horizon > 0:
+        raise CoopEnvsError(f"--horizon: expected a positive number of seconds, got {args.horizon}")
+    result = run_allocator_study(args.out, args.horizon)
+    print(markdown_table(result["runs"]), end="")
+    print(f"wrote {Path(args.out) / 'study.json'}, study.md and {len(result['figures'])} figures")
+    return 0
