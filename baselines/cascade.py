@@ -28,12 +28,12 @@ from coop_envs.env import ObservationLayout, observation_layout
 from coop_envs.errors import ConfigError
 from coop_envs.geometry import (
     cross,
-    grasp_matrix,
     orientation_error,
     orientation_error_jacobian,
     orientation_error_jacobian_dot,
     quat_to_matrix,
     rotvec_to_matrix,
+    skew,
 )
 
 Array = NDArray[np.float64]
@@ -47,40 +47,46 @@ def impedance_tuning(d: Array, s0: Array, b0: Array, scale: float) -> tuple[Arra
     return scale * d, scale * s, scale * b
 
 
-class _Frame:
-    """A trajectory point (position m, rotation, velocity m/s, angular velocity rad/s, accelerations)."""
+class Trajectory:
+    """Trajectory points of k frames, stacked: position (k,3) m, rotation (k,3,3), velocity (k,3) m/s,
+    angular velocity (k,3) rad/s, accelerations (k,3) m/s^2 and rad/s^2; world axes."""
 
     __slots__ = ("R", "a", "dw", "p", "v", "w")
 
-    def __init__(self) -> None:
-        self.p, self.v, self.a = np.zeros(3), np.zeros(3), np.zeros(3)
-        self.R = np.eye(3)
-        self.w, self.dw = np.zeros(3), np.zeros(3)
+    def __init__(self, k: int) -> None:
+        self.p, self.v, self.a = np.zeros((k, 3)), np.zeros((k, 3)), np.zeros((k, 3))
+        self.R = np.tile(np.eye(3), (k, 1, 1))
+        self.w, self.dw = np.zeros((k, 3)), np.zeros((k, 3))
 
-    def set(self, p: Array, r: Array, v: Array, w: Array, a: Array, dw: Array) -> None:
-        self.p[:], self.R[:], self.v[:], self.w[:], self.a[:], self.dw[:] = p, r, v, w, a, dw
+    def copy_from(self, other: Trajectory) -> None:
+        """Set every field from ``other`` (same or broadcastable shape)."""
+        self.p[:], self.R[:], self.v[:], self.w[:], self.a[:], self.dw[:] = (
+            other.p, other.R, other.v, other.w, other.a, other.dw
+        )
 
     def integrate(self, dt: float) -> None:
-        """Semi-implicit Euler with the exponential map for the rotation."""
+        """Semi-implicit Euler, with the exponential map for the rotations."""
         self.v += dt * self.a
         self.w += dt * self.dw
         self.p += dt * self.v
-        self.R[:] = rotvec_to_matrix(dt * self.w) @ self.R
+        for k in range(len(self.R)):
+            self.R[k] = rotvec_to_matrix(dt * self.w[k]) @ self.R[k]
 
 
-def _rotational_accel(l_mat: Array, l_dot: Array, w_ref: Array, w_self: Array, dw_ref: Array, e_dd: Array) -> Array:
-    """Angular acceleration of frame ``self`` that gives orientation-error acceleration e_dd.
+def _matvec(m: Array, x: Array) -> Array:
+    """Batched m @ x: (k, i, j) x (k, j) -> (k, i)."""
+    return (m @ x[..., None])[..., 0]
 
-    With e = e(R_self, R_ref) and e_dot = L^T w_ref - L w_self: e_dd = L_dot^T w_ref + L^T dw_ref
-    - L_dot w_self - L dw_self, solved for dw_self.
-    """
-    return np.linalg.solve(l_mat, l_dot.T @ w_ref + l_mat.T @ dw_ref - l_dot @ w_self - e_dd)
+
+def _solve(m: Array, x: Array) -> Array:
+    """Batched solve m y = x: (k, i, i), (k, i) -> (k, i)."""
+    return np.linalg.solve(m, x[..., None])[..., 0]
 
 
 class CascadeController:
     """Stateful cascade controller for one env instance; ``compute(obs)`` returns joint torques (N m).
 
-    Args:
+    Every per-arm step is vectorised over the arms. Args:
         config: the controller config (gains, loops, its own models of arms and wall).
         n_arms: number of arms (the config's base_positions must cover them).
     """
@@ -98,31 +104,39 @@ class CascadeController:
         self.kp = np.asarray(config.motion.kp)
         self.kv = np.asarray(config.motion.kv)
         self.torque_limit = np.tile(np.asarray(config.arm.torque_limit), n_arms)
-        env = config.environment
-        self._sel = np.asarray(env.contact_directions)
+        self._sel = np.asarray(config.environment.contact_directions)
         self._s_o, self._b_o = config.s_o(), config.b_o()
         self._d_o_inv = 1.0 / np.asarray(config.object.inertia)
         self.dt = config.timestep
         fc = config.internal.filter_hz
         self._filter_alpha = 1.0 if fc == 0 else 1.0 - math.exp(-2.0 * math.pi * fc * self.dt)
-        self._filter_ready = False
         # Per-episode state.
-        self.obj_d = _Frame()  # x_od
-        self.ee_d = [_Frame() for _ in range(n_arms)]  # x_id
-        self.ee_r = [_Frame() for _ in range(n_arms)]  # x_ir
+        self.obj_c = Trajectory(1)  # x_oc, from the observation
+        self.obj_d = Trajectory(1)  # x_od
+        self.ee_d = Trajectory(n_arms)  # x_id
+        self.ee_r = Trajectory(n_arms)  # x_ir
         self.grasp_r = np.zeros((n_arms, 3))  # r_i^o, object frame [m]
         self.grasp_rot = np.zeros((n_arms, 3, 3))  # R_i^o
-        self.imp: list[tuple[Array, Array, Array]] = []  # (D_i^-1, B_i, S_i) per arm
-        self.internal_wrench = np.zeros(6 * n_arms)  # last h_I from the measured wrenches
+        self.d_inv = np.zeros((n_arms, 6, 6))  # D_i^-1 [1/kg]
+        self.b_imp = np.zeros((n_arms, 6, 6))  # B_i [N s/m]
+        self.s_imp = np.zeros((n_arms, 6, 6))  # S_i [N/m]
+        self.internal_wrench = np.zeros(6 * n_arms)  # last (filtered) h_I from the measured wrenches
         self.singular_steps = 0
         self._initialised = False
+        # Work arrays: EE pose, Jacobian and J_dot qd of every arm, from the controller's model.
+        self._p = np.zeros((n_arms, 3))
+        self._rot = np.zeros((n_arms, 3, 3))
+        self._jac = np.zeros((n_arms, 6, 6))
+        self._jdq = np.zeros((n_arms, 6))
+        self._g = np.zeros((6, 6 * n_arms))
+        for i in range(n_arms):  # G = [G_1 ... G_n], G_i = [[I, 0], [S(r_i), I]]; S(r_i) set per step
+            self._g[:3, 6 * i : 6 * i + 3] = np.eye(3)
+            self._g[3:, 6 * i + 3 : 6 * i + 6] = np.eye(3)
         self._tau = np.zeros(6 * n_arms)
-        self._r = np.zeros((n_arms, 3))
 
     def reset(self) -> None:
         """Forget the episode: the next ``compute`` re-reads the grasp and re-initialises the loops."""
         self._initialised = False
-        self._filter_ready = False
         self.singular_steps = 0
 
     # --- helpers -------------------------------------------------------------------------------
@@ -132,98 +146,102 @@ class CascadeController:
         d = z + env.object_radius - env.wall_position
         return env.stiffness * d + env.damping * vz if d > 0.0 else 0.0
 
-    def _initialise(self, q: Array, p_o: Array, r_o: Array, refs: dict[str, Array]) -> None:
+    def _initialise(self, q: Array, p_o: Array, r_o: Array) -> None:
         cfg = self.config
-        for i, arm in enumerate(self.arms):
-            self.grasp_r[i] = r_o.T @ (arm.p - p_o)
-            self.grasp_rot[i] = r_o.T @ arm.R
-        self.obj_d.set(refs["p"], refs["R"], refs["v"], refs["w"], refs["a"], refs["dw"])
+        self.grasp_r[:] = (self._p - p_o) @ r_o
+        self.grasp_rot[:] = r_o.T @ self._rot
+        self.obj_d.copy_from(self.obj_c)
         self._desired_ee()
-        for i in range(self.n):
-            d = self.ee_d[i]
-            self.ee_r[i].set(d.p, d.R, d.v, d.w, d.a, d.dw)
+        self.ee_r.copy_from(self.ee_d)
         ic = cfg.internal
-        self.imp = []
         for i, arm in enumerate(self.arms):
             d, s, b = impedance_tuning(arm.ee_inertia(q[i]), np.asarray(ic.s0), np.asarray(ic.b0), ic.scale)
-            self.imp.append((np.linalg.inv(d), b, s))
+            self.d_inv[i], self.b_imp[i], self.s_imp[i] = np.linalg.inv(d), b, s
         self._initialised = True
 
     def _desired_ee(self) -> None:
         """x_id from x_od through the rigid grasp (controllers.md §2)."""
-        o = self.obj_d
-        for i in range(self.n):
-            r = o.R @ self.grasp_r[i]
-            wxr = cross(o.w, r)
-            self.ee_d[i].set(
-                o.p + r,
-                o.R @ self.grasp_rot[i],
-                o.v + wxr,
-                o.w,
-                o.a + cross(o.dw, r) + cross(o.w, wxr),
-                o.dw,
-            )
+        o, d = self.obj_d, self.ee_d
+        r = self.grasp_r @ o.R[0].T  # r_id = R_od r_i^o, (n, 3)
+        wxr = cross(o.w, r)
+        d.p[:] = o.p + r
+        d.R[:] = o.R @ self.grasp_rot
+        d.v[:] = o.v + wxr
+        d.w[:] = o.w
+        d.a[:] = o.a + cross(o.dw, r) + cross(o.w, wxr)
+        d.dw[:] = o.dw
 
-    def _object_loop(self, refs: dict[str, Array], f_meas: float) -> None:
+    def _object_loop(self, f_meas: float) -> None:
         """Object impedance: sets the accelerations of x_od (its state is integrated after use)."""
-        o = self.obj_d
+        o, c = self.obj_d, self.obj_c
         if not self.config.object.enabled:
-            o.set(refs["p"], refs["R"], refs["v"], refs["w"], refs["a"], refs["dw"])
+            o.copy_from(c)
             return
-        l_mat = orientation_error_jacobian(o.R, refs["R"])
-        l_dot = orientation_error_jacobian_dot(o.R, refs["R"], o.w, refs["w"])
-        dx = np.concatenate([refs["p"] - o.p, orientation_error(o.R, refs["R"])])
-        dxd = np.concatenate([refs["v"] - o.v, l_mat.T @ refs["w"] - l_mat @ o.w])
+        l_mat = orientation_error_jacobian(o.R[0], c.R[0])
+        l_dot = orientation_error_jacobian_dot(o.R[0], c.R[0], o.w[0], c.w[0])
+        dx = np.empty(6)
+        dxd = np.empty(6)
+        dx[:3] = c.p[0] - o.p[0]
+        dx[3:] = orientation_error(o.R[0], c.R[0])
+        dxd[:3] = c.v[0] - o.v[0]
+        dxd[3:] = l_mat.T @ c.w[0] - l_mat @ o.w[0]
         # Contact forces along the selected directions (only z for the wall): commanded from the
         # model at x_oc (T5.11), desired from the model at x_od (T5.12) or from the load cell.
-        f_c = self._contact_force(refs["p"][2], refs["v"][2])
-        f_d = self._contact_force(o.p[2], o.v[2]) if self.config.object.form == "model" else f_meas
-        dh = self._sel * (f_c - f_d)
-        dxdd = self._d_o_inv * (dh - self._b_o * dxd - self._s_o * dx)
-        o.a[:] = refs["a"] - dxdd[:3]
-        o.dw[:] = _rotational_accel(l_mat, l_dot, refs["w"], o.w, refs["dw"], dxdd[3:])
+        f_c = self._contact_force(c.p[0, 2], c.v[0, 2])
+        f_d = self._contact_force(o.p[0, 2], o.v[0, 2]) if self.config.object.form == "model" else f_meas
+        dxdd = self._d_o_inv * (self._sel * (f_c - f_d) - self._b_o * dxd - self._s_o * dx)
+        o.a[0] = c.a[0] - dxdd[:3]
+        # e = e(R_od, R_oc): e_dd = L_dot^T w_oc + L^T dw_oc - L_dot w_od - L dw_od, solved for dw_od.
+        o.dw[0] = np.linalg.solve(l_mat, l_dot.T @ c.w[0] + l_mat.T @ c.dw[0] - l_dot @ o.w[0] - dxdd[3:])
 
-    def _internal_loop(self, h_int: Array, h_int_d: Array) -> None:
-        """Internal-force impedance per arm: sets the accelerations of x_ir (T3.33)."""
-        for i in range(self.n):
-            d, r = self.ee_d[i], self.ee_r[i]
-            if not self.config.internal.enabled:
-                r.set(d.p, d.R, d.v, d.w, d.a, d.dw)
-                continue
-            d_inv, b, s = self.imp[i]
-            l_mat = orientation_error_jacobian(d.R, r.R)
-            l_dot = orientation_error_jacobian_dot(d.R, r.R, d.w, r.w)
-            e = np.concatenate([r.p - d.p, orientation_error(d.R, r.R)])
-            ed = np.concatenate([r.v - d.v, l_mat.T @ r.w - l_mat @ d.w])
-            dh = h_int_d[6 * i : 6 * i + 6] - h_int[6 * i : 6 * i + 6]
-            edd = d_inv @ (dh - b @ ed - s @ e)
-            r.a[:] = d.a + edd[:3]
-            # e = e(R_id, R_ir): here the reference frame is x_ir and "self" is x_id with the
-            # roles of L^T and L swapped; solve L^T dw_ir = e_dd - L_dot^T w_ir + L_dot w_id + L dw_id.
-            r.dw[:] = np.linalg.solve(l_mat.T, edd[3:] - l_dot.T @ r.w + l_dot @ d.w + l_mat @ d.dw)
+    def _internal_loop(self, h_int_d: Array) -> None:
+        """Internal-force impedance per arm (T3.33): sets the accelerations of x_ir."""
+        d, r = self.ee_d, self.ee_r
+        if not self.config.internal.enabled:
+            r.copy_from(d)
+            return
+        l_mat = orientation_error_jacobian(d.R, r.R)
+        l_t = np.swapaxes(l_mat, 1, 2)
+        l_dot = orientation_error_jacobian_dot(d.R, r.R, d.w, r.w)
+        l_dot_t = np.swapaxes(l_dot, 1, 2)
+        e = np.concatenate([r.p - d.p, orientation_error(d.R, r.R)], axis=1)
+        ed = np.concatenate([r.v - d.v, _matvec(l_t, r.w) - _matvec(l_mat, d.w)], axis=1)
+        dh = (h_int_d - self.internal_wrench).reshape(self.n, 6)
+        edd = _matvec(self.d_inv, dh - _matvec(self.b_imp, ed) - _matvec(self.s_imp, e))
+        r.a[:] = d.a + edd[:, :3]
+        # e = e(R_id, R_ir): L^T dw_ir = e_dd - L_dot^T w_ir + L_dot w_id + L dw_id.
+        rhs = edd[:, 3:] - _matvec(l_dot_t, r.w) + _matvec(l_dot, d.w) + _matvec(l_mat, d.dw)
+        r.dw[:] = _solve(l_t, rhs)
 
-    def _motion_loop(self, i: int, h_i: Array, qd: Array) -> Array:
-        """Inverse dynamics of arm i tracking x_ir (T3.18, T3.19); joint torques (N m)."""
-        arm, r = self.arms[i], self.ee_r[i]
-        l_mat = orientation_error_jacobian(arm.R, r.R)
-        w = arm.J[3:] @ qd
-        v = arm.J[:3] @ qd
-        l_dot = orientation_error_jacobian_dot(arm.R, r.R, w, r.w)
-        xi = orientation_error(arm.R, r.R)
-        xid = l_mat.T @ r.w - l_mat @ w
-        u = np.empty(6)
-        u[:3] = r.a + self.kv[:3] * (r.v - v) + self.kp[:3] * (r.p - arm.p)
-        u[3:] = np.linalg.solve(
-            l_mat, l_mat.T @ r.dw + l_dot.T @ r.w - l_dot @ w + self.kv[3:] * xid + self.kp[3:] * xi
-        )
-        rhs = u - arm.Jdot_qdot
-        if abs(np.linalg.det(arm.J)) >= self.config.singular_det:
-            qdd = np.linalg.solve(arm.J, rhs)
+    def _motion_loop(self, q: Array, qd: Array, h: Array) -> None:
+        """Inverse dynamics of every arm tracking x_ir (T3.18, T3.19); fills self._tau (N m)."""
+        r = self.ee_r
+        jac = self._jac
+        twist = _matvec(jac, qd)
+        v, w = twist[:, :3], twist[:, 3:]
+        l_mat = orientation_error_jacobian(self._rot, r.R)
+        l_t = np.swapaxes(l_mat, 1, 2)
+        l_dot = orientation_error_jacobian_dot(self._rot, r.R, w, r.w)
+        xi = orientation_error(self._rot, r.R)
+        xid = _matvec(l_t, r.w) - _matvec(l_mat, w)
+        kp, kv = self.kp, self.kv
+        u = np.empty((self.n, 6))
+        u[:, :3] = r.a + kv[:3] * (r.v - v) + kp[:3] * (r.p - self._p)
+        rhs = _matvec(l_t, r.dw) + _matvec(np.swapaxes(l_dot, 1, 2), r.w) - _matvec(l_dot, w)
+        u[:, 3:] = _solve(l_mat, rhs + kv[3:] * xid + kp[3:] * xi)
+        u -= self._jdq
+        dets = np.abs(np.linalg.det(jac))
+        if np.all(dets >= self.config.singular_det):
+            qdd = _solve(jac, u)
         else:  # damped least squares near a singularity (no NaN, bounded joint accelerations)
             self.singular_steps += 1
             lam2 = self.config.damping_lambda**2
-            qdd = arm.J.T @ np.linalg.solve(arm.J @ arm.J.T + lam2 * np.eye(6), rhs)
-        return arm.nle + arm.J.T @ h_i + arm.M @ qdd
+            jjt = jac @ np.swapaxes(jac, 1, 2) + lam2 * np.eye(6)
+            qdd = np.where((dets >= self.config.singular_det)[:, None], _solve(jac, u),
+                           _matvec(np.swapaxes(jac, 1, 2), _solve(jjt, u)))
+        jth = _matvec(np.swapaxes(jac, 1, 2), h)
+        for i, arm in enumerate(self.arms):
+            self._tau[6 * i : 6 * i + 6] = arm.inverse_dynamics(q[i], qd[i], qdd[i]) + jth[i]
 
     # --- main entry ----------------------------------------------------------------------------
     def compute(self, obs: NDArray[Any]) -> Array:
@@ -235,39 +253,33 @@ class CascadeController:
         qd = o[lay["qd"]].reshape(n, 6)
         h = o[lay["wrench"]]
         p_o = o[lay["object_pos"]]
-        r_o = quat_to_matrix(o[lay["object_quat"]] / np.linalg.norm(o[lay["object_quat"]]))
-        refs = {
-            "p": o[lay["ref_pos"]],
-            "R": o[lay["ref_rot"]].reshape(3, 3),
-            "v": o[lay["ref_vel"]],
-            "w": o[lay["ref_angvel"]],
-            "a": o[lay["ref_acc"]],
-            "dw": o[lay["ref_angacc"]],
-        }
+        c = self.obj_c
+        c.p[0], c.R[0], c.v[0] = o[lay["ref_pos"]], o[lay["ref_rot"]].reshape(3, 3), o[lay["ref_vel"]]
+        c.w[0], c.a[0], c.dw[0] = o[lay["ref_angvel"]], o[lay["ref_acc"]], o[lay["ref_angacc"]]
         for i, arm in enumerate(self.arms):
-            arm.update(q[i], qd[i])
-        if not self._initialised:
-            self._initialise(q, p_o, r_o, refs)
-        self._object_loop(refs, float(o[lay["contact_force"]][2]))
-        self._desired_ee()
-        for i, arm in enumerate(self.arms):
-            self._r[i] = arm.p - p_o
-        g = grasp_matrix(self._r)
+            arm.update_kinematics(q[i], qd[i])
+            self._p[i], self._rot[i], self._jac[i], self._jdq[i] = arm.p, arm.R, arm.J, arm.Jdot_qdot
+        # Internal wrench (T3.43) from the measured wrenches and the grasp vectors r_i = p_i - p_o.
+        g = self._g
+        s_r = skew(self._p - p_o)
+        for j in range(3):
+            g[3:, j::6] = s_r[:, :, j].T
         h_int = h - g.T @ np.linalg.solve(g @ g.T, g @ h)
-        if self._filter_alpha < 1.0 and self._filter_ready:
-            self.internal_wrench += self._filter_alpha * (h_int - self.internal_wrench)
-        else:
+        if not self._initialised:
+            quat = o[lay["object_quat"]]
+            self._initialise(q, p_o, quat_to_matrix(quat / np.linalg.norm(quat)))
             self.internal_wrench[:] = h_int
-            self._filter_ready = True
-        self._internal_loop(self.internal_wrench, o[lay["ref_internal_wrench"]])
-        for i in range(n):
-            self._tau[6 * i : 6 * i + 6] = self._motion_loop(i, h[6 * i : 6 * i + 6], qd[i])
+        else:  # first-order low-pass (see InternalLoopConfig.filter_hz)
+            self.internal_wrench += self._filter_alpha * (h_int - self.internal_wrench)
+        self._object_loop(float(o[lay["contact_force"]][2]))
+        self._desired_ee()
+        self._internal_loop(o[lay["ref_internal_wrench"]])
+        self._motion_loop(q, qd, h.reshape(n, 6))
         # Advance the loop states to the next control instant.
         if self.config.object.enabled:
             self.obj_d.integrate(self.dt)
         if self.config.internal.enabled:
-            for r in self.ee_r:
-                r.integrate(self.dt)
+            self.ee_r.integrate(self.dt)
         return self._tau
 
 

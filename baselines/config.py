@@ -139,8 +139,12 @@ class CascadeConfig:
 
 
 def list_controller_configs() -> dict[str, str]:
-    """Names of configs/controllers/*.yaml with their descriptions."""
-    return {p.stem: load_controller_config(p).description for p in sorted(CONTROLLER_DIR.glob("*.yaml"))}
+    """Names of the cascade configs configs/controllers/*.yaml with their descriptions.
+
+    ``ideal_*.yaml`` are :class:`baselines.ideal.IdealImpedanceConfig` files and are not listed.
+    """
+    paths = sorted(p for p in CONTROLLER_DIR.glob("*.yaml") if not p.stem.startswith("ideal_"))
+    return {p.stem: load_controller_config(p).description for p in paths}
 
 
 def load_controller_config(name_or_path: str | Path) -> CascadeConfig:

@@ -156,34 +156,39 @@ def mean_metrics(per_episode: list[dict[str, float | bool | int]]) -> dict[str, 
 
 
 def plot_rollouts(runs: dict[str, Rollout], title: str, path: Path) -> None:
-    """Thesis-style figure: object position/orientation error, contact force, internal forces/moments."""
+    """Thesis-style figure: object position and orientation error, contact force against its
+    command; internal forces and moments of arm 1; joint torques of arm 1. One line style per run."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    fig, ax = plt.subplots(2, 3, figsize=(15, 7), sharex=True)
     styles = ["-", "--", ":", "-."]
     for k, (label, r) in enumerate(runs.items()):
         ls = styles[k % len(styles)]
         pre = f"{label}: " if len(runs) > 1 else ""
         for j, axis in enumerate("xyz"):
             ax[0, 0].plot(r.time, 1e3 * r.object_position_error[:, j], ls, color=f"C{j}", label=f"{pre}Δp_{axis}")
+            ax[0, 1].plot(r.time, 1e3 * r.object_rotation_error[:, j], ls, color=f"C{j}", label=f"{pre}e_{axis}")
             ax[1, 0].plot(r.time, r.internal_wrench[:, j], ls, color=f"C{j}", label=f"{pre}f_I1,{axis}")
             ax[1, 1].plot(r.time, r.internal_wrench[:, 3 + j], ls, color=f"C{j}", label=f"{pre}μ_I1,{axis}")
-        ax[0, 1].plot(r.time, r.contact_force[:, 2], ls, color=f"C{k}", label=f"{pre}f_ext,z")
+        ax[0, 2].plot(r.time, r.contact_force[:, 2], ls, color=f"C{k}", label=f"{pre}f_ext,z")
         if k == 0:
-            ax[0, 1].plot(r.time, r.contact_force_commanded[:, 2], color="k", lw=0.8, label="commanded")
-    ax[0, 0].set_ylabel("object position error [mm]")
-    ax[0, 1].set_ylabel("contact force (object on wall) [N]")
-    ax[1, 0].set_ylabel("internal force, arm 1 [N]")
-    ax[1, 1].set_ylabel("internal moment, arm 1 [N m]")
-    for a in ax.flat:
+            ax[0, 2].plot(r.time, r.contact_force_commanded[:, 2], color="k", lw=0.8, label="commanded")
+            for j in range(6):
+                ax[1, 2].plot(r.time, r.torque[:, j], color=f"C{j}", label=f"τ_1,{j + 1}")
+    labels = (
+        ("object position error [mm]", "object orientation error [mrad]", "contact force (object on wall) [N]"),
+        ("internal force, arm 1 [N]", "internal moment, arm 1 [N m]", f"arm 1 torques [N m] ({next(iter(runs))})"),
+    )
+    for a, lab in zip(ax.flat, (x for row in labels for x in row), strict=True):
+        a.set_ylabel(lab)
         a.grid(alpha=0.3)
         a.legend(fontsize=7, ncol=2)
     for a in ax[1]:
         a.set_xlabel("time [s]")
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=100)
     plt.close(fig)

@@ -77,26 +77,38 @@ class ArmModel:
         self.p = np.zeros(3)
         self.R = np.eye(3)
         self._zero = np.zeros(6)
-        self._q = np.zeros(6)
+        self._lower = np.tril_indices(6, -1)
 
     def update(self, q: Array, v: Array) -> None:
         """Compute M, nle, EE pose, J and J_dot qd at joint positions q (rad), velocities v (rad/s)."""
         model, data = self.model, self.data
-        self._q[:] = q
-        pin.forwardKinematics(model, data, q, v, self._zero)
-        pin.crba(model, data, q)
-        pin.nonLinearEffects(model, data, q, v)
-        pin.updateFramePlacement(model, data, self.frame_id)
+        pin.computeAllTerms(model, data, q, v)  # FK with qdd = 0, M (upper triangle), nle, joint Jacobians
         m = data.M
-        self.M[:] = np.triu(m) + np.triu(m, 1).T
+        self.M[:] = m
+        self.M[self._lower] = m.T[self._lower]
         self.nle[:] = data.nle
-        self.J[:] = pin.computeFrameJacobian(model, data, q, self.frame_id, pin.LOCAL_WORLD_ALIGNED)
-        acc = pin.getFrameClassicalAcceleration(model, data, self.frame_id, pin.LOCAL_WORLD_ALIGNED)
+        self._frame_quantities()
+
+    def update_kinematics(self, q: Array, v: Array) -> None:
+        """Only the EE pose, J and J_dot qd (what the controller's 1 kHz loop needs)."""
+        pin.forwardKinematics(self.model, self.data, q, v, self._zero)
+        pin.computeJointJacobians(self.model, self.data, q)
+        self._frame_quantities()
+
+    def _frame_quantities(self) -> None:
+        model, data, fid = self.model, self.data, self.frame_id
+        pin.updateFramePlacement(model, data, fid)
+        self.J[:] = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+        acc = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
         self.Jdot_qdot[:3] = acc.linear
         self.Jdot_qdot[3:] = acc.angular
-        pose = data.oMf[self.frame_id]
+        pose = data.oMf[fid]
         self.p[:] = pose.translation
         self.R[:] = pose.rotation
+
+    def inverse_dynamics(self, q: Array, v: Array, a: Array) -> Array:
+        """M(q) a + C(q, v) v + g(q) (N m), by RNEA; a: joint accelerations (rad/s^2)."""
+        return pin.rnea(self.model, self.data, q, v, a)
 
     def forward(self, q: Array) -> tuple[Array, Array]:
         """EE position (m) and rotation (world) at q, without touching the dynamic quantities."""

@@ -13,14 +13,23 @@ from numpy.typing import NDArray
 Array = NDArray[np.float64]
 
 
+_SKEW_INDEX = np.array([[0, 2, 1], [2, 0, 0], [1, 0, 0]])
+_SKEW_SIGN = np.array([[0.0, -1.0, 1.0], [1.0, 0.0, -1.0], [-1.0, 1.0, 0.0]])
+_EYE3 = np.eye(3)
+
+
 def skew(x: Array) -> Array:
-    """S(x): the 3x3 skew-symmetric matrix with S(x) y = x cross y."""
-    return np.array([[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]])
+    """S(x): the 3x3 skew-symmetric matrix with S(x) y = x cross y; x (..., 3) -> (..., 3, 3)."""
+    return x[..., _SKEW_INDEX] * _SKEW_SIGN
 
 
 def cross(a: Array, b: Array) -> Array:
-    """a x b for 3-vectors (numpy's np.cross costs ~20x more on tiny arrays)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+    """a x b for 3-vectors, broadcasting over leading axes (np.cross costs ~20x more on tiny arrays)."""
+    return a[..., [1, 2, 0]] * b[..., [2, 0, 1]] - a[..., [2, 0, 1]] * b[..., [1, 2, 0]]
+
+
+def _swap(m: Array) -> Array:
+    return np.swapaxes(m, -1, -2)
 
 
 def orientation_error(r_a: Array, r_b: Array) -> Array:
@@ -28,38 +37,34 @@ def orientation_error(r_a: Array, r_b: Array) -> Array:
 
     Equals sin(angle) * axis of the rotation R_b R_a^T that takes frame a to frame b. Computed as
     1/2 vee(R_b R_a^T - R_a R_b^T), since sum_k a_k x b_k = vee(R_b R_a^T - R_a R_b^T).
+    Broadcasts over leading axes: (..., 3, 3) -> (..., 3).
     """
-    m = r_b @ r_a.T
-    return 0.5 * np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
+    m = r_b @ _swap(r_a)
+    return 0.5 * (m[..., [2, 0, 1], [1, 2, 0]] - m[..., [1, 2, 0], [2, 0, 1]])
+
+
+def _half_trace_minus(m: Array) -> Array:
+    """1/2 (tr(m) I - m) for (..., 3, 3)."""
+    return 0.5 * (np.trace(m, axis1=-2, axis2=-1)[..., None, None] * _EYE3 - m)
 
 
 def orientation_error_jacobian(r_a: Array, r_b: Array) -> Array:
     """L(R_a, R_b) = -1/2 sum_k S(b_k) S(a_k) (T3.16), so d/dt e = L^T w_b - L w_a.
 
-    Closed form: S(b) S(a) = a b^T - (a.b) I gives L = 1/2 (tr(R_a^T R_b) I - R_a R_b^T).
+    Closed form: S(b) S(a) = a b^T - (a.b) I gives L = 1/2 (tr(R_a R_b^T) I - R_a R_b^T).
+    Broadcasts over leading axes.
     """
-    m = r_a @ r_b.T
-    out = -0.5 * m
-    tr = 0.5 * np.trace(m)
-    out[0, 0] += tr
-    out[1, 1] += tr
-    out[2, 2] += tr
-    return out
+    return _half_trace_minus(r_a @ _swap(r_b))
 
 
 def orientation_error_jacobian_dot(r_a: Array, r_b: Array, w_a: Array, w_b: Array) -> Array:
     """Time derivative of L(R_a, R_b) when the frames turn with angular velocities w_a, w_b (world).
 
     With M = R_a R_b^T, M_dot = S(w_a) M - M S(w_b), and L_dot = 1/2 (tr(M_dot) I - M_dot).
+    Broadcasts over leading axes.
     """
-    m = r_a @ r_b.T
-    m_dot = skew(w_a) @ m - m @ skew(w_b)
-    out = -0.5 * m_dot
-    tr = 0.5 * np.trace(m_dot)
-    out[0, 0] += tr
-    out[1, 1] += tr
-    out[2, 2] += tr
-    return out
+    m = r_a @ _swap(r_b)
+    return _half_trace_minus(skew(w_a) @ m - m @ skew(w_b))
 
 
 def rotvec_to_matrix(rv: Array) -> Array:

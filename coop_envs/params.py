@@ -74,7 +74,7 @@ class ArmParams:
     forearm: LinkParams = LinkParams(0.8, (0.0, 0.0, 0.14), (5.4e-3, 5.4e-3, 4.225e-4))
     hand: LinkParams = LinkParams(0.2, (0.0, 0.0, 0.05), (3.467e-4, 2.641e-4, 1.307e-4))
     # Force/torque sensor body between hand and grasp: negligible mass [kg], point-like.
-    sensor_mass: float = 1e-4
+    sensor_mass: float = 1e-8
     # Joint torque limits [N m], joints 1..6. Not in the thesis: generous, documented choice
     # (nominal scenarios peak at a few N m; see `coop-envs scenarios --peak-torque`).
     torque_limit: tuple[float, float, float, float, float, float] = (40.0, 40.0, 20.0, 10.0, 10.0, 10.0)

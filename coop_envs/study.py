@@ -12,16 +12,20 @@ measures the internal wrench against its desired value h^int,d (``info["internal
 Metrics per run and definition (forces in N, times in s):
 
 - ``deviation`` d(t) = max_i |f_I,i(t) - f_I,i^d(t)|, the worst arm's internal-force error;
-- ``settling_time_s``: time after the scenario's last motion change t_e (the latest start of a
-  translation or rotation component, 0 if that is beyond the horizon) until d(t) stays within the
-  2% band (2% of the largest desired internal force); 0 if it never leaves it, None if it has not
-  settled 0.1 s before the end of the run;
-- ``peak_deviation_N`` = max d(t) for t > t_e; ``peak_moment_deviation_Nm`` likewise for moments;
-- ``thd``: total harmonic distortion of the squeeze components s_i = -f_I,i . r_i/|r_i| during the
-  periodic part (one period after t_e to the end, whole periods of the scenario's sine frequency
-  f_0), linear trend removed: RMS of the harmonics 2 f_0 .. 20 f_0 over the RMS of the fundamental,
-  pooled over the arms; with the amplitudes ``fundamental_N`` and ``harmonics_N`` (RMS, N), since
-  the ratio is meaningless when the fundamental vanishes. None without periodic motion.
+- analysis start t_a = max(t_e, 0.05 s), t_e the scenario's last motion change (the latest start of
+  a translation or rotation component, 0 if that is beyond the horizon); the 0.05 s skip the
+  response to the squeeze commanded as a step at t = 0 (a 3 ms weld transient, identical for both
+  approaches since nothing moves yet);
+- ``settling_time_s``: time after t_a until d(t) stays within the 2% band (2% of the largest
+  desired internal force); 0 if it never leaves it, None if it has not settled 0.1 s before the
+  end of the run;
+- ``peak_deviation_N`` = max d(t) for t > t_a; ``peak_moment_deviation_Nm`` likewise for moments;
+- ``thd``: total harmonic distortion of the internal forces f_I,i in the object frame (where the
+  desired squeeze is constant) during the periodic part (one period after t_a to the end, whole
+  periods of the scenario's sine frequency f_0), linear trend removed: RMS of the harmonics
+  2 f_0 .. 20 f_0 over the RMS of the fundamental, pooled over arms and axes; with the amplitudes
+  ``fundamental_N`` and ``harmonics_N`` (RMS, N), since the ratio is meaningless when the
+  fundamental vanishes. None without periodic motion.
 
 Also per run: ``definition_gap_N`` = max_t,i |f_I,i (def. 1) - f_I,i (def. 2)|, and the final
 object pose errors. Writes study.json, study.md and one figure per scenario (like the report's
@@ -48,6 +52,7 @@ Array = NDArray[np.float64]
 REPORT_SCENARIOS = ("report_translation", "report_rotation_step", "report_rotation_pt1", "report_rotation_timevariant")
 APPROACHES = ("nullspace", "allocator")
 BAND = 0.02  # settling band, fraction of the largest desired internal force
+WARMUP = 0.05  # s: the squeeze-step response skipped at the start of a run
 SETTLED_MARGIN = 0.1  # s: a run must stay in the band this long before its end to count as settled
 N_HARMONICS = 20  # harmonics 2 f_0 .. N_HARMONICS f_0 enter the THD
 
@@ -57,14 +62,16 @@ class Rollout:
     """Time series of one run, sampled after every env step (world axes).
 
     t (T,) s; internal wrenches by definitions 1 and 2 and the desired one (T, N, 6) [N; N m];
-    inward unit grasp directions -r_i/|r_i| (T, N, 3); final object pose errors (m, rad).
+    measured object position (T, 3) m and rotation (T, 3, 3), object to world; final object pose
+    errors (m, rad).
     """
 
     t: Array
     h_def1: Array
     h_def2: Array
     h_desired: Array
-    inward: Array
+    p_object: Array
+    r_object: Array
     position_error: float
     rotation_error: float
 
@@ -87,30 +94,31 @@ def rollout(scenario: str, n_arms: int, approach: str, horizon: float | None, ov
     lay = env.obs_layout
     duration = env.scenario.duration if horizon is None else min(horizon, env.scenario.duration)
     steps = max(round(duration / env.dt), 1)
-    t, h1, h2, hd, inward = (np.zeros(steps), *np.zeros((3, steps, n_arms, 6)), np.zeros((steps, n_arms, 3)))
+    t, p_obj, r_obj = np.zeros(steps), np.zeros((steps, 3)), np.zeros((steps, 3, 3))
+    h1, h2, hd = np.zeros((3, steps, n_arms, 6))
     info: dict[str, Any] = {}
     for k in range(steps):
         obs, _, terminated, truncated, info = env.step(policy.act(obs))
         o = obs.astype(float)
         p = lay.get(o, "ee_pos").reshape(n_arms, 3)
-        r = p - lay.get(o, "object_pos")
         t[k] = info["time"]
         h1[k] = info["internal_wrench"].reshape(n_arms, 6)
         # P_M h: R29 with h^Sigma = h (the velocity-product term belongs to h^Sigma, not to h).
         h2[k] = internal_wrench_gauss(lay.get(o, "wrench"), p, np.zeros(3), m_blocks).reshape(n_arms, 6)
         hd[k] = info["internal_wrench_desired"].reshape(n_arms, 6)
-        inward[k] = -r / np.linalg.norm(r, axis=1, keepdims=True)
+        p_obj[k] = env.physics.object_position()
+        r_obj[k] = env.physics.object_rotation()
         if terminated or truncated:
-            t, h1, h2, hd, inward = (x[: k + 1] for x in (t, h1, h2, hd, inward))
+            t, h1, h2, hd, p_obj, r_obj = (x[: k + 1] for x in (t, h1, h2, hd, p_obj, r_obj))
             break
     env.close()
-    return Rollout(t, h1, h2, hd, inward, float(info["position_error"]), float(info["rotation_error"]))
+    return Rollout(t, h1, h2, hd, p_obj, r_obj, float(info["position_error"]), float(info["rotation_error"]))
 
 
-def event_time(config: ScenarioConfig, end: float) -> float:
-    """The scenario's last motion change (s): latest start of a motion component before ``end``, else 0."""
+def analysis_start(config: ScenarioConfig, end: float) -> float:
+    """t_a = max(t_e, WARMUP) (s), t_e the latest start of a motion component before ``end``, else 0."""
     starts = [c.start for c in (*config.translation, *config.rotation.components) if c.start < end]
-    return max(starts, default=0.0)
+    return max(*starts, WARMUP) if starts else WARMUP
 
 
 def motion_frequency(config: ScenarioConfig) -> float | None:
@@ -119,16 +127,16 @@ def motion_frequency(config: ScenarioConfig) -> float | None:
     return min(freqs) if freqs else None
 
 
-def settling_time(t: Array, deviation: Array, band: float, t_event: float) -> float | None:
-    """Time (s) after ``t_event`` until ``deviation`` stays within ``band`` (see the module docstring)."""
-    after = t > t_event
+def settling_time(t: Array, deviation: Array, band: float, t_start: float) -> float | None:
+    """Time (s) after ``t_start`` until ``deviation`` stays within ``band`` (see the module docstring)."""
+    after = t > t_start
     outside = np.flatnonzero(after & (deviation > band))
     if outside.size == 0:
         return 0.0
     last = t[outside[-1]]
     if last > t[-1] - SETTLED_MARGIN:
         return None
-    return float(last - t_event)
+    return float(last - t_start)
 
 
 def harmonic_distortion(t: Array, signal: Array, f0: float, start: float) -> dict[str, float] | None:
@@ -160,17 +168,17 @@ def harmonic_distortion(t: Array, signal: Array, f0: float, start: float) -> dic
     }
 
 
-def definition_metrics(run: Rollout, h: Array, t_event: float, f0: float | None) -> dict[str, Any]:
-    """Settling time, peak deviations and THD of one internal-wrench definition ``h`` (T, N, 6)."""
+def definition_metrics(run: Rollout, h: Array, t_start: float, f0: float | None) -> dict[str, Any]:
+    """Settling time, peak deviations and THD of one internal-wrench definition ``h`` (T, N, 6) from ``t_start``."""
     force_dev = np.linalg.norm(h[..., :3] - run.h_desired[..., :3], axis=2).max(axis=1)
     moment_dev = np.linalg.norm(h[..., 3:] - run.h_desired[..., 3:], axis=2).max(axis=1)
     band = BAND * float(np.linalg.norm(run.h_desired[..., :3], axis=2).max())
-    after = run.t > t_event
-    squeeze = np.einsum("tni,tni->tn", h[..., :3], run.inward)
-    thd = None if f0 is None else harmonic_distortion(run.t, squeeze, f0, t_event + 1.0 / f0)
+    after = run.t > t_start
+    f_object = np.einsum("tji,tnj->tni", run.r_object, h[..., :3]).reshape(len(run.t), -1)
+    thd = None if f0 is None else harmonic_distortion(run.t, f_object, f0, t_start + 1.0 / f0)
     return {
         "band_N": band,
-        "settling_time_s": settling_time(run.t, force_dev, band, t_event),
+        "settling_time_s": settling_time(run.t, force_dev, band, t_start),
         "peak_deviation_N": float(force_dev[after].max()) if after.any() else 0.0,
         "peak_moment_deviation_Nm": float(moment_dev[after].max()) if after.any() else 0.0,
         "thd": None if thd is None else thd["thd"],
@@ -202,7 +210,7 @@ def run_allocator_study(
             for approach in APPROACHES:
                 run = rollout(name, n, approach, horizon, overrides)
                 series[name, n, approach] = run
-                t_event = event_time(config, float(run.t[-1]))
+                t_start = analysis_start(config, float(run.t[-1]))
                 gap = np.linalg.norm(run.h_def1[..., :3] - run.h_def2[..., :3], axis=2).max()
                 runs.append(
                     {
@@ -210,10 +218,10 @@ def run_allocator_study(
                         "n_arms": n,
                         "approach": approach,
                         "duration_s": float(run.t[-1]),
-                        "event_time_s": t_event,
+                        "analysis_start_s": t_start,
                         "motion_frequency_Hz": f0,
-                        "definition_1": definition_metrics(run, run.h_def1, t_event, f0),
-                        "definition_2": definition_metrics(run, run.h_def2, t_event, f0),
+                        "definition_1": definition_metrics(run, run.h_def1, t_start, f0),
+                        "definition_2": definition_metrics(run, run.h_def2, t_start, f0),
                         "definition_gap_N": float(gap),
                         "final_position_error_m": run.position_error,
                         "final_rotation_error_rad": run.rotation_error,
@@ -255,7 +263,7 @@ def markdown_table(runs: list[dict[str, Any]]) -> str:
             f"{_fmt(r['definition_gap_N'])} |\n"
         )
     lines.append(
-        "\nSettling: 2% band around the desired internal force, measured from the last motion change; "
+        "\nSettling: 2% band around the desired internal force, measured from max(last motion change, 0.05 s); "
         "'-' = not settled (or no periodic motion for THD). Definition 1: null-space projection of the "
         "measured wrenches; definition 2: De Pascali (R29), P_M h.\n"
     )
@@ -265,7 +273,11 @@ def markdown_table(runs: list[dict[str, Any]]) -> str:
 def _plot_scenario(
     path: Path, name: str, n_arms_list: tuple[int, ...], series: Mapping[tuple[str, int, str], Rollout]
 ) -> Path:
-    """Squeeze components per arm (def. 1 solid, def. 2 dashed, desired dotted): rows N, columns approach."""
+    """Internal-force deviation per arm |f_I,i - f_I,i^d| (N, log scale; def. 1 solid, def. 2 dashed).
+
+    Rows: N; columns: approach. The report's figures 1-3 show the internal forces themselves; their
+    deviation from the desired 10 N squeeze spans orders of magnitude here, hence the log scale.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -276,17 +288,17 @@ def _plot_scenario(
         for col, approach in enumerate(APPROACHES):
             run, ax = series[name, n, approach], axes[row, col]
             for h, style in ((run.h_def1, "-"), (run.h_def2, "--")):
-                squeeze = np.einsum("tni,tni->tn", h[..., :3], run.inward)
+                deviation = np.linalg.norm(h[..., :3] - run.h_desired[..., :3], axis=2)
                 for i in range(n):
-                    label = f"arm {i}" if style == "-" else None
-                    ax.plot(run.t, squeeze[:, i], style, color=f"C{i}", lw=1.0, label=label)
-            desired = np.einsum("tni,tni->tn", run.h_desired[..., :3], run.inward)
-            ax.plot(run.t, desired[:, 0], ":", color="k", lw=1.2, label="desired")
+                    label = f"arm {i}" + (" def. 1" if style == "-" else " def. 2")
+                    ax.semilogy(run.t, np.maximum(deviation[:, i], 1e-9), style, color=f"C{i}", lw=0.9, label=label)
+            ax.axhline(BAND * float(np.linalg.norm(run.h_desired[-1, :, :3], axis=1).max()), color="k", ls=":", lw=1)
+            ax.set_ylim(1e-9, 10.0)
             ax.set_title(f"{name}, N = {n}, {approach}")
             ax.set_xlabel("t [s]")
-            ax.set_ylabel("squeeze force [N]")
+            ax.set_ylabel("|f_I - f_I^d| [N]")
             ax.grid(True, alpha=0.3)
-        axes[row, 0].legend(fontsize=7, loc="lower right")
+        axes[row, 0].legend(fontsize=6, loc="lower right", ncol=2)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

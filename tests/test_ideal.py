@@ -1,0 +1,130 @@
+"""Tests of the ideal-manipulator impedance controller (baselines.ideal) and the allocator study."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import coop_envs  # noqa: F401 - registers CoopImpedance-v0
+from baselines.ideal import IdealImpedanceConfig, IdealImpedancePolicy, load_ideal_config
+from coop_envs.errors import ConfigError
+from coop_envs.study import rollout, run_allocator_study
+
+
+def _tight_solver_rollout(n_arms: int, approach: str, horizon: float) -> tuple[np.ndarray, np.ndarray]:
+    """Object positions (T, 3) and internal wrenches (T, 6N) with MuJoCo's solver tolerance at 1e-12."""
+    env = gym.make("CoopImpedance-v0", n_arms=n_arms, arm_model="ideal", scenario="report_translation").unwrapped
+    env.physics.model.opt.tolerance = 1e-12
+    env.physics.model.opt.iterations = 1000
+    policy = IdealImpedancePolicy(load_ideal_config(f"ideal_{approach}"), n_arms)
+    obs, _ = env.reset(seed=0)
+    positions, wrenches = [], []
+    for _ in range(round(horizon / env.dt)):
+        obs, _, _, _, info = env.step(policy.act(obs))
+        positions.append(env.physics.object_position().copy())
+        wrenches.append(info["internal_wrench"])
+    return np.array(positions), np.array(wrenches)
+
+
+def test_configs_load_and_reject_unknown_keys(tmp_path: Path) -> None:
+    """Both YAML configs load with their approach, and an unknown key is rejected."""
+    assert load_ideal_config("ideal_nullspace").approach == "nullspace"
+    assert load_ideal_config("ideal_allocator").approach == "allocator"
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("approach: allocator\nstiffnes_rotation: 3.0\n")
+    with pytest.raises(ConfigError, match="stiffnes_rotation"):
+        load_ideal_config(bad)
+
+
+@pytest.mark.parametrize("n_arms", [2, 4])
+def test_pure_translation_approaches_agree(n_arms: int) -> None:
+    """In pure translation both approaches give the same object pose (1e-9 m) and internal wrench (1e-6 N)."""
+    a = rollout("report_translation", n_arms, "nullspace", 0.7, {})
+    b = rollout("report_translation", n_arms, "allocator", 0.7, {})
+    assert np.abs(a.p_object - b.p_object).max() < 1e-9
+    assert np.abs(a.r_object - b.r_object).max() < 1e-9
+    # Measured 2.7e-7 N (N = 2) and 6.7e-7 N (N = 4): MuJoCo's solver tolerance (1e-8) on the welds'
+    # 10 N constraint forces, see the next test and docs/allocator_study.md.
+    assert np.abs(a.h_def1 - b.h_def1).max() < 1e-6
+
+
+def test_pure_translation_agree_to_1e9_with_tight_solver() -> None:
+    """N = 2, solver tolerance 1e-12: pure-translation trajectories of both approaches agree to 1e-9."""
+    p_a, h_a = _tight_solver_rollout(2, "nullspace", 0.7)
+    p_b, h_b = _tight_solver_rollout(2, "allocator", 0.7)
+    assert np.abs(p_a - p_b).max() < 1e-9
+    assert np.abs(h_a - h_b).max() < 1e-9  # measured 6e-12 N
+
+
+def test_pure_translation_four_arms_residual_with_tight_solver() -> None:
+    """N = 4, solver tolerance 1e-12: a 3.4e-7 N residual remains (documented, cause not identified)."""
+    p_a, h_a = _tight_solver_rollout(4, "nullspace", 0.7)
+    p_b, h_b = _tight_solver_rollout(4, "allocator", 0.7)
+    assert np.abs(p_a - p_b).max() < 1e-9
+    assert 1e-8 < np.abs(h_a - h_b).max() < 1e-6
+
+
+@pytest.mark.parametrize("n_arms", [3, 4])
+def test_ideal_env_passes_check_env(n_arms: int) -> None:
+    """N = 3 and N = 4 ideal envs pass Gymnasium's check_env (warnings as errors) and SB3's check_env."""
+    sb3_env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        env = gym.make("CoopImpedance-v0", n_arms=n_arms, arm_model="ideal", scenario="report_rotation_step")
+        # Rendering needs an OpenGL backend: tested headless in a subprocess by test_env.py.
+        check_env(env.unwrapped, skip_render_check=True)
+        sb3_env_checker.check_env(env.unwrapped, warn=True)
+    assert env.action_space.shape == (6 * n_arms,)
+
+
+def test_predict_batch_matches_act() -> None:
+    """predict on a batch of two equal observations gives the clipped act() action for each."""
+    env = gym.make("CoopImpedance-v0", n_arms=4, arm_model="ideal", scenario="report_rotation_step").unwrapped
+    obs, _ = env.reset(seed=0)
+    policy = IdealImpedancePolicy(IdealImpedanceConfig(approach="allocator"), 4)
+    single = np.clip(policy.act(obs), -1.0, 1.0)
+    batch, _ = policy.predict(np.stack([obs, obs]), episode_start=np.array([True, True]))
+    assert batch.shape == (2, 24)
+    np.testing.assert_allclose(batch, np.stack([single, single]), atol=1e-7)
+
+
+def test_allocator_holds_internal_wrench_after_velocity_step() -> None:
+    """After the raw velocity step the allocator's peak internal-force error is < 1/10 of the null space's."""
+    peaks = {}
+    for approach in ("nullspace", "allocator"):
+        run = rollout("report_rotation_step", 4, approach, 0.8, {})
+        after = run.t > 0.5
+        dev = np.linalg.norm(run.h_def1[..., :3] - run.h_desired[..., :3], axis=2).max(axis=1)
+        peaks[approach] = dev[after].max()
+    # Measured (full study): 1.37 N against 0.034 N; the 2% band is 0.2 N.
+    assert peaks["nullspace"] > 0.2 > peaks["allocator"]
+    assert peaks["allocator"] < 0.1 * peaks["nullspace"]
+
+
+def test_study_runs_end_to_end(tmp_path: Path) -> None:
+    """The study on a 0.3 s horizon writes study.json, study.md and four figures with the documented keys."""
+    result = run_allocator_study(tmp_path, horizon=0.3)
+    data = json.loads((tmp_path / "study.json").read_text())
+    assert data == json.loads(json.dumps(result))
+    assert len(data["runs"]) == 4 * 2 * 2
+    metric_keys = {
+        "band_N",
+        "settling_time_s",
+        "peak_deviation_N",
+        "peak_moment_deviation_Nm",
+        "thd",
+        "fundamental_N",
+        "harmonics_N",
+    }
+    for run in data["runs"]:
+        assert set(run["definition_1"]) == metric_keys == set(run["definition_2"])
+        assert {"scenario", "n_arms", "approach", "analysis_start_s", "definition_gap_N"} <= set(run)
+    assert "| report_rotation_step | 4 | allocator |" in (tmp_path / "study.md").read_text()
+    for name in data["figures"]:
+        assert (tmp_path / name).stat().st_size > 0
