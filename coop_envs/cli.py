@@ -181,8 +181,10 @@ def _build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_render)
 
     from baselines.commands import add_parsers as add_baseline_parsers
+    from coop_envs.study import add_study_parser
 
     add_baseline_parsers(sub)
+    add_study_parser(sub)
     return parser
 
 

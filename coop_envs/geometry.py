@@ -124,12 +124,11 @@ def grasp_matrix(r: Array) -> Array:
     object about its centre. Shape (6, 6n).
     """
     n = r.shape[0]
-    g = np.zeros((6, 6 * n))
-    for i in range(n):
-        g[0:3, 6 * i : 6 * i + 3] = np.eye(3)
-        g[3:6, 6 * i : 6 * i + 3] = skew(r[i])
-        g[3:6, 6 * i + 3 : 6 * i + 6] = np.eye(3)
-    return g
+    g = np.zeros((6, n, 6))
+    g[:3, :, :3] = _EYE3[:, None, :]
+    g[3:, :, 3:] = _EYE3[:, None, :]
+    g[3:, :, :3] = np.swapaxes(skew(r), 0, 1)
+    return g.reshape(6, 6 * n)
 
 
 def grasp_pinv(g: Array) -> Array:
@@ -143,7 +142,7 @@ def internal_wrench(h: Array, r: Array) -> Array:
     h: stacked EE-on-object wrenches, shape (6n,); r: grasp vectors, shape (n, 3). Returns (6n,).
     """
     g = grasp_matrix(r)
-    return h - grasp_pinv(g) @ (g @ h)
+    return h - g.T @ np.linalg.solve(g @ g.T, g @ h)
 
 
 def min_jerk(s: float) -> tuple[float, float, float]:

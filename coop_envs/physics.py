@@ -205,11 +205,9 @@ class CoopPhysics:
     def grasp_drift(self) -> Array:
         """Weld violation per arm: [position m, orientation rad], shape (n, 2)."""
         d = self.data
-        out = np.zeros((self.n_arms, 2))
-        for i in range(self.n_arms):
-            a, b = self.arm_sites[i], self.object_sites[i]
-            out[i, 0] = np.linalg.norm(d.site_xpos[a] - d.site_xpos[b])
-            ra, rb = d.site_xmat[a].reshape(3, 3), d.site_xmat[b].reshape(3, 3)
-            out[i, 1] = np.linalg.norm(orientation_error(ra, rb))
+        out = np.empty((self.n_arms, 2))
+        a, b = self.arm_sites, self.object_sites
+        out[:, 0] = np.linalg.norm(d.site_xpos[a] - d.site_xpos[b], axis=1)
+        e = orientation_error(d.site_xmat[a].reshape(-1, 3, 3), d.site_xmat[b].reshape(-1, 3, 3))
+        out[:, 1] = np.linalg.norm(e, axis=1)
         return out
-
