@@ -146,6 +146,21 @@ def cmd_bench(args: argparse.Namespace) -> int:
         print(f"{k:<40} {v:10.2f}" if isinstance(v, float) and not math.isnan(v) else f"{k:<40} {v}")
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2))
+    if args.profile:
+        import cProfile
+        import pstats
+
+        obs_box[0] = env.reset(seed=0)[0]
+        policy.reset()
+
+        def loop() -> None:
+            for _ in range(n):
+                o, _, term, trunc, _ = env.step(policy.act(obs_box[0]))
+                obs_box[0] = env.reset(seed=0)[0] if term or trunc else o
+
+        prof = cProfile.Profile()
+        prof.runcall(loop)
+        pstats.Stats(prof).sort_stats("tottime").print_stats(args.profile)
     return 0
 
 
@@ -168,4 +183,6 @@ def add_parsers(sub: Any) -> None:
     p = sub.add_parser("bench", help="time mj_step, env.step and the controller on this machine")
     p.add_argument("--steps", type=int, default=3000)
     p.add_argument("--json", default=None)
+    p.add_argument("--profile", type=int, default=0, metavar="K",
+                   help="also profile controller + env (cProfile) and print the K most expensive functions")
     p.set_defaults(func=cmd_bench)

@@ -184,6 +184,10 @@ def _build_parser() -> argparse.ArgumentParser:
     from coop_envs.study import add_study_parser
 
     add_baseline_parsers(sub)
+
+    from agents.train import add_parser as add_train_parser
+
+    add_train_parser(sub)
     add_study_parser(sub)
     return parser
 

@@ -7,6 +7,8 @@ Everything here is plain numpy on small arrays and allocation-light enough for a
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -16,6 +18,8 @@ Array = NDArray[np.float64]
 _SKEW_INDEX = np.array([[0, 2, 1], [2, 0, 0], [1, 0, 0]])
 _SKEW_SIGN = np.array([[0.0, -1.0, 1.0], [1.0, 0.0, -1.0], [-1.0, 1.0, 0.0]])
 _EYE3 = np.eye(3)
+_VEE_PLUS = np.array([7, 2, 3])  # flat indices of m[2,1], m[0,2], m[1,0]
+_VEE_MINUS = np.array([5, 6, 1])  # flat indices of m[1,2], m[2,0], m[0,1]
 
 
 def skew(x: Array) -> Array:
@@ -24,8 +28,8 @@ def skew(x: Array) -> Array:
 
 
 def cross(a: Array, b: Array) -> Array:
-    """a x b for 3-vectors, broadcasting over leading axes (np.cross costs ~20x more on tiny arrays)."""
-    return a[..., [1, 2, 0]] * b[..., [2, 0, 1]] - a[..., [2, 0, 1]] * b[..., [1, 2, 0]]
+    """a x b for 3-vectors as S(a) b, broadcasting over leading axes (np.cross is slower on tiny arrays)."""
+    return (skew(a) @ b[..., None])[..., 0]
 
 
 def _swap(m: Array) -> Array:
@@ -39,8 +43,8 @@ def orientation_error(r_a: Array, r_b: Array) -> Array:
     1/2 vee(R_b R_a^T - R_a R_b^T), since sum_k a_k x b_k = vee(R_b R_a^T - R_a R_b^T).
     Broadcasts over leading axes: (..., 3, 3) -> (..., 3).
     """
-    m = r_b @ _swap(r_a)
-    return 0.5 * (m[..., [2, 0, 1], [1, 2, 0]] - m[..., [1, 2, 0], [2, 0, 1]])
+    m = (r_b @ _swap(r_a)).reshape(*r_a.shape[:-2], 9)
+    return 0.5 * (m[..., _VEE_PLUS] - m[..., _VEE_MINUS])
 
 
 def _half_trace_minus(m: Array) -> Array:
@@ -68,12 +72,24 @@ def orientation_error_jacobian_dot(r_a: Array, r_b: Array, w_a: Array, w_b: Arra
 
 
 def rotvec_to_matrix(rv: Array) -> Array:
-    """Exponential map: rotation vector (rad, world axes) to rotation matrix (Rodrigues)."""
-    theta = float(np.sqrt(rv @ rv))
-    if theta < 1e-12:
-        return np.eye(3) + skew(rv)
-    k = skew(rv / theta)
-    return np.eye(3) + np.sin(theta) * k + (1.0 - np.cos(theta)) * (k @ k)
+    """Exponential map: rotation vector (rad, world axes) to rotation matrix (Rodrigues).
+
+    Scalar arithmetic: on a single 3-vector this is several times faster than numpy's array ops.
+    """
+    x, y, z = float(rv[0]), float(rv[1]), float(rv[2])
+    th2 = x * x + y * y + z * z
+    if th2 < 1e-16:  # second-order Taylor expansion
+        s, c = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+    else:
+        th = math.sqrt(th2)
+        s, c = math.sin(th) / th, (1.0 - math.cos(th)) / th2
+    return np.array(
+        [
+            [1.0 - c * (y * y + z * z), c * x * y - s * z, c * x * z + s * y],
+            [c * x * y + s * z, 1.0 - c * (x * x + z * z), c * y * z - s * x],
+            [c * x * z - s * y, c * y * z + s * x, 1.0 - c * (x * x + y * y)],
+        ]
+    )
 
 
 def matrix_to_rotvec(r: Array) -> Array:

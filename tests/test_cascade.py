@@ -187,3 +187,13 @@ def test_cli_evaluate_writes_files(tmp_path) -> None:
                 "contact_force_settling_time", "contact_force_steady_state_error", "peak_torque", "grasp_drift_ok"):
         assert key in doc["metrics"]
     assert (tmp_path / "timeseries.npz").stat().st_size > 0 and (tmp_path / "figure.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("n_arms", [3, 4])
+def test_cascade_generalises_to_n_philips_arms(n_arms: int) -> None:
+    """N Philips arms around the sphere: the cascade reaches the 2 N squeeze and the commanded pose."""
+    env = CoopImpedanceEnv(n_arms=n_arms, scenario="compression_2n")
+    cfg = dataclasses.replace(load_controller_config("motion_internal"), base_positions=env.scene.base_positions)
+    m = metrics(rollout(env, CascadePolicy(cfg, n_arms), 0), None)
+    assert m["internal_force_error_final"] < 0.01 and m["position_error_final"] < 2e-4
+    assert not m["terminated"] and m["grasp_drift_ok"]
