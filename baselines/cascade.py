@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from baselines.config import CascadeConfig
+from baselines.policy import ControllerPolicy
 from coop_envs.arm_model import ArmModel
 from coop_envs.env import ObservationLayout, observation_layout
 from coop_envs.errors import ConfigError
@@ -283,54 +284,14 @@ class CascadeController:
         return self._tau
 
 
-class CascadePolicy:
-    """The cascade controller as a policy over the env's normalised action space.
+class CascadePolicy(ControllerPolicy[CascadeController]):
+    """The cascade controller as a policy over the env's normalised action space (torque / limit).
 
-    ``act(obs)`` returns torques / torque limits (not clipped: the env clips and counts it in
-    ``info["action_clipped"]``); ``predict`` is SB3-compatible, takes one observation or a batch
-    (one controller state per batch index, reset where ``episode_start`` is True), and clips.
+    See :mod:`baselines.policy` for ``reset``, ``act`` and the SB3-compatible ``predict``.
     """
 
     def __init__(self, config: CascadeConfig, n_arms: int = 2) -> None:
         self.config = config
         self.n_arms = n_arms
-        self._controllers = [CascadeController(config, n_arms)]
-        self._scale = self._controllers[0].torque_limit
-
-    @property
-    def controller(self) -> CascadeController:
-        """The controller of batch index 0 (the one ``act`` uses)."""
-        return self._controllers[0]
-
-    def reset(self, seed: int | None = None) -> None:
-        """Start a new episode (the controller is deterministic: ``seed`` is accepted and unused)."""
-        del seed
-        for c in self._controllers:
-            c.reset()
-
-    def act(self, obs: NDArray[Any]) -> NDArray[np.float32]:
-        """Normalised action (torque / limit) for one observation; may exceed [-1, 1]."""
-        return (self._controllers[0].compute(obs) / self._scale).astype(np.float32)
-
-    def predict(
-        self,
-        observation: NDArray[Any],
-        state: Any = None,
-        episode_start: NDArray[np.bool_] | None = None,
-        deterministic: bool = True,
-    ) -> tuple[NDArray[np.float32], Any]:
-        """SB3-style ``predict``: actions clipped to [-1, 1] for one observation or a batch."""
-        del deterministic
-        obs = np.asarray(observation)
-        batch = obs[None] if obs.ndim == 1 else obs
-        while len(self._controllers) < batch.shape[0]:
-            self._controllers.append(CascadeController(self.config, self.n_arms))
-        starts = np.zeros(batch.shape[0], bool) if episode_start is None else np.asarray(episode_start, bool)
-        out = np.empty((batch.shape[0], 6 * self.n_arms), np.float32)
-        for k, row in enumerate(batch):
-            if starts.reshape(-1)[k] if starts.size > 1 else starts.item():
-                self._controllers[k].reset()
-            out[k] = np.clip(self._controllers[k].compute(row) / self._scale, -1.0, 1.0)
-        return (out[0] if obs.ndim == 1 else out), state
-
-
+        scale = np.tile(np.asarray(config.arm.torque_limit), n_arms)
+        super().__init__(lambda: CascadeController(config, n_arms), scale)

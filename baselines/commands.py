@@ -45,8 +45,10 @@ def _print_table(rows: dict[str, dict[str, float]]) -> None:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Evaluate the cascade on a scenario: metrics table, metrics.json, timeseries.npz, figure.png."""
-    if args.policy != "cascade":
-        raise SystemExit(f"--policy: expected 'cascade' (residual agents: see README), got {args.policy!r}")
+    if args.policy == "residual":
+        from agents.evaluate import cmd_evaluate_agent
+
+        return cmd_evaluate_agent(args)
     cfg, name, runs = _run(args.scenario, args.controller, args.episodes, args.seed)
     per_ep = [metrics(r, _contact_start(cfg)) for r in runs]
     summary = mean_metrics(per_ep)
@@ -168,7 +170,11 @@ def add_parsers(sub: Any) -> None:
     """Register evaluate, compare and bench on an argparse subparsers object."""
     p = sub.add_parser("evaluate", help="run the cascade baseline on a scenario, print and save metrics")
     p.add_argument("--scenario", default=DEFAULT_SCENARIO)
-    p.add_argument("--policy", default="cascade", choices=["cascade"])
+    p.add_argument("--policy", default="cascade", choices=["cascade", "residual"],
+                   help="cascade (default), or residual: a trained agent (--model) against the cascade")
+    p.add_argument("--model", default=None, help="residual: the agent's model.zip (from coop-envs train)")
+    p.add_argument("--mismatch", nargs="+", default=["randomized"],
+                   help="residual: mismatch config name(s) (configs/mismatch/); held-out episodes")
     p.add_argument("--controller", default=None, help="controller config name or YAML (default: the scenario's)")
     p.add_argument("--episodes", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)

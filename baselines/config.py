@@ -12,8 +12,8 @@ from typing import Literal
 
 import numpy as np
 
-from coop_envs.config import CONFIG_ROOT, load_yaml, positive
-from coop_envs.errors import ConfigError, UnknownNameError
+from coop_envs.config import CONFIG_ROOT, load_named, positive
+from coop_envs.errors import ConfigError
 from coop_envs.params import ArmParams
 
 Vec6 = tuple[float, float, float, float, float, float]
@@ -149,10 +149,4 @@ def list_controller_configs() -> dict[str, str]:
 
 def load_controller_config(name_or_path: str | Path) -> CascadeConfig:
     """A controller config by name (configs/controllers/NAME.yaml) or by path to a YAML file."""
-    path = Path(name_or_path)
-    if path.suffix not in (".yaml", ".yml"):
-        path = CONTROLLER_DIR / f"{name_or_path}.yaml"
-        if not path.exists():
-            valid = sorted(p.stem for p in CONTROLLER_DIR.glob("*.yaml"))
-            raise UnknownNameError(f"unknown controller config {name_or_path!r}; valid names: {valid}")
-    return load_yaml(CascadeConfig, path)
+    return load_named(CascadeConfig, CONTROLLER_DIR, name_or_path, "controller config")

@@ -38,15 +38,15 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from baselines.config import CONTROLLER_DIR
+from baselines.policy import ControllerPolicy
 from coop_envs.allocator import allocate, geometric_stiffness_wrench, nullspace_command
-from coop_envs.config import CONFIG_ROOT, load_yaml, non_negative, positive
+from coop_envs.config import load_named, non_negative, positive
 from coop_envs.env import ObservationLayout, observation_layout
-from coop_envs.errors import UnknownNameError
 from coop_envs.geometry import grasp_matrix, grasp_pinv, quat_to_matrix
 
 Array = NDArray[np.float64]
 
-CONTROLLER_DIR = CONFIG_ROOT / "controllers"
 
 
 @dataclass(frozen=True)
@@ -112,13 +112,7 @@ class IdealImpedanceConfig:
 
 def load_ideal_config(name_or_path: str | Path) -> IdealImpedanceConfig:
     """An ideal-impedance config by name (configs/controllers/NAME.yaml) or by YAML path."""
-    path = Path(name_or_path)
-    if path.suffix not in (".yaml", ".yml"):
-        path = CONTROLLER_DIR / f"{name_or_path}.yaml"
-        if not path.exists():
-            valid = sorted(p.stem for p in CONTROLLER_DIR.glob("ideal_*.yaml"))
-            raise UnknownNameError(f"unknown ideal controller config {name_or_path!r}; valid names: {valid}")
-    return load_yaml(IdealImpedanceConfig, path)
+    return load_named(IdealImpedanceConfig, CONTROLLER_DIR, name_or_path, "ideal controller config", "ideal_*.yaml")
 
 
 def _rotations(quats: Array) -> Array:
@@ -204,52 +198,11 @@ def _rigid_grasp(
     return p + arm, np.einsum("ij,njk->nik", r, grasp_rot), twist, acc
 
 
-class IdealImpedancePolicy:
-    """The ideal-manipulator impedance controller as a policy over the env's normalised actions.
-
-    ``act(obs)`` returns u / action scale (not clipped: the env clips and counts it in
-    ``info["action_clipped"]``); ``predict`` is SB3-compatible, takes one observation or a batch
-    (one controller state per batch index, reset where ``episode_start`` is True), and clips.
-    """
+class IdealImpedancePolicy(ControllerPolicy[IdealImpedanceController]):
+    """The ideal-manipulator impedance controller as a policy over the env's normalised actions
+    (wrench / action scale); see :mod:`baselines.policy` for ``reset``, ``act`` and ``predict``."""
 
     def __init__(self, config: IdealImpedanceConfig, n_arms: int = 2) -> None:
         self.config = config
         self.n_arms = n_arms
-        self._controllers = [IdealImpedanceController(config, n_arms)]
-        self._scale = config.action_scale(n_arms)
-
-    @property
-    def controller(self) -> IdealImpedanceController:
-        """The controller of batch index 0 (the one ``act`` uses)."""
-        return self._controllers[0]
-
-    def reset(self, seed: int | None = None) -> None:
-        """Start a new episode (the controller is deterministic: ``seed`` is accepted and unused)."""
-        del seed
-        for c in self._controllers:
-            c.reset()
-
-    def act(self, obs: NDArray[Any]) -> NDArray[np.float32]:
-        """Normalised action (wrench / action scale) for one observation; may exceed [-1, 1]."""
-        return (self._controllers[0].compute(obs) / self._scale).astype(np.float32)
-
-    def predict(
-        self,
-        observation: NDArray[Any],
-        state: Any = None,
-        episode_start: NDArray[np.bool_] | None = None,
-        deterministic: bool = True,
-    ) -> tuple[NDArray[np.float32], Any]:
-        """SB3-style ``predict``: actions clipped to [-1, 1] for one observation or a batch."""
-        del deterministic
-        obs = np.asarray(observation)
-        batch = obs.reshape(-1, obs.shape[-1])
-        while len(self._controllers) < len(batch):
-            self._controllers.append(IdealImpedanceController(self.config, self.n_arms))
-        starts = np.zeros(len(batch), bool) if episode_start is None else np.broadcast_to(episode_start, len(batch))
-        out = np.empty((len(batch), 6 * self.n_arms), np.float32)
-        for k, row in enumerate(batch):
-            if starts[k]:
-                self._controllers[k].reset()
-            out[k] = np.clip(self._controllers[k].compute(row) / self._scale, -1.0, 1.0)
-        return (out[0] if obs.ndim == 1 else out), state
+        super().__init__(lambda: IdealImpedanceController(config, n_arms), config.action_scale(n_arms))

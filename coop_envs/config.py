@@ -15,7 +15,7 @@ from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_
 
 import yaml
 
-from coop_envs.errors import ConfigError
+from coop_envs.errors import ConfigError, UnknownNameError
 
 T = TypeVar("T")
 
@@ -133,6 +133,20 @@ def load_yaml(cls: type[T], path: str | Path) -> T:
     return from_dict(cls, data, str(path))
 
 
+def load_named(cls: type[T], directory: Path, name_or_path: str | Path, kind: str, pattern: str = "*.yaml") -> T:
+    """A config by name (``directory/NAME.yaml``) or by path to a YAML file.
+
+    An unknown name raises UnknownNameError listing the valid names (the stems matching ``pattern``).
+    """
+    path = Path(name_or_path)
+    if path.suffix not in (".yaml", ".yml"):
+        path = directory / f"{name_or_path}.yaml"
+        if not path.exists():
+            valid = sorted(p.stem for p in directory.glob(pattern))
+            raise UnknownNameError(f"unknown {kind} {str(name_or_path)!r}; valid names: {valid}")
+    return load_yaml(cls, path)
+
+
 def replace_nested(obj: T, overrides: dict[str, Any], where: str = "overrides") -> T:
     """Return a copy of dataclass ``obj`` with (possibly nested) fields replaced from a mapping."""
     if not overrides:
@@ -167,6 +181,7 @@ def non_negative(name: str, value: float) -> None:
 __all__ = [
     "CONFIG_ROOT",
     "from_dict",
+    "load_named",
     "load_yaml",
     "non_negative",
     "positive",
