@@ -126,6 +126,8 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         scene_overrides: nested mapping of scene fields to replace, e.g. ``{"object": {"mass": 0.5}}``.
         n_arms, arm_model: shortcuts for the scene fields of the same names (``"philips"``/``"ideal"``).
         width, height: rendered image size (pixels).
+        all_internal_wrench_definitions: also report definitions 2 (De Pascali, R29) and 3 (Erhart &
+            Hirche, R26/R27) of the internal wrench in ``info`` (see :meth:`internal_wrench_definitions`).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 50}
@@ -143,6 +145,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         arm_model: str | None = None,
         width: int = 640,
         height: int = 480,
+        all_internal_wrench_definitions: bool = False,
     ) -> None:
         if render_mode not in (None, *self.metadata["render_modes"]):
             modes = self.metadata["render_modes"]
@@ -163,6 +166,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.sensor_noise: SensorNoise = _as_config(SensorNoise, sensor_noise, "sensor_noise")
         self.limits: TerminationLimits = _as_config(TerminationLimits, limits, "limits")
         self.width, self.height = width, height
+        self.all_internal_wrench_definitions = all_internal_wrench_definitions
 
         n = self.scene.n_arms
         self.n_arms = n
@@ -346,6 +350,40 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         r = ph.grasp_points() - ph.object_position()
         return internal_wrench(ph.ee_wrenches().ravel(), r)
 
+    def internal_wrench_definitions(self, command: Array) -> dict[str, Array]:
+        """The three internal-wrench definitions of controllers.md §4 on the true state, (6N,) each.
+
+        ``command``: the physical actuator command of the last step. Definitions 2 and 3 need each
+        EE's inertia M_i and the total wrench h^Sigma_i applied to it other than the grasp: for ideal
+        EEs M_i = diag(m I, j I) and h^Sigma_i = command_i + m_i g; for Philips arms the task-space
+        inertia Lambda_i = (J M^-1 J^T)^-1 of the plant and h^Sigma_i = J^-T (tau_i - C qd - g) +
+        Lambda_i J_dot qd (so that Lambda_i xdd_i = h^Sigma_i - h_i).
+        """
+        from coop_envs.allocator import internal_wrench_gauss, internal_wrench_reduced
+
+        ph, n, sc = self.physics, self.n_arms, self.scene
+        p, p_o = ph.grasp_points().copy(), ph.object_position().copy()
+        w_o = ph.object_twist()[3:]
+        m_blocks = np.zeros((n, 6, 6))
+        h_sum = np.zeros((n, 6))
+        if ph.ideal:
+            m_blocks[:] = np.diag([sc.ideal_ee_mass] * 3 + [sc.ideal_ee_inertia] * 3)
+            h_sum[:] = command.reshape(n, 6)
+            h_sum[:, :3] += sc.ideal_ee_mass * np.asarray(sc.gravity)
+        else:
+            q, qd = ph.arm_q(), ph.arm_qd()
+            for i, arm in enumerate(self._ik_arms):
+                arm.update(q[i], qd[i])
+                lam = np.linalg.inv(arm.J @ np.linalg.solve(arm.M, arm.J.T))
+                m_blocks[i] = lam
+                h_sum[i] = np.linalg.solve(arm.J.T, command[6 * i : 6 * i + 6] - arm.nle) + lam @ arm.Jdot_qdot
+        h = h_sum.ravel()
+        return {
+            "nullspace": internal_wrench(ph.ee_wrenches().ravel(), p - p_o),
+            "gauss": internal_wrench_gauss(h, p, w_o, m_blocks),
+            "reduced": internal_wrench_reduced(h, p, p_o, w_o, m_blocks),
+        }
+
     def _info(self, action: Array, clipped: int, diverged: bool) -> dict[str, Any]:
         ph, refs = self.physics, self._refs
         h_i = self.true_internal_wrench()
@@ -369,7 +407,11 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             "action_clipped": clipped,
             "diverged": diverged,
             "time": ph.time,
-        }
+        } | (
+            {"internal_wrench_definitions": self.internal_wrench_definitions(action * self.action_scale)}
+            if self.all_internal_wrench_definitions
+            else {}
+        )
 
     # --- rendering -----------------------------------------------------------------------------
     def render(self) -> NDArray[np.uint8] | None:

@@ -128,3 +128,23 @@ def test_study_runs_end_to_end(tmp_path: Path) -> None:
     assert "| report_rotation_step | 4 | allocator |" in (tmp_path / "study.md").read_text()
     for name in data["figures"]:
         assert (tmp_path / name).stat().st_size > 0
+
+
+def test_env_reports_three_internal_wrench_definitions() -> None:
+    """info carries definitions 1-3; for equal ideal EEs holding still, 1 and 2 agree and 3 adds the weight share."""
+    from coop_envs.env import CoopImpedanceEnv
+
+    env = CoopImpedanceEnv(
+        scenario="report_translation", n_arms=4, arm_model="ideal", all_internal_wrench_definitions=True
+    )
+    policy = IdealImpedancePolicy(load_ideal_config("ideal_nullspace"), 4)
+    obs, _ = env.reset(seed=0)
+    for _ in range(300):  # the commanded motion starts at 0.5 s
+        obs, _, _, _, info = env.step(policy.act(obs))
+    d = info["internal_wrench_definitions"]
+    np.testing.assert_allclose(d["nullspace"], info["internal_wrench"], atol=1e-12)
+    np.testing.assert_allclose(d["gauss"], d["nullspace"], atol=1e-3)
+    # Definition 3 counts the wrench that holds the object up as internal: each arm carries a quarter
+    # of the sphere's weight along +x (gravity is -x), on top of the squeeze.
+    f3 = d["reduced"].reshape(4, 6)[:, :3] - d["nullspace"].reshape(4, 6)[:, :3]
+    np.testing.assert_allclose(f3[:, 0], 0.1 * 9.81 / 4, rtol=0.02)
