@@ -118,6 +118,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     env.reset(seed=0)
     env_t = _timeit(env_zero, min(n, 300))  # zero torque: the arms fall; reset when terminated
     obs_box = [env.reset(seed=0)[0]]
+    policy.act(obs_box[0])  # warm-up: loads the compiled kernel (JIT cache) outside the timing
     policy.reset()
     ctrl_t = np.empty(n)
     step_t = np.empty(n)

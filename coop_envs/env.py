@@ -252,8 +252,9 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._steps = 0
         self._max_steps = round(self.scenario.duration / self.dt)
         self._needs_reset = False
-        obs = self._observe()
-        info = self._info(np.zeros(self.action_space.shape), 0, False)
+        h = self.physics.ee_wrenches().ravel().copy()
+        obs = self._observe(h)
+        info = self._info(np.zeros(self.action_space.shape), 0, False, h)
         return obs, info
 
     def _validate_action(self, action: Any) -> Array:
@@ -282,8 +283,9 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         # self._refs holds the references at the current time (filled by the last _observe).
         diverged = self.physics.step(a * self.action_scale, self._refs.disturbance)
         self._steps += 1
-        obs = self._observe()
-        info = self._info(a, clipped, diverged)
+        h = self.physics.ee_wrenches().ravel().copy()  # simulated (noise-free) h_i, stacked
+        obs = self._observe(h)
+        info = self._info(a, clipped, diverged, h)
         reward = float(sum(info["reward_terms"].values()))
         h_i = info["internal_wrench"]
         terminated = (
@@ -300,7 +302,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         return obs, reward, bool(terminated), bool(truncated), info
 
     # --- observation and info ------------------------------------------------------------------
-    def _observe(self) -> NDArray[np.float32]:
+    def _observe(self, h: Array) -> NDArray[np.float32]:
         ph, refs, lay, obs = self.physics, self._refs, self.obs_layout.slices, self._obs
         rng = self.np_random
         noise = self.sensor_noise
@@ -317,7 +319,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         else:
             obs[lay["q"]] = ph.arm_q().ravel()
             obs[lay["qd"]] = ph.arm_qd().ravel()
-        wrench = ph.ee_wrenches().ravel() + self._bias
+        wrench = h + self._bias
         if noise.force_std > 0 or noise.torque_std > 0:
             std = np.tile(np.array([noise.force_std] * 3 + [noise.torque_std] * 3), self.n_arms)
             wrench = wrench + rng.normal(0.0, 1.0, wrench.shape) * std
@@ -344,11 +346,12 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         obs[lay["time"]] = ph.time
         return obs.astype(np.float32)
 
-    def true_internal_wrench(self) -> Array:
-        """h_I = (I - G^+ G) h (T3.43) on the simulated (noise-free) wrenches and true grasp geometry."""
+    def true_internal_wrench(self, h: Array | None = None) -> Array:
+        """h_I = (I - G^+ G) h (T3.43) on the simulated (noise-free) wrenches h (default: read now)
+        and the true grasp geometry."""
         ph = self.physics
-        r = ph.grasp_points() - ph.object_position()
-        return internal_wrench(ph.ee_wrenches().ravel(), r)
+        h = ph.ee_wrenches().ravel() if h is None else h
+        return internal_wrench(h, ph.grasp_points() - ph.object_position())
 
     def internal_wrench_definitions(self, command: Array) -> dict[str, Array]:
         """The three internal-wrench definitions of controllers.md §4 on the true state, (6N,) each.
@@ -384,9 +387,9 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             "reduced": internal_wrench_reduced(h, p, p_o, w_o, m_blocks),
         }
 
-    def _info(self, action: Array, clipped: int, diverged: bool) -> dict[str, Any]:
+    def _info(self, action: Array, clipped: int, diverged: bool, h: Array) -> dict[str, Any]:
         ph, refs = self.physics, self._refs
-        h_i = self.true_internal_wrench()
+        h_i = self.true_internal_wrench(h)
         f_c = ph.wall_force()
         pos_err, rot_err = pose_errors(ph.object_position(), ph.object_rotation(), refs.p, refs.R)
         terms = reward_terms(

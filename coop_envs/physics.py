@@ -67,6 +67,8 @@ class CoopPhysics:
         self.object_sites = np.array([m.site(f"object_grasp{i}").id for i in range(n)])
         self.force_adr = np.array([m.sensor(f"arm{i}_force").adr[0] for i in range(n)])
         self.torque_adr = np.array([m.sensor(f"arm{i}_torque").adr[0] for i in range(n)])
+        # sensordata indices of [force xyz, torque xyz] per arm, shape (n, 2, 3)
+        self._ft_index = np.stack([self.force_adr, self.torque_adr], axis=1)[:, :, None] + np.arange(3)
         self.weld_ids = np.array([m.equality(f"grasp{i}").id for i in range(n)])
         self._qpos_backup = np.zeros(m.nq)
         self._qvel_backup = np.zeros(m.nv)
@@ -147,11 +149,10 @@ class CoopPhysics:
         The sensors give the force and torque the hand exerts on the sensor body, in site axes; the
         sensor body's mass is negligible, so this is the wrench passed on through the weld.
         """
-        s = self.data.sensordata
-        for i in range(self.n_arms):
-            rot = self.data.site_xmat[self.arm_sites[i]].reshape(3, 3)
-            self._wrenches[i, :3] = rot @ s[self.force_adr[i] : self.force_adr[i] + 3]
-            self._wrenches[i, 3:] = rot @ s[self.torque_adr[i] : self.torque_adr[i] + 3]
+        d = self.data
+        rot = d.site_xmat[self.arm_sites].reshape(-1, 3, 3)
+        sensed = d.sensordata[self._ft_index]  # (n, 2, 3): [force; torque] in site axes
+        self._wrenches.reshape(-1, 2, 3)[:] = sensed @ np.swapaxes(rot, 1, 2)
         return self._wrenches
 
     def weld_wrenches(self) -> Array:

@@ -197,3 +197,27 @@ def test_cascade_generalises_to_n_philips_arms(n_arms: int) -> None:
     m = metrics(rollout(env, CascadePolicy(cfg, n_arms), 0), None)
     assert m["internal_force_error_final"] < 0.01 and m["position_error_final"] < 2e-4
     assert not m["terminated"] and m["grasp_drift_ok"]
+
+
+def test_kernel_geometry_matches_reference() -> None:
+    """The compiled kernel's 3x3 helpers equal coop_envs.geometry's closed forms (and finite differences)."""
+    from baselines import kernel
+    from coop_envs import geometry as geo
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        ra, rb = geo.rotvec_to_matrix(rng.normal(size=3)), geo.rotvec_to_matrix(rng.normal(size=3))
+        wa, wb, rv = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
+        np.testing.assert_allclose(kernel.orientation_error3(ra, rb), geo.orientation_error(ra, rb), atol=1e-14)
+        np.testing.assert_allclose(kernel.error_jacobian3(ra, rb), geo.orientation_error_jacobian(ra, rb), atol=1e-14)
+        np.testing.assert_allclose(
+            kernel.error_jacobian_dot3(ra, rb, wa, wb), geo.orientation_error_jacobian_dot(ra, rb, wa, wb), atol=1e-13
+        )
+        np.testing.assert_allclose(kernel.rodrigues3(rv), geo.rotvec_to_matrix(rv), atol=1e-14)
+        eps = 1e-6  # d/dt e = L^T w_b - L w_a
+        e_dot = (
+            geo.orientation_error(geo.rotvec_to_matrix(eps * wa) @ ra, geo.rotvec_to_matrix(eps * wb) @ rb)
+            - geo.orientation_error(geo.rotvec_to_matrix(-eps * wa) @ ra, geo.rotvec_to_matrix(-eps * wb) @ rb)
+        ) / (2 * eps)
+        lm = kernel.error_jacobian3(ra, rb)
+        np.testing.assert_allclose(e_dot, lm.T @ wb - lm @ wa, atol=1e-8)
