@@ -172,7 +172,7 @@ def build_mjcf(scene: SceneParams, object_position: Array, object_rotation: Arra
     <body name="object" pos="{_fmt(object_position)}" quat="{_fmt(matrix_to_quat(object_rotation))}">
       <freejoint name="object"/>
       <inertial pos="0 0 0" mass="{obj.mass:.12g}" diaginertia="{_fmt([obj.inertia] * 3)}"/>
-      <geom class="visual" type="sphere" size="{obj.radius:.12g}" rgba="0.85 0.25 0.2 0.9"/>
+      <geom class="visual" type="sphere" size="{obj.radius:.12g}" rgba="0.85 0.25 0.2 1"/>
       {"".join(sites)}
     </body>
   </worldbody>
