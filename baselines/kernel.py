@@ -6,8 +6,8 @@ through the rigid grasp, internal-force impedance (T3.33), task-space inverse dy
 joint accelerations (T3.18/T3.19), and the integration of the loop states. In NumPy the same
 steps cost about 600 small-array calls (≈250 µs); compiled they cost a few µs.
 
-The 3x3 helpers restate coop_envs.geometry's closed forms for single frames (Numba cannot compile
-its broadcasting versions); tests/test_cascade.py checks them against coop_envs.geometry.
+The 3x3 helpers are the closed forms of the orientation error e (T3.13), its Jacobian L (T3.16)
+and dL/dt; tests/test_cascade.py checks them against the sum-of-columns definitions.
 Conventions: world axes, SI units; wrenches [force; moment] that the EEs exert on the object;
 rotation matrices body-to-world; all arrays float64 and C-contiguous.
 """

@@ -27,11 +27,6 @@ def skew(x: Array) -> Array:
     return x[..., _SKEW_INDEX] * _SKEW_SIGN
 
 
-def cross(a: Array, b: Array) -> Array:
-    """a x b for 3-vectors as S(a) b, broadcasting over leading axes (np.cross is slower on tiny arrays)."""
-    return (skew(a) @ b[..., None])[..., 0]
-
-
 def _swap(m: Array) -> Array:
     return np.swapaxes(m, -1, -2)
 
@@ -45,30 +40,6 @@ def orientation_error(r_a: Array, r_b: Array) -> Array:
     """
     m = (r_b @ _swap(r_a)).reshape(*r_a.shape[:-2], 9)
     return 0.5 * (m[..., _VEE_PLUS] - m[..., _VEE_MINUS])
-
-
-def _half_trace_minus(m: Array) -> Array:
-    """1/2 (tr(m) I - m) for (..., 3, 3)."""
-    return 0.5 * (np.trace(m, axis1=-2, axis2=-1)[..., None, None] * _EYE3 - m)
-
-
-def orientation_error_jacobian(r_a: Array, r_b: Array) -> Array:
-    """L(R_a, R_b) = -1/2 sum_k S(b_k) S(a_k) (T3.16), so d/dt e = L^T w_b - L w_a.
-
-    Closed form: S(b) S(a) = a b^T - (a.b) I gives L = 1/2 (tr(R_a R_b^T) I - R_a R_b^T).
-    Broadcasts over leading axes.
-    """
-    return _half_trace_minus(r_a @ _swap(r_b))
-
-
-def orientation_error_jacobian_dot(r_a: Array, r_b: Array, w_a: Array, w_b: Array) -> Array:
-    """Time derivative of L(R_a, R_b) when the frames turn with angular velocities w_a, w_b (world).
-
-    With M = R_a R_b^T, M_dot = S(w_a) M - M S(w_b), and L_dot = 1/2 (tr(M_dot) I - M_dot).
-    Broadcasts over leading axes.
-    """
-    m = r_a @ _swap(r_b)
-    return _half_trace_minus(skew(w_a) @ m - m @ skew(w_b))
 
 
 def rotvec_to_matrix(rv: Array) -> Array:

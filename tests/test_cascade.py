@@ -200,24 +200,34 @@ def test_cascade_generalises_to_n_philips_arms(n_arms: int) -> None:
 
 
 def test_kernel_geometry_matches_reference() -> None:
-    """The compiled kernel's 3x3 helpers equal coop_envs.geometry's closed forms (and finite differences)."""
+    """The compiled kernel's e, L, L_dot and Rodrigues equal their sum-of-columns definitions (T3.13,
+    T3.16) and finite differences."""
     from baselines import kernel
     from coop_envs import geometry as geo
 
+    def skew(x: np.ndarray) -> np.ndarray:
+        return np.array([[0, -x[2], x[1]], [x[2], 0, -x[0]], [-x[1], x[0], 0]])
+
+    def e_def(ra: np.ndarray, rb: np.ndarray) -> np.ndarray:
+        return 0.5 * sum(np.cross(ra[:, k], rb[:, k]) for k in range(3))
+
+    def l_def(ra: np.ndarray, rb: np.ndarray) -> np.ndarray:
+        return -0.5 * sum(skew(rb[:, k]) @ skew(ra[:, k]) for k in range(3))
+
     rng = np.random.default_rng(3)
+    eps = 1e-6
     for _ in range(20):
         ra, rb = geo.rotvec_to_matrix(rng.normal(size=3)), geo.rotvec_to_matrix(rng.normal(size=3))
         wa, wb, rv = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
-        np.testing.assert_allclose(kernel.orientation_error3(ra, rb), geo.orientation_error(ra, rb), atol=1e-14)
-        np.testing.assert_allclose(kernel.error_jacobian3(ra, rb), geo.orientation_error_jacobian(ra, rb), atol=1e-14)
-        np.testing.assert_allclose(
-            kernel.error_jacobian_dot3(ra, rb, wa, wb), geo.orientation_error_jacobian_dot(ra, rb, wa, wb), atol=1e-13
-        )
+        np.testing.assert_allclose(kernel.orientation_error3(ra, rb), e_def(ra, rb), atol=1e-14)
+        np.testing.assert_allclose(geo.orientation_error(ra, rb), e_def(ra, rb), atol=1e-14)
+        np.testing.assert_allclose(kernel.error_jacobian3(ra, rb), l_def(ra, rb), atol=1e-14)
         np.testing.assert_allclose(kernel.rodrigues3(rv), geo.rotvec_to_matrix(rv), atol=1e-14)
-        eps = 1e-6  # d/dt e = L^T w_b - L w_a
-        e_dot = (
-            geo.orientation_error(geo.rotvec_to_matrix(eps * wa) @ ra, geo.rotvec_to_matrix(eps * wb) @ rb)
-            - geo.orientation_error(geo.rotvec_to_matrix(-eps * wa) @ ra, geo.rotvec_to_matrix(-eps * wb) @ rb)
-        ) / (2 * eps)
+        np.testing.assert_allclose(geo.matrix_to_rotvec(kernel.rodrigues3(rv * 0.3)), rv * 0.3, atol=1e-12)
+        ra_p, rb_p = geo.rotvec_to_matrix(eps * wa) @ ra, geo.rotvec_to_matrix(eps * wb) @ rb
+        ra_m, rb_m = geo.rotvec_to_matrix(-eps * wa) @ ra, geo.rotvec_to_matrix(-eps * wb) @ rb
+        l_dot = (l_def(ra_p, rb_p) - l_def(ra_m, rb_m)) / (2 * eps)
+        np.testing.assert_allclose(kernel.error_jacobian_dot3(ra, rb, wa, wb), l_dot, atol=1e-8)
+        e_dot = (e_def(ra_p, rb_p) - e_def(ra_m, rb_m)) / (2 * eps)  # d/dt e = L^T w_b - L w_a
         lm = kernel.error_jacobian3(ra, rb)
         np.testing.assert_allclose(e_dot, lm.T @ wb - lm @ wa, atol=1e-8)
