@@ -173,7 +173,8 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--scenario", default=DEFAULT_SCENARIO)
     p.add_argument("--policy", default="cascade", choices=["cascade", "residual"],
                    help="cascade (default), or residual: a trained agent (--model) against the cascade")
-    p.add_argument("--model", default=None, help="residual: the agent's model.zip (from coop-envs train)")
+    p.add_argument("--model", default=None,
+                   help="residual: the agent's model.zip (from coop-envs train); its run's config.yaml sets the env")
     p.add_argument("--mismatch", nargs="+", default=["randomized"],
                    help="residual: mismatch config name(s) (configs/mismatch/); held-out episodes")
     p.add_argument("--controller", default=None, help="controller config name or YAML (default: the scenario's)")
