@@ -10,6 +10,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import coop_envs  # noqa: F401 - registers CoopImpedance-v0
 from baselines.ideal import IdealImpedanceConfig, IdealImpedancePolicy, load_ideal_config
@@ -73,13 +74,12 @@ def test_pure_translation_four_arms_residual_with_tight_solver() -> None:
 @pytest.mark.parametrize("n_arms", [3, 4])
 def test_ideal_env_passes_check_env(n_arms: int) -> None:
     """N = 3 and N = 4 ideal envs pass Gymnasium's check_env (warnings as errors) and SB3's check_env."""
-    sb3_env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         env = gym.make("CoopImpedance-v0", n_arms=n_arms, arm_model="ideal", scenario="report_rotation_step")
         # Rendering needs an OpenGL backend: tested headless in a subprocess by test_env.py.
         check_env(env.unwrapped, skip_render_check=True)
-        sb3_env_checker.check_env(env.unwrapped, warn=True)
+        sb3_check_env(env.unwrapped, warn=True)
     assert env.action_space.shape == (6 * n_arms,)
 
 
