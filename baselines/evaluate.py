@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from coop_envs.env import CoopImpedanceEnv
+from coop_envs.geometry import orientation_error
 
 SETTLED_WINDOW = 0.5  # [s]
 STARTUP_WINDOW = 0.05  # [s]
@@ -67,8 +68,6 @@ class Rollout:
 
 def rollout(env: CoopImpedanceEnv, policy: Policy, seed: int | None) -> Rollout:
     """Run one episode of ``policy`` on ``env`` (already configured) and record it."""
-    from coop_envs.geometry import orientation_error
-
     obs, _ = env.reset(seed=seed)
     policy.reset(seed)
     rec: dict[str, list[Any]] = {k: [] for k in Rollout.__dataclass_fields__ if k not in ("clipped", "terminated")}
@@ -76,7 +75,7 @@ def rollout(env: CoopImpedanceEnv, policy: Policy, seed: int | None) -> Rollout:
     ph = env.physics
     while True:
         obs, reward, terminated, truncated, info = env.step(policy.act(obs))
-        refs = env._refs
+        refs = env.references
         rec["time"].append(info["time"])
         rec["internal_wrench"].append(info["internal_wrench"])
         rec["internal_wrench_desired"].append(info["internal_wrench_desired"])

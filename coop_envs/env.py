@@ -202,6 +202,11 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.scenario = cfg
         self.reference = ScenarioReference(cfg, self.scene.grasp_points_object(), self.scene.wall.stiffness)
 
+    @property
+    def references(self) -> References:
+        """The scenario's references at the current time (read-only use; refilled every step)."""
+        return self._refs
+
     def torques_to_action(self, command: Array) -> NDArray[np.float32]:
         """Physical actuator commands (N m, or N / N m for ideal EEs) to normalised actions."""
         return (np.asarray(command, dtype=float) / self.action_scale).astype(np.float32)
@@ -253,8 +258,9 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._max_steps = round(self.scenario.duration / self.dt)
         self._needs_reset = False
         h = self.physics.ee_wrenches().ravel().copy()
-        obs = self._observe(h)
-        info = self._info(np.zeros(self.action_space.shape), 0, False, h)
+        f_ext = self.physics.wall_force()
+        obs = self._observe(h, f_ext)
+        info = self._info(np.zeros(self.action_space.shape), 0, False, h, f_ext)
         return obs, info
 
     def _validate_action(self, action: Any) -> Array:
@@ -284,8 +290,9 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         diverged = self.physics.step(a * self.action_scale, self._refs.disturbance)
         self._steps += 1
         h = self.physics.ee_wrenches().ravel().copy()  # simulated (noise-free) h_i, stacked
-        obs = self._observe(h)
-        info = self._info(a, clipped, diverged, h)
+        f_ext = self.physics.wall_force()  # object on wall (N, world), read once per step
+        obs = self._observe(h, f_ext)
+        info = self._info(a, clipped, diverged, h, f_ext)
         reward = float(sum(info["reward_terms"].values()))
         h_i = info["internal_wrench"]
         terminated = (
@@ -302,7 +309,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         return obs, reward, bool(terminated), bool(truncated), info
 
     # --- observation and info ------------------------------------------------------------------
-    def _observe(self, h: Array) -> NDArray[np.float32]:
+    def _observe(self, h: Array, f_ext: Array) -> NDArray[np.float32]:
         ph, refs, lay, obs = self.physics, self._refs, self.obs_layout.slices, self._obs
         rng = self.np_random
         noise = self.sensor_noise
@@ -334,7 +341,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         twist = ph.object_twist()
         obs[lay["object_vel"]] = twist[:3]
         obs[lay["object_angvel"]] = twist[3:]
-        obs[lay["contact_force"]] = ph.wall_force()
+        obs[lay["contact_force"]] = f_ext
         obs[lay["ref_pos"]] = refs.p
         obs[lay["ref_rot"]] = refs.R.ravel()
         obs[lay["ref_vel"]] = refs.v
@@ -387,20 +394,19 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             "reduced": internal_wrench_reduced(h, p, p_o, w_o, m_blocks),
         }
 
-    def _info(self, action: Array, clipped: int, diverged: bool, h: Array) -> dict[str, Any]:
+    def _info(self, action: Array, clipped: int, diverged: bool, h: Array, f_ext: Array) -> dict[str, Any]:
         ph, refs = self.physics, self._refs
         h_i = self.true_internal_wrench(h)
-        f_c = ph.wall_force()
         pos_err, rot_err = pose_errors(ph.object_position(), ph.object_rotation(), refs.p, refs.R)
         terms = reward_terms(
-            self.reward_weights, h_i, refs.h_int, f_c, refs.f_contact, pos_err, rot_err, action
+            self.reward_weights, h_i, refs.h_int, f_ext, refs.f_contact, pos_err, rot_err, action
         )
         drift = ph.grasp_drift()
         return {
             "reward_terms": terms,
             "internal_wrench": h_i,
             "internal_wrench_desired": refs.h_int.copy(),
-            "contact_force": f_c,
+            "contact_force": f_ext,
             "contact_force_commanded": refs.f_contact.copy(),
             "position_error": pos_err,
             "rotation_error": rot_err,

@@ -166,15 +166,19 @@ def test_nullspace_command_leaks_motion_command_into_internal_wrench() -> None:
     )
 
 
+def _random_system(rng: np.random.Generator, n: int) -> tuple[np.ndarray, ...]:
+    """Random object centre, grasp points, EE inertias, applied EE wrenches and angular velocity."""
+    p_o = rng.normal(size=3)
+    p = p_o + _grasp_points(rng, n)
+    m_blocks = _random_blocks(rng, n)
+    return p_o, p, m_blocks, rng.normal(scale=5.0, size=6 * n), rng.normal(size=3)
+
+
 @pytest.mark.parametrize("n", [2, 4, 5])
 def test_definitions_1_and_2_agree_for_massless_object(n: int) -> None:
     """Object removed (M_o = 0, so G h = 0): definition 1 of the contact wrench = definition 2 of h^Sigma."""
     rng = _rng(50 + n)
-    p_o = rng.normal(size=3)
-    p = p_o + _grasp_points(rng, n)
-    m_blocks = _random_blocks(rng, n)
-    h_sum = rng.normal(scale=5.0, size=6 * n)
-    w_o = rng.normal(size=3)
+    p_o, p, m_blocks, h_sum, w_o = _random_system(rng, n)
     h = _contact_wrench(h_sum, p, p_o, w_o, m_blocks, np.zeros((6, 6)))
     np.testing.assert_allclose(
         al.internal_wrench_nullspace(h, p, p_o), al.internal_wrench_gauss(h_sum, p, w_o, m_blocks), atol=1e-9
@@ -185,11 +189,7 @@ def test_definitions_1_and_2_agree_for_massless_object(n: int) -> None:
 def test_definition_2_is_oblique_projection(n: int) -> None:
     """Definition 2 = P_M (contact wrench) = P_M (definition 3), P_M the M^-1-weighted projector on Ker(G)."""
     rng = _rng(60 + n)
-    p_o = rng.normal(size=3)
-    p = p_o + _grasp_points(rng, n)
-    m_blocks = _random_blocks(rng, n)
-    h_sum = rng.normal(scale=5.0, size=6 * n)
-    w_o = rng.normal(size=3)
+    p_o, p, m_blocks, h_sum, w_o = _random_system(rng, n)
     proj = _oblique_projector(p, m_blocks)
     h_int = al.internal_wrench_gauss(h_sum, p, w_o, m_blocks)
     h = _contact_wrench(h_sum, p, p_o, w_o, m_blocks, OBJECT_INERTIA)
