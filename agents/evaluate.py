@@ -2,7 +2,7 @@
 
 ``coop-envs evaluate --policy residual --model PATH --mismatch NAME [NAME ...] --episodes N --seed S``
 runs, for each mismatch config, episode k with reset seed ``HELD_OUT_SEED_BASE + S + k`` (training
-never uses seeds that high, see :mod:`agents.train`; for ``randomized`` the seed also fixes the
+never uses seeds that high, see :mod:`coop_envs.agents.train`; for ``randomized`` the seed also fixes the
 plant draw) once with the agent and once with the cascade alone (the same env with a zero
 residual, bit-identical to the cascade on that plant). The agent's env config is the one it was
 trained with (``config.yaml`` of its run directory).
@@ -29,11 +29,11 @@ from typing import Any
 
 import numpy as np
 import yaml
+from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
+from coop_envs.agents.train import HELD_OUT_SEED_BASE, TrainConfig, algorithm_class
+from coop_envs.baselines.evaluate import STARTUP_WINDOW, Rollout, plot_rollouts
 from numpy.typing import NDArray
 
-from agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
-from agents.train import HELD_OUT_SEED_BASE, TrainConfig, algorithm_class
-from baselines.evaluate import STARTUP_WINDOW, Rollout, plot_rollouts
 from coop_envs.config import from_dict
 from coop_envs.errors import ConfigError
 from coop_envs.task import wrench_error

@@ -1,7 +1,7 @@
 """CoopImpedanceResidual-v0: a learner adds a residual to the cascade controller's torques.
 
 Inside, the plant is :class:`coop_envs.env.CoopImpedanceEnv` at 1 kHz (with the plant of a
-:mod:`agents.mismatch` config) and the cascade (:class:`baselines.cascade.CascadePolicy`, with its
+:mod:`coop_envs.agents.mismatch` config) and the cascade (:class:`coop_envs.baselines.cascade.CascadePolicy`, with its
 own nominal models) supplies the **base action** at every physics step. The learner decides at
 ``decision_hz`` (default 50 Hz = 20 physics steps per decision); its action ``a`` in
 ``Box(-1, 1, (6N,), float32)`` is held until the next decision and added to the base at every
@@ -39,13 +39,13 @@ from typing import Any, ClassVar, Literal
 
 import gymnasium as gym
 import numpy as np
+from coop_envs.agents.mismatch import MismatchConfig, PlantMismatch, load_mismatch
+from coop_envs.baselines.cascade import CascadePolicy
+from coop_envs.baselines.config import CascadeConfig, load_controller_config
 from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 from numpy.typing import NDArray
 
-from agents.mismatch import MismatchConfig, PlantMismatch, load_mismatch
-from baselines.cascade import CascadePolicy
-from baselines.config import CascadeConfig, load_controller_config
 from coop_envs.config import from_dict, load_yaml, non_negative, positive
 from coop_envs.env import DEFAULT_SCENARIO, CoopImpedanceEnv, ObservationLayout
 from coop_envs.errors import ConfigError, InvalidActionError
@@ -204,7 +204,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         config: :class:`ResidualEnvConfig`, a mapping, a YAML path or None (defaults).
         mismatch: overrides ``config.mismatch``: a name, a YAML path or a :class:`MismatchConfig`.
         record: when True, ``info["trace"]`` holds the decision's per-physics-step series (for
-            :mod:`agents.evaluate`).
+            :mod:`coop_envs.agents.evaluate`).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
@@ -373,7 +373,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         return self._observe(integrate=True), reward, bool(terminated), bool(truncated), out
 
     def _record(self, trace: dict[str, list[Any]], info: dict[str, Any], reward: float) -> None:
-        """Append one physics step to ``trace`` (the fields of baselines.evaluate.Rollout)."""
+        """Append one physics step to ``trace`` (the fields of coop_envs.baselines.evaluate.Rollout)."""
         ph, refs = self.inner.physics, self._refs
         self.inner.reference.evaluate(info["time"], refs)
         row = {

@@ -31,8 +31,8 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
+from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
 
-from agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
 from coop_envs.config import load_yaml, non_negative, positive, to_dict
 from coop_envs.errors import ConfigError
 

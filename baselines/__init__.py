@@ -1,6 +1,6 @@
 """Classical baselines for coop-envs: the thesis's cascade controller as a policy."""
 
-from baselines.cascade import CascadeController, CascadePolicy
-from baselines.config import CascadeConfig, load_controller_config
+from coop_envs.baselines.cascade import CascadeController, CascadePolicy
+from coop_envs.baselines.config import CascadeConfig, load_controller_config
 
 __all__ = ["CascadeConfig", "CascadeController", "CascadePolicy", "load_controller_config"]

@@ -20,11 +20,11 @@ import math
 from typing import Any
 
 import numpy as np
+from coop_envs.baselines.config import CascadeConfig
+from coop_envs.baselines.kernel import cascade_step, desired_ee
+from coop_envs.baselines.policy import ControllerPolicy
 from numpy.typing import NDArray
 
-from baselines.config import CascadeConfig
-from baselines.kernel import cascade_step, desired_ee
-from baselines.policy import ControllerPolicy
 from coop_envs.arm_model import ArmModel
 from coop_envs.env import ObservationLayout, observation_layout
 from coop_envs.errors import ConfigError
@@ -65,7 +65,7 @@ class CascadeController:
     """Stateful cascade controller for one env instance; ``compute(obs)`` returns joint torques (N m).
 
     Python does the Pinocchio calls (EE kinematics before, RNEA after); everything in between is
-    one compiled call, :func:`baselines.kernel.cascade_step`. Args:
+    one compiled call, :func:`coop_envs.baselines.kernel.cascade_step`. Args:
         config: the controller config (gains, loops, its own models of arms and wall).
         n_arms: number of arms (the config's base_positions must cover them).
     """
@@ -182,7 +182,7 @@ class CascadeController:
 class CascadePolicy(ControllerPolicy[CascadeController]):
     """The cascade controller as a policy over the env's normalised action space (torque / limit).
 
-    See :mod:`baselines.policy` for ``reset``, ``act`` and the SB3-compatible ``predict``.
+    See :mod:`coop_envs.baselines.policy` for ``reset``, ``act`` and the SB3-compatible ``predict``.
     """
 
     def __init__(self, config: CascadeConfig, n_arms: int = 2) -> None:

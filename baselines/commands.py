@@ -10,10 +10,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from coop_envs.baselines.cascade import CascadePolicy
+from coop_envs.baselines.config import load_controller_config
+from coop_envs.baselines.evaluate import Rollout, mean_metrics, metrics, plot_rollouts, rollout
 
-from baselines.cascade import CascadePolicy
-from baselines.config import load_controller_config
-from baselines.evaluate import Rollout, mean_metrics, metrics, plot_rollouts, rollout
 from coop_envs.env import DEFAULT_SCENARIO, CoopImpedanceEnv
 from coop_envs.scenarios import ScenarioConfig
 
@@ -46,7 +46,7 @@ def _print_table(rows: dict[str, dict[str, float]]) -> None:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Evaluate the cascade on a scenario: metrics table, metrics.json, timeseries.npz, figure.png."""
     if args.policy == "residual":
-        from agents.evaluate import cmd_evaluate_agent
+        from coop_envs.agents.evaluate import cmd_evaluate_agent
 
         return cmd_evaluate_agent(args)
     cfg, name, runs = _run(args.scenario, args.controller, args.episodes, args.seed)

@@ -141,7 +141,7 @@ class CascadeConfig:
 def list_controller_configs() -> dict[str, str]:
     """Names of the cascade configs configs/controllers/*.yaml with their descriptions.
 
-    ``ideal_*.yaml`` are :class:`baselines.ideal.IdealImpedanceConfig` files and are not listed.
+    ``ideal_*.yaml`` are :class:`coop_envs.baselines.ideal.IdealImpedanceConfig` files and are not listed.
     """
     paths = sorted(p for p in CONTROLLER_DIR.glob("*.yaml") if not p.stem.startswith("ideal_"))
     return {p.stem: load_controller_config(p).description for p in paths}

@@ -36,10 +36,10 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+from coop_envs.baselines.config import CONTROLLER_DIR
+from coop_envs.baselines.policy import ControllerPolicy
 from numpy.typing import NDArray
 
-from baselines.config import CONTROLLER_DIR
-from baselines.policy import ControllerPolicy
 from coop_envs.allocator import allocate, geometric_stiffness_wrench, nullspace_command
 from coop_envs.config import load_named, non_negative, positive
 from coop_envs.env import ObservationLayout, observation_layout
@@ -200,7 +200,7 @@ def _rigid_grasp(
 
 class IdealImpedancePolicy(ControllerPolicy[IdealImpedanceController]):
     """The ideal-manipulator impedance controller as a policy over the env's normalised actions
-    (wrench / action scale); see :mod:`baselines.policy` for ``reset``, ``act`` and ``predict``."""
+    (wrench / action scale); see :mod:`coop_envs.baselines.policy` for ``reset``, ``act`` and ``predict``."""
 
     def __init__(self, config: IdealImpedanceConfig, n_arms: int = 2) -> None:
         self.config = config

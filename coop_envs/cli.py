@@ -75,8 +75,8 @@ def _policy(name: str, env: CoopImpedanceEnv) -> Policy:
         zero = np.zeros(env.action_space.shape, dtype=np.float32)
         return lambda obs: zero
     try:
-        from baselines.cascade import CascadePolicy
-        from baselines.config import load_controller_config
+        from coop_envs.baselines.cascade import CascadePolicy
+        from coop_envs.baselines.config import load_controller_config
     except ImportError as exc:
         raise CoopEnvsError(f"policy 'cascade' needs the baselines package: {exc}") from exc
     policy = CascadePolicy(load_controller_config(env.scenario.controller), env.n_arms)
@@ -180,12 +180,12 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="reset seed (default 0)")
     p.set_defaults(func=_cmd_render)
 
-    from baselines.commands import add_parsers as add_baseline_parsers
+    from coop_envs.baselines.commands import add_parsers as add_baseline_parsers
     from coop_envs.study import add_study_parser
 
     add_baseline_parsers(sub)
 
-    from agents.train import add_parser as add_train_parser
+    from coop_envs.agents.train import add_parser as add_train_parser
 
     add_train_parser(sub)
     add_study_parser(sub)

@@ -9,6 +9,7 @@ default. No code is ever evaluated from YAML.
 from __future__ import annotations
 
 import dataclasses
+import importlib.resources
 import types
 from pathlib import Path
 from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
@@ -19,7 +20,15 @@ from coop_envs.errors import ConfigError, UnknownNameError
 
 T = TypeVar("T")
 
-CONFIG_ROOT = Path(__file__).resolve().parent.parent / "configs"
+def _config_root() -> Path:
+    """The directory of the shipped configs (package ``coop_envs.configs``, repository ``configs/``)."""
+    root = importlib.resources.files("coop_envs.configs")
+    if not isinstance(root, Path):  # a zipped install; the suite is always installed unzipped
+        raise RuntimeError(f"coop_envs.configs: expected a directory on disk, got {root!r}")
+    return root
+
+
+CONFIG_ROOT = _config_root()
 
 
 def _type_name(tp: Any) -> str:

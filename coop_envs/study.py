@@ -80,7 +80,7 @@ def rollout(scenario: str, n_arms: int, approach: str, horizon: float | None, ov
     """Run the ideal impedance controller ``ideal_<approach>`` on ``scenario`` for ``horizon`` s (None: all)."""
     import gymnasium as gym
 
-    from baselines.ideal import IdealImpedancePolicy, load_ideal_config
+    from coop_envs.baselines.ideal import IdealImpedancePolicy, load_ideal_config
     from coop_envs.config import replace_nested
 
     config = replace_nested(load_ideal_config(f"ideal_{approach}"), dict(overrides), "config_overrides")

@@ -10,16 +10,16 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from coop_envs.agents.evaluate import episode, evaluate_agent, load_model, run_config
+from coop_envs.agents.mismatch import MISMATCH_DIR, list_mismatches, load_mismatch
+from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig, residual_scenario
+from coop_envs.agents.train import HELD_OUT_SEED_BASE, TrainConfig, algorithm_class, build_model, make_vec_env, train
+from coop_envs.baselines.cascade import CascadePolicy
+from coop_envs.baselines.config import load_controller_config
+from coop_envs.baselines.evaluate import rollout
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-from agents.evaluate import episode, evaluate_agent, load_model, run_config
-from agents.mismatch import MISMATCH_DIR, list_mismatches, load_mismatch
-from agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig, residual_scenario
-from agents.train import HELD_OUT_SEED_BASE, TrainConfig, algorithm_class, build_model, make_vec_env, train
-from baselines.cascade import CascadePolicy
-from baselines.config import load_controller_config
-from baselines.evaluate import rollout
 from coop_envs.config import load_yaml
 from coop_envs.env import CoopImpedanceEnv
 from coop_envs.errors import ConfigError

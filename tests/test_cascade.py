@@ -8,11 +8,11 @@ import json
 
 import numpy as np
 import pytest
+from coop_envs.baselines import CascadePolicy, load_controller_config
+from coop_envs.baselines.cascade import impedance_tuning
+from coop_envs.baselines.config import CascadeConfig
+from coop_envs.baselines.evaluate import metrics, rollout
 
-from baselines import CascadePolicy, load_controller_config
-from baselines.cascade import impedance_tuning
-from baselines.config import CascadeConfig
-from baselines.evaluate import metrics, rollout
 from coop_envs.arm_model import ArmModel
 from coop_envs.config import from_dict
 from coop_envs.env import CoopImpedanceEnv
@@ -164,7 +164,7 @@ def test_bad_controller_config_rejected(data: dict, field: str) -> None:
 
 def test_near_singular_jacobian_no_nan() -> None:
     """A near-singular arm (wrist pitch at 90 deg) gets finite torques from the damped inverse."""
-    from baselines.cascade import CascadeController
+    from coop_envs.baselines.cascade import CascadeController
 
     env = CoopImpedanceEnv(scenario="free_motion_motion_only")
     obs, _ = env.reset(seed=0)
@@ -202,7 +202,8 @@ def test_cascade_generalises_to_n_philips_arms(n_arms: int) -> None:
 def test_kernel_geometry_matches_reference() -> None:
     """The compiled kernel's e, L, L_dot and Rodrigues equal their sum-of-columns definitions (T3.13,
     T3.16) and finite differences."""
-    from baselines import kernel
+    from coop_envs.baselines import kernel
+
     from coop_envs import geometry as geo
 
     def skew(x: np.ndarray) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Tests of the ideal-manipulator impedance controller (baselines.ideal) and the allocator study."""
+"""Tests of the ideal-manipulator impedance controller (coop_envs.baselines.ideal) and the allocator study."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from coop_envs.baselines.ideal import IdealImpedanceConfig, IdealImpedancePolicy, load_ideal_config
 from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import coop_envs  # noqa: F401 - registers CoopImpedance-v0
-from baselines.ideal import IdealImpedanceConfig, IdealImpedancePolicy, load_ideal_config
 from coop_envs.errors import ConfigError
 from coop_envs.study import rollout, run_allocator_study
 

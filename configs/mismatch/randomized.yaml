@@ -3,7 +3,7 @@
 # 0.5 (else nominal), an active one drawn uniformly between nominal and its named value (wall:
 # log-uniform between the soft and the stiff wall; sensor bias: uniform per component within
 # +-the named bias), from the env's seeded generator. Evaluation uses held-out seeds
-# (agents.train.HELD_OUT_SEED_BASE and up) that training never uses.
+# (coop_envs.agents.train.HELD_OUT_SEED_BASE and up) that training never uses.
 name: randomized
 description: "Per-episode draws, each group active w.p. 0.5 (object 0.1-0.5 kg, links x1-1.2, friction, F/T noise+bias, wall 5e3-2e4 N/m)"
 randomize:
