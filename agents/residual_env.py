@@ -214,12 +214,14 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         config: ResidualEnvConfig | Mapping[str, Any] | str | Path | None = None,
         mismatch: str | Path | MismatchConfig | None = None,
         record: bool = False,
+        fast: bool = True,
     ) -> None:
         self.config = as_env_config(config)
         cfg = self.config
         source = cfg.mismatch if mismatch is None else mismatch
         self.mismatch: MismatchConfig = source if isinstance(source, MismatchConfig) else load_mismatch(source)
         self.record = record
+        self.fast = fast
         self.scenario = residual_scenario(cfg)
         self.controller_config: CascadeConfig = load_controller_config(cfg.controller or self.scenario.controller)
         self.nominal_scene: SceneParams = load_scene()

@@ -1,11 +1,9 @@
-"""The baseline's CLI subcommands: ``evaluate``, ``compare`` and ``bench`` (wired in coop_envs.cli)."""
+"""The baseline's CLI subcommands ``evaluate`` and ``compare`` (wired in coop_envs.cli)."""
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
-import time
 from pathlib import Path
 from typing import Any
 
@@ -84,91 +82,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
-def _timeit(fn: Any, n: int) -> np.ndarray:
-    out = np.empty(n)
-    for k in range(n):
-        t0 = time.perf_counter()
-        fn()
-        out[k] = time.perf_counter() - t0
-    return out
-
-
-def cmd_bench(args: argparse.Namespace) -> int:
-    """Raw mj_step, env.step (zero action), controller per call, controller + env, as ratios."""
-    import mujoco
-
-    env = CoopImpedanceEnv(scenario=DEFAULT_SCENARIO)
-    policy = CascadePolicy(load_controller_config(env.scenario.controller), env.n_arms)
-    n = args.steps
-    env.reset(seed=0)
-    m, d = env.physics.model, env.physics.data
-    state = (d.qpos.copy(), d.qvel.copy())
-
-    def raw() -> None:
-        mujoco.mj_step(m, d)
-
-    raw_t = _timeit(raw, n)
-    d.qpos[:], d.qvel[:] = state
-    zero = np.zeros(env.action_space.shape, np.float32)
-
-    def env_zero() -> None:
-        if env.step(zero)[2]:
-            env.reset(seed=0)
-
-    env.reset(seed=0)
-    env_t = _timeit(env_zero, min(n, 300))  # zero torque: the arms fall; reset when terminated
-    obs_box = [env.reset(seed=0)[0]]
-    policy.act(obs_box[0])  # warm-up: loads the compiled kernel (JIT cache) outside the timing
-    policy.reset()
-    ctrl_t = np.empty(n)
-    step_t = np.empty(n)
-    for k in range(n):
-        t0 = time.perf_counter()
-        a = policy.act(obs_box[0])
-        t1 = time.perf_counter()
-        o, _, term, trunc, _ = env.step(a)
-        t2 = time.perf_counter()
-        ctrl_t[k], step_t[k] = t1 - t0, t2 - t0
-        obs_box[0] = o
-        if term or trunc:
-            obs_box[0] = env.reset(seed=0)[0]
-            policy.reset()
-    raw_mean = float(raw_t.mean())
-    res = {
-        "mj_step_us": 1e6 * raw_mean,
-        "env_step_zero_action_us": 1e6 * float(env_t.mean()),
-        "controller_mean_us": 1e6 * float(ctrl_t.mean()),
-        "controller_p99_us": 1e6 * float(np.percentile(ctrl_t, 99)),
-        "controller_plus_env_us": 1e6 * float(step_t.mean()),
-    }
-    res["ratio_env_step_to_mj_step"] = res["env_step_zero_action_us"] / res["mj_step_us"]
-    res["ratio_controller_to_mj_step"] = res["controller_mean_us"] / res["mj_step_us"]
-    res["ratio_controller_plus_env_to_mj_step"] = res["controller_plus_env_us"] / res["mj_step_us"]
-    res["steps"] = n
-    for k, v in res.items():
-        print(f"{k:<40} {v:10.2f}" if isinstance(v, float) and not math.isnan(v) else f"{k:<40} {v}")
-    if args.json:
-        Path(args.json).write_text(json.dumps(res, indent=2))
-    if args.profile:
-        import cProfile
-        import pstats
-
-        obs_box[0] = env.reset(seed=0)[0]
-        policy.reset()
-
-        def loop() -> None:
-            for _ in range(n):
-                o, _, term, trunc, _ = env.step(policy.act(obs_box[0]))
-                obs_box[0] = env.reset(seed=0)[0] if term or trunc else o
-
-        prof = cProfile.Profile()
-        prof.runcall(loop)
-        pstats.Stats(prof).sort_stats("tottime").print_stats(args.profile)
-    return 0
-
-
 def add_parsers(sub: Any) -> None:
-    """Register evaluate, compare and bench on an argparse subparsers object."""
+    """Register evaluate and compare on an argparse subparsers object."""
     p = sub.add_parser("evaluate", help="run the cascade baseline on a scenario, print and save metrics")
     p.add_argument("--scenario", default=DEFAULT_SCENARIO)
     p.add_argument("--policy", default="cascade", choices=["cascade", "residual"],
@@ -188,9 +103,3 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="out/compare")
     p.set_defaults(func=cmd_compare)
-    p = sub.add_parser("bench", help="time mj_step, env.step and the controller on this machine")
-    p.add_argument("--steps", type=int, default=3000)
-    p.add_argument("--json", default=None)
-    p.add_argument("--profile", type=int, default=0, metavar="K",
-                   help="also profile controller + env (cProfile) and print the K most expensive functions")
-    p.set_defaults(func=cmd_bench)

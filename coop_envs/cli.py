@@ -185,9 +185,11 @@ def _build_parser() -> argparse.ArgumentParser:
 
     add_baseline_parsers(sub)
 
+    from coop_envs.agents.bench import add_parser as add_bench_parser
     from coop_envs.agents.train import add_parser as add_train_parser
 
     add_train_parser(sub)
+    add_bench_parser(sub)
     add_study_parser(sub)
     return parser
 

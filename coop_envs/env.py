@@ -146,6 +146,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         width: int = 640,
         height: int = 480,
         all_internal_wrench_definitions: bool = False,
+        fast: bool = True,
     ) -> None:
         if render_mode not in (None, *self.metadata["render_modes"]):
             modes = self.metadata["render_modes"]
@@ -167,6 +168,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.limits: TerminationLimits = _as_config(TerminationLimits, limits, "limits")
         self.width, self.height = width, height
         self.all_internal_wrench_definitions = all_internal_wrench_definitions
+        self.fast = fast
 
         n = self.scene.n_arms
         self.n_arms = n

@@ -1,0 +1,233 @@
+"""``coop-envs bench``: per-physics-step cost of the suite, as ratios to raw ``mj_step`` on the same scene.
+
+Each repeat runs in its own process (``--repeats``, default 3) and times with the thread's CPU clock
+(:func:`time.thread_time`), so other processes on a shared machine inflate the figures less than a
+wall clock would. Every figure is divided by the raw ``mj_step`` time measured in the same process.
+Rows (per physics step, µs, unless stated):
+
+- ``mj_step``: ``mujoco.mj_step`` on the default scene from Python, at the grasp configuration;
+- ``env_step``: ``env.step`` with a zero action on ``gym.make("CoopImpedance-v0")``;
+- ``act_step``: the cascade's ``policy.act(obs)`` then ``env.step`` through the Gym API;
+- ``residual``: ``gym.make("CoopImpedanceResidual-v0")`` with a zero residual, per physics step
+  (one decision = ``steps_per_decision`` physics steps), and its decisions per second;
+- ``controller_p50`` / ``controller_p99``: one ``policy.act`` call, percentiles over the steps of ``act_step``.
+
+Both paths are measured: ``fast`` (the default, compiled) and ``reference`` (``fast=False``, the plain
+Python implementation). Resets are not timed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+PATHS = ("fast", "reference")
+ROWS = ("mj_step_us", "env_step_us", "act_step_us", "residual_step_us", "controller_p50_us", "controller_p99_us")
+
+
+def _raw_mj_step(steps: int) -> float:
+    """Mean thread CPU time (µs) of one ``mj_step`` of the default scene at the grasp configuration."""
+    import mujoco
+
+    env = gym.make("CoopImpedance-v0")
+    env.reset(seed=0)
+    ph = env.unwrapped.physics
+    m, d = ph.model, ph.data
+    step = mujoco.mj_step
+    for _ in range(50):
+        step(m, d)
+    env.reset(seed=0)
+    t0 = time.thread_time()
+    for _ in range(steps):
+        step(m, d)
+    out = 1e6 * (time.thread_time() - t0) / steps
+    env.close()
+    return out
+
+
+def _env_zero(fast: bool, steps: int) -> float:
+    """Mean thread CPU time (µs) of ``env.step(0)`` (resets excluded)."""
+    env = gym.make("CoopImpedance-v0", fast=fast)
+    zero = np.zeros(env.action_space.shape, np.float32)
+    env.reset(seed=0)
+    for _ in range(20):  # warm-up (compilation, checker)
+        env.step(zero)
+    env.reset(seed=0)
+    total, done = 0.0, 0
+    while done < steps:
+        t0 = time.thread_time()
+        _, _, term, trunc, _ = env.step(zero)
+        total += time.thread_time() - t0
+        done += 1
+        if term or trunc:
+            env.reset(seed=0)
+    env.close()
+    return 1e6 * total / steps
+
+
+def _act_step(fast: bool, steps: int) -> tuple[float, float, float]:
+    """Mean thread CPU time (µs) of cascade ``act`` + ``env.step``, and the controller's p50 and p99 (µs)."""
+    from coop_envs.baselines.cascade import CascadePolicy
+    from coop_envs.baselines.config import load_controller_config
+
+    env = gym.make("CoopImpedance-v0", fast=fast)
+    policy = CascadePolicy(load_controller_config(env.unwrapped.scenario.controller), env.unwrapped.n_arms)
+    obs, _ = env.reset(seed=0)
+    policy.act(obs)  # warm-up: loads the compiled kernels
+    policy.reset()
+    ctrl = np.empty(steps)
+    total = 0.0
+    for k in range(steps):
+        t0 = time.thread_time()
+        a = policy.act(obs)
+        t1 = time.thread_time()
+        obs, _, term, trunc, _ = env.step(a)
+        t2 = time.thread_time()
+        ctrl[k] = t1 - t0
+        total += t2 - t0
+        if term or trunc:
+            obs, _ = env.reset(seed=0)
+            policy.reset()
+    env.close()
+    return 1e6 * total / steps, 1e6 * float(np.percentile(ctrl, 50)), 1e6 * float(np.percentile(ctrl, 99))
+
+
+def _residual(fast: bool, steps: int) -> float:
+    """Mean thread CPU time (µs) per physics step of the residual env with a zero residual."""
+    env = gym.make("CoopImpedanceResidual-v0", fast=fast)
+    per = env.unwrapped.steps_per_decision
+    zero = np.zeros(env.action_space.shape, np.float32)
+    env.reset(seed=0)
+    env.step(zero)  # warm-up
+    env.reset(seed=0)
+    decisions = max(1, steps // per)
+    total, physics_steps = 0.0, 0
+    for _ in range(decisions):
+        t0 = time.thread_time()
+        _, _, term, trunc, _ = env.step(zero)
+        total += time.thread_time() - t0
+        physics_steps += per
+        if term or trunc:
+            env.reset(seed=0)
+    env.close()
+    return 1e6 * total / physics_steps
+
+
+def measure(path: str, steps: int) -> dict[str, float]:
+    """One repeat of every row for ``path`` ("fast" or "reference"), in this process."""
+    import coop_envs  # noqa: F401  (registers the envs)
+
+    fast = path == "fast"
+    raw = _raw_mj_step(steps)
+    env_us = _env_zero(fast, steps)
+    act_us, p50, p99 = _act_step(fast, steps)
+    res_us = _residual(fast, steps)
+    raw_after = _raw_mj_step(steps)
+    raw = min(raw, raw_after)  # the same scene before and after: the less disturbed figure
+    return {
+        "mj_step_us": raw,
+        "env_step_us": env_us,
+        "act_step_us": act_us,
+        "residual_step_us": res_us,
+        "controller_p50_us": p50,
+        "controller_p99_us": p99,
+        "ratio_env_step_to_mj_step": env_us / raw,
+        "ratio_controller_plus_env_to_mj_step": act_us / raw,
+        "ratio_residual_env_to_mj_step": res_us / raw,
+        "residual_decisions_per_s": 1e6 / (res_us * _steps_per_decision()),
+    }
+
+
+def _steps_per_decision() -> int:
+    from coop_envs.agents.residual_env import ResidualEnvConfig
+
+    cfg = ResidualEnvConfig()
+    return round(1.0 / (cfg.decision_hz * 1e-3))
+
+
+def run(paths: tuple[str, ...], steps: int, repeats: int) -> dict[str, list[dict[str, float]]]:
+    """``repeats`` separate processes per path; each returns :func:`measure`'s dict."""
+    out: dict[str, list[dict[str, float]]] = {p: [] for p in paths}
+    for _ in range(repeats):
+        for p in paths:
+            cmd = [sys.executable, "-c",
+                   "import json, sys; from coop_envs.agents.bench import measure; "
+                   f"print(json.dumps(measure({p!r}, {steps})))"]
+            res = subprocess.run(cmd, capture_output=True, text=True, check=False)
+            if res.returncode != 0:
+                raise RuntimeError(f"bench worker ({p}) failed:\n{res.stderr[-2000:]}")
+            out[p].append(json.loads(res.stdout.strip().splitlines()[-1]))
+    return out
+
+
+_LABELS = {
+    "mj_step_us": ("raw mj_step", None),
+    "env_step_us": ("env.step, zero action (gym.make)", "ratio_env_step_to_mj_step"),
+    "act_step_us": ("cascade act + env.step (Gym API)", "ratio_controller_plus_env_to_mj_step"),
+    "residual_step_us": ("residual env, per physics step", "ratio_residual_env_to_mj_step"),
+    "controller_p50_us": ("controller p50", None),
+    "controller_p99_us": ("controller p99", None),
+}
+
+
+def table(results: dict[str, list[dict[str, float]]]) -> str:
+    """Markdown table: per path and row, min / median over the repeats, µs and × raw mj_step."""
+    lines = ["| path | per physics step | µs min | µs median | × mj_step min | × mj_step median |",
+             "|---|---|---|---|---|---|"]
+    for path, reps in results.items():
+        for key, (label, ratio) in _LABELS.items():
+            vals = [r[key] for r in reps]
+            rs = [r[ratio] for r in reps] if ratio else [r[key] / r["mj_step_us"] for r in reps]
+            lines.append(f"| {path} | {label} | {min(vals):.1f} | {statistics.median(vals):.1f} | "
+                         f"{min(rs):.2f} | {statistics.median(rs):.2f} |")
+        dps = [r["residual_decisions_per_s"] for r in reps]
+        lines.append(f"| {path} | residual env decisions/s | {min(dps):.0f} | {statistics.median(dps):.0f} | | |")
+    return "\n".join(lines)
+
+
+def flat(results: dict[str, list[dict[str, float]]]) -> dict[str, Any]:
+    """Flat JSON: the default path's medians under the plain keys, every path's under ``PATH_KEY``."""
+    out: dict[str, Any] = {}
+    default = "fast" if "fast" in results else next(iter(results))
+    for path, reps in results.items():
+        for key in reps[0]:
+            vals = [r[key] for r in reps]
+            out[f"{path}_{key}_median"] = statistics.median(vals)
+            out[f"{path}_{key}_min"] = min(vals)
+            if path == default:
+                out[key] = statistics.median(vals)
+    out["default_path"] = default
+    out["repeats"] = len(next(iter(results.values())))
+    return out
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    """Run the benchmark, print the table and write the flat JSON."""
+    paths = PATHS if args.path == "both" else (args.path,)
+    results = run(paths, args.steps, args.repeats)
+    print(table(results))
+    doc = flat(results)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(doc | {"steps": args.steps, "raw": results}, indent=2))
+        print(f"wrote {args.json}")
+    return 0
+
+
+def add_parser(sub: Any) -> None:
+    """Register ``bench`` on an argparse subparsers object."""
+    p = sub.add_parser("bench", help="time mj_step, env.step, the cascade and the residual env (ratios to mj_step)")
+    p.add_argument("--steps", type=int, default=2000, help="physics steps per row and repeat (default 2000)")
+    p.add_argument("--repeats", type=int, default=3, help="separate processes per path (default 3)")
+    p.add_argument("--path", choices=("both", *PATHS), default="both", help="which env path(s) to time")
+    p.add_argument("--json", default=None, metavar="PATH", help="write the flat JSON here")
+    p.set_defaults(func=cmd_bench)
