@@ -260,6 +260,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             scene=plant.scene(self.nominal_scene),
             sensor_noise=plant.sensor_noise,
             limits=self.config.limits,
+            fast=self.fast,
         )
         env.reference = ScenarioReference(
             env.scenario, env.scene.grasp_points_object(), self.controller_config.environment.stiffness

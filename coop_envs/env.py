@@ -26,6 +26,7 @@ from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 from numpy.typing import NDArray
 
+from coop_envs import core
 from coop_envs.arm_model import ArmModel
 from coop_envs.config import from_dict, load_yaml, replace_nested
 from coop_envs.errors import InvalidActionError
@@ -35,6 +36,7 @@ from coop_envs.params import SceneParams, load_scene
 from coop_envs.physics import CoopPhysics
 from coop_envs.scenarios import References, ScenarioConfig, ScenarioReference, load_scenario
 from coop_envs.task import (
+    REWARD_TERMS,
     RewardWeights,
     SensorNoise,
     TerminationLimits,
@@ -192,11 +194,34 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._obs = np.zeros(self.obs_layout.size)
         self._bias = np.zeros(6 * n)
         self._grasp_o = self.scene.grasp_points_object()
+        self._build_core()
         self._steps = 0
         self._max_steps = 0
         self._needs_reset = True
         self._renderer: mujoco.Renderer | None = None
         self._viewer: Any = None
+
+    # --- the compiled core (fast path) ---------------------------------------------------------
+    def _build_core(self) -> None:
+        """Pack the physics, task and noise settings for :mod:`coop_envs.core` and allocate its buffers."""
+        n, ph, noise = self.n_arms, self.physics, self.sensor_noise
+        self._views = ph.views()
+        self._backup = ph.backups()
+        self._ii = core.pack_ints(ph, self.obs_layout.slices)
+        std = np.tile(np.array([noise.force_std] * 3 + [noise.torque_std] * 3), n)
+        self._white_noise = bool(noise.force_std > 0 or noise.torque_std > 0)
+        self._mocap_noise = bool(noise.mocap_position_std > 0 or noise.mocap_rotation_std > 0)
+        self._pp = core.pack_floats(self.scene.wall, self.scene.object.radius, self.limits, self.reward_weights,
+                                    self.action_scale, self._bias, std)
+        self._bias_slot = slice(core.P_ARRAYS + 6 * n, core.P_ARRAYS + 12 * n)
+        self._obs32 = np.zeros(self.obs_layout.size, np.float32)
+        self._act = np.zeros(6 * n)
+        self._h = np.zeros(6 * n)
+        self._noise = np.zeros(6 * n)
+        self._info_buf = np.zeros(core.K_VECTORS + 18 * n + 6)
+        self._r_work = np.zeros((n, 3))
+        self._table = np.zeros((1, 33 + 6 * n))
+        self._row = 0
 
     # --- scenario ------------------------------------------------------------------------------
     def _set_scenario(self, scenario: str | Path | ScenarioConfig) -> None:
@@ -207,6 +232,12 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     @property
     def references(self) -> References:
         """The scenario's references at the current time (read-only use; refilled every step)."""
+        if self.fast:
+            row, n = self._table[self._row], self.n_arms
+            h = core.T_H + 6 * n
+            active = self.reference.contact_active(self.physics.time)
+            return References(row[0:3], row[3:12].reshape(3, 3), row[12:15], row[15:18], row[18:21], row[21:24],
+                              row[24:h], row[h:h + 3], row[h + 3:h + 9], active)
         return self._refs
 
     def torques_to_action(self, command: Array) -> NDArray[np.float32]:
@@ -259,6 +290,15 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._steps = 0
         self._max_steps = round(self.scenario.duration / self.dt)
         self._needs_reset = False
+        if self.fast:
+            self._pp[self._bias_slot] = self._bias
+            self._table = self.reference.table(ph.time, float(ph.model.opt.timestep), self._max_steps + 1)
+            self._row = 0
+            self._act[:] = 0.0
+            self._draw_noise()
+            self._post(False, 0)
+            self._mocap()
+            return self._obs32.copy(), self._info_fast(0, False)
         h = self.physics.ee_wrenches().ravel().copy()
         f_ext = self.physics.wall_force()
         obs = self._observe(h, f_ext)
@@ -285,6 +325,8 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         """Apply the action for one physics step (1 ms) and return obs, reward, terminated, truncated, info."""
         if self._needs_reset:
             raise ResetNeeded("Cannot call env.step() before calling env.reset()")
+        if self.fast:
+            return self._step_fast(action)
         a = self._validate_action(action)
         clipped = int(np.count_nonzero(np.abs(a) > 1.0))
         a = np.clip(a, -1.0, 1.0)
@@ -309,6 +351,88 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         if self.render_mode == "human":
             self.render()
         return obs, reward, bool(terminated), bool(truncated), info
+
+    def _step_fast(
+        self, action: NDArray[np.float32]
+    ) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
+        """``step`` through the compiled core: the same results as the reference path, bit for bit."""
+        try:
+            a = np.asarray(action, dtype=float)
+        except (TypeError, ValueError):
+            a = self._validate_action(action)  # raises with the reference path's message
+        if a.shape != self.action_space.shape:
+            self._validate_action(action)
+        clipped = core.pre_step(a, self._ii, self._pp, self._views, self._table, self._row, self._act, self._backup)
+        if clipped < 0:
+            self._validate_action(action)
+        ph = self.physics
+        t = ph.data.time
+        mujoco.mj_step(ph.model, ph.data)
+        self._steps += 1
+        self._draw_noise()
+        code = self._post(True, self._row + 1)
+        diverged = code == 1
+        if diverged:
+            ph.restore(t)
+            code = self._post(False, self._row)
+        else:
+            self._row += 1
+        self._mocap()
+        terminated = diverged or code == 2
+        truncated = not terminated and self._steps >= self._max_steps
+        if terminated or truncated:
+            self._needs_reset = True
+        info = self._info_fast(clipped, diverged)
+        if self.render_mode == "human":
+            self.render()
+        return self._obs32.copy(), self._reward, bool(terminated), bool(truncated), info
+
+    def _draw_noise(self) -> None:
+        """The wrench sensors' white noise of this observation (standard normal, the reference's draw)."""
+        if self._white_noise:
+            self._noise[:] = self.np_random.normal(0.0, 1.0, self._noise.shape)
+
+    def _post(self, check: bool, row: int) -> int:
+        """:func:`coop_envs.core.post_step` on this env's buffers at reference row ``row``."""
+        return int(core.post_step(self._ii, self._pp, self._views, self._backup, self._table, row,
+                                  self.physics.data.time, check, self._noise, self._white_noise, self._h,
+                                  self._obs32, self._act, self._info_buf, self._r_work))
+
+    def _mocap(self) -> None:
+        """Motion-capture noise on the observed object pose (drawn after the wrench noise, as the reference)."""
+        if self._mocap_noise:
+            ph, rng, noise = self.physics, self.np_random, self.sensor_noise
+            lay = self.obs_layout.slices
+            pos = ph.object_position() + rng.normal(0.0, noise.mocap_position_std, 3)
+            rot = rotvec_to_matrix(rng.normal(0.0, noise.mocap_rotation_std, 3)) @ quat_to_matrix(ph.object_quat())
+            self._obs32[lay["object_pos"]] = pos
+            self._obs32[lay["object_quat"]] = matrix_to_quat(rot)
+
+    def _info_fast(self, clipped: int, diverged: bool) -> dict[str, Any]:
+        """The info dict of the reference path (same keys and values) from the core's info buffer."""
+        b = self._info_buf.copy()  # the dict's arrays are views into this private copy
+        v = b[:core.K_VECTORS].tolist()
+        n6 = 6 * self.n_arms
+        k = core.K_VECTORS
+        self._reward = v[core.K_REWARD]
+        info = {
+            "reward_terms": dict(zip(REWARD_TERMS, v[core.K_TERMS:core.K_TERMS + 4], strict=True)),
+            "internal_wrench": b[k:k + n6],
+            "internal_wrench_desired": b[k + n6:k + 2 * n6],
+            "contact_force": b[k + 3 * n6 + 3:k + 3 * n6 + 6],
+            "contact_force_commanded": b[k + 3 * n6:k + 3 * n6 + 3],
+            "position_error": v[core.K_POS_ERR],
+            "rotation_error": v[core.K_ROT_ERR],
+            "grasp_drift_position": v[core.K_DRIFT_POS],
+            "grasp_drift_rotation": v[core.K_DRIFT_ROT],
+            "torque": b[k + 2 * n6:k + 3 * n6],
+            "action_clipped": clipped,
+            "diverged": diverged,
+            "time": self.physics.time,
+        }
+        if self.all_internal_wrench_definitions:
+            info["internal_wrench_definitions"] = self.internal_wrench_definitions(info["torque"])
+        return info
 
     # --- observation and info ------------------------------------------------------------------
     def _observe(self, h: Array, f_ext: Array) -> NDArray[np.float32]:
@@ -360,7 +484,9 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         and the true grasp geometry."""
         ph = self.physics
         h = ph.ee_wrenches().ravel() if h is None else h
-        return internal_wrench(h, ph.grasp_points() - ph.object_position())
+        out = np.empty(6 * self.n_arms)
+        core.internal_wrench_into(np.asarray(h, dtype=float), ph.grasp_points() - ph.object_position(), out)
+        return out
 
     def internal_wrench_definitions(self, command: Array) -> dict[str, Array]:
         """The three internal-wrench definitions of controllers.md §4 on the true state, (6N,) each.

@@ -12,6 +12,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from coop_envs import core
 from coop_envs.geometry import orientation_error
 from coop_envs.params import SceneParams, WallParams
 from coop_envs.scene import JOINT_NAMES, build_mjcf
@@ -23,6 +24,8 @@ _DIVERGENCE_WARNINGS = (
     mujoco.mjtWarning.mjWARN_BADQVEL,
     mujoco.mjtWarning.mjWARN_BADQACC,
 )
+DIVERGENCE_WARNINGS = tuple(int(w) for w in _DIVERGENCE_WARNINGS)
+"""Indices (into MjData.warning) of the warnings that mark a diverged step."""
 
 
 def wall_force(wall: WallParams, z: float, z_dot: float, radius: float) -> float:
@@ -69,9 +72,11 @@ class CoopPhysics:
         self.torque_adr = np.array([m.sensor(f"arm{i}_torque").adr[0] for i in range(n)])
         # sensordata indices of [force xyz, torque xyz] per arm, shape (n, 2, 3)
         self._ft_index = np.stack([self.force_adr, self.torque_adr], axis=1)[:, :, None] + np.arange(3)
+        self.ft_index = np.ascontiguousarray(self._ft_index.reshape(n, 6), dtype=np.int64)
         self.weld_ids = np.array([m.equality(f"grasp{i}").id for i in range(n)])
         self._qpos_backup = np.zeros(m.nq)
         self._qvel_backup = np.zeros(m.nv)
+        self._warn_backup = np.zeros(len(_DIVERGENCE_WARNINGS), dtype=np.int64)
         self._wall_force = 0.0
         self._wrenches = np.zeros((n, 6))
 
@@ -127,12 +132,29 @@ class CoopPhysics:
         mujoco.mj_step(m, d)
         after = [d.warning[w].number for w in _DIVERGENCE_WARNINGS]
         if after != before or not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
-            d.qpos[:] = self._qpos_backup
-            d.qvel[:] = self._qvel_backup
-            d.time = t
-            mujoco.mj_forward(m, d)
+            self.restore(t)
             return True
         return False
+
+    def restore(self, time: float) -> None:
+        """Put back the state saved before the last step (after a divergence) at ``time`` (s); forward()."""
+        d = self.data
+        d.qpos[:] = self._qpos_backup
+        d.qvel[:] = self._qvel_backup
+        d.time = time
+        mujoco.mj_forward(self.model, d)
+
+    def views(self) -> tuple[NDArray[np.float64], ...]:
+        """MjData's arrays the compiled core works on (numpy views, valid for this MjData's life):
+        qpos, qvel, xfrc_applied, ctrl, sensordata, site_xpos, site_xmat, xpos, xquat, xmat and the
+        warning counters (int32)."""
+        d = self.data
+        return (d.qpos, d.qvel, d.xfrc_applied, d.ctrl, d.sensordata, d.site_xpos, d.site_xmat, d.xpos, d.xquat,
+                d.xmat, d.warning.number)
+
+    def backups(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+        """The buffers the state is saved into before a step: qpos, qvel, divergence warning counters."""
+        return self._qpos_backup, self._qvel_backup, self._warn_backup
 
     # --- measurements ----------------------------------------------------------------------------
     def arm_q(self) -> Array:
@@ -150,9 +172,7 @@ class CoopPhysics:
         sensor body's mass is negligible, so this is the wrench passed on through the weld.
         """
         d = self.data
-        rot = d.site_xmat[self.arm_sites].reshape(-1, 3, 3)
-        sensed = d.sensordata[self._ft_index]  # (n, 2, 3): [force; torque] in site axes
-        self._wrenches.reshape(-1, 2, 3)[:] = sensed @ np.swapaxes(rot, 1, 2)
+        core.ee_wrenches_into(d.sensordata, d.site_xmat, self.ft_index, self.arm_sites, self._wrenches.reshape(-1))
         return self._wrenches
 
     def weld_wrenches(self) -> Array:

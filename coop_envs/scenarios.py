@@ -389,6 +389,7 @@ class ScenarioReference:
         if not np.all(norms > 1e-9):
             raise ConfigError(f"grasp_vectors: expected non-zero vectors, got norms {norms.tolist()}")
         positive("wall_stiffness", wall_stiffness)
+        self._key = (config, r_o.tobytes(), float(wall_stiffness))
         self.config = config
         self.n_arms = r_o.shape[0]
         self._s_env = float(wall_stiffness)
@@ -462,7 +463,7 @@ class ScenarioReference:
 
         contact = self.config.contact
         out.f_contact[:] = 0.0
-        out.contact_active = contact is not None and t >= contact.ramp.start
+        out.contact_active = self.contact_active(t)
         if contact is not None:
             c, dc, ddc = contact.ramp.value(t)
             out.f_contact[2] = contact.force * c
@@ -478,6 +479,45 @@ class ScenarioReference:
         else:
             total = float(np.sin(self._dist_omega * (t - dist.start) + self._dist_phase).sum())
             np.multiply(self._dist_scale, total, out=out.disturbance)
+
+
+    def contact_active(self, t: float) -> bool:
+        """True once wall contact is commanded (at time ``t``, s)."""
+        contact = self.config.contact
+        return contact is not None and t >= contact.ramp.start
+
+    def table(self, t0: float, dt: float, n_rows: int) -> Array:
+        """The references at t_k (t_0 = ``t0``, t_k+1 = t_k + ``dt``, the way MuJoCo advances its time),
+        one row per step k < ``n_rows``; columns :data:`TABLE_COLUMNS` (world axes, SI units).
+
+        Computed once per (scenario, grasp, wall stiffness, t0, dt, n_rows) and shared by every
+        instance in the process (read-only: do not write into it).
+        """
+        key = (self._key, float(t0), float(dt), int(n_rows))
+        cached = _TABLES.get(key)
+        if cached is not None:
+            return cached
+        refs = References.allocate(self.n_arms)
+        out = np.empty((n_rows, 33 + 6 * self.n_arms))
+        t = float(t0)
+        for k in range(n_rows):
+            self.evaluate(t, refs)
+            out[k] = np.concatenate(
+                [refs.p, refs.R.ravel(), refs.v, refs.w, refs.a, refs.dw, refs.h_int, refs.f_contact, refs.disturbance]
+            )
+            t += dt
+        out.setflags(write=False)
+        if len(_TABLES) >= _MAX_TABLES:
+            _TABLES.pop(next(iter(_TABLES)))
+        _TABLES[key] = out
+        return out
+
+
+TABLE_COLUMNS = ("p (3)", "R (9, row-major)", "v (3)", "w (3)", "a (3)", "dw (3)", "h_int (6n)", "f_contact (3)",
+                 "disturbance (6)")
+"""Columns of :meth:`ScenarioReference.table`, in order (the fields of :class:`References`)."""
+_TABLES: dict[tuple[object, ...], Array] = {}
+_MAX_TABLES = 64
 
 
 def _scenario_paths() -> dict[str, Path]:
@@ -518,6 +558,7 @@ def load_scenario(name_or_path: str | Path) -> ScenarioConfig:
 __all__ = [
     "DEFAULT_SCENARIO",
     "SCENARIO_DIR",
+    "TABLE_COLUMNS",
     "ContactConfig",
     "DisturbanceConfig",
     "InitialOffsetConfig",

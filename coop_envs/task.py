@@ -11,9 +11,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from coop_envs import core
 from coop_envs.config import non_negative, positive
 from coop_envs.errors import ConfigError
-from coop_envs.geometry import orientation_error
 
 Array = NDArray[np.float64]
 
@@ -78,13 +78,19 @@ class SensorNoise:
 
 def wrench_error(h: Array, h_d: Array, moment_scale: float) -> float:
     """||f - f_d|| + moment_scale * ||mu - mu_d|| over stacked wrenches (6n,) [N]."""
-    d = (h - h_d).reshape(-1, 2, 3)
-    return float(np.sqrt(np.sum(d[:, 0] ** 2)) + moment_scale * np.sqrt(np.sum(d[:, 1] ** 2)))
+    return float(core.wrench_error(np.asarray(h, dtype=float), np.asarray(h_d, dtype=float), float(moment_scale)))
 
 
 def pose_errors(p: Array, r: Array, p_c: Array, r_c: Array) -> tuple[float, float]:
     """Position error ||p_c - p|| (m) and orientation error ||e(R, R_c)|| (rad, sin of the angle)."""
-    return float(np.linalg.norm(p_c - p)), float(np.linalg.norm(orientation_error(r, r_c)))
+    d = np.asarray(p_c, dtype=float) - np.asarray(p, dtype=float)
+    rot = core.orientation_error_norm(np.ascontiguousarray(r, dtype=float).ravel(),
+                                      np.ascontiguousarray(r_c, dtype=float).ravel())
+    return float(core.norm3(d[0], d[1], d[2])), float(rot)
+
+
+REWARD_TERMS = ("internal_wrench", "contact_force", "pose", "effort")
+"""Names of the reward terms, in the order of :func:`reward_terms`."""
 
 
 def reward_terms(
@@ -97,17 +103,23 @@ def reward_terms(
     rot_err: float,
     action: Array,
 ) -> dict[str, float]:
-    """The weighted reward terms (each <= 0); the reward is their sum, in this order."""
-    return {
-        "internal_wrench": -weights.internal_wrench * wrench_error(h_int, h_int_d, weights.moment_scale),
-        "contact_force": -weights.contact_force * float(np.linalg.norm(f_contact - f_contact_c)),
-        "pose": -weights.pose * (pos_err + weights.rotation_scale * rot_err),
-        "effort": -weights.effort * float(np.mean(action * action)),
-    }
+    """The weighted reward terms (each <= 0); the reward is their sum, in this order.
+
+    internal_wrench: -w ||h_I - h_Id|| (see :func:`wrench_error`); contact_force: -w ||f - f_c||;
+    pose: -w (pos_err + rotation_scale rot_err); effort: -w mean(a^2). Computed by the compiled
+    :func:`coop_envs.core.reward_terms_into` that the fast path uses too.
+    """
+    out = np.empty(4)
+    w = weights
+    core.reward_terms_into(
+        w.internal_wrench, w.contact_force, w.pose, w.effort, w.moment_scale, w.rotation_scale,
+        np.asarray(h_int, dtype=float), np.asarray(h_int_d, dtype=float), np.asarray(f_contact, dtype=float),
+        np.asarray(f_contact_c, dtype=float), float(pos_err), float(rot_err), np.asarray(action, dtype=float), out,
+    )
+    return dict(zip(REWARD_TERMS, out.tolist(), strict=True))
 
 
 def damage(limits: TerminationLimits, h_int: Array) -> bool:
     """True when any arm's internal force or moment exceeds its limit."""
-    w = h_int.reshape(-1, 2, 3)
-    norms = np.linalg.norm(w, axis=2)
-    return bool(np.any(norms[:, 0] > limits.max_internal_force) or np.any(norms[:, 1] > limits.max_internal_moment))
+    return bool(core.damage_value(np.asarray(h_int, dtype=float), limits.max_internal_force,
+                                  limits.max_internal_moment))
