@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 from coop_envs.baselines.config import CascadeConfig
-from coop_envs.baselines.kernel import cascade_step, desired_ee
+from coop_envs.baselines.kernel import FORM_CORRECTED, FORM_MEASURED, FORM_MODEL, cascade_step, desired_ee
 from coop_envs.baselines.policy import ControllerPolicy
 from numpy.typing import NDArray
 
@@ -93,6 +93,8 @@ class CascadeController:
         self.d_inv = np.zeros((n_arms, 6, 6))  # D_i^-1 [1/kg]
         self.b_imp = np.zeros((n_arms, 6, 6))  # B_i [N s/m]
         self.s_imp = np.zeros((n_arms, 6, 6))  # S_i [N/m]
+        self.imp_rot = np.tile(np.eye(3), (n_arms, 1, 1))  # EE rotations whose axes D_i, B_i, S_i are in
+        self.correction = np.zeros(1)  # c [N] of object.form "corrected"
         self.internal_wrench = np.zeros((n_arms, 6))  # filtered h_I from the measured wrenches
         self.singular_steps = 0
         self._initialised = False
@@ -103,6 +105,7 @@ class CascadeController:
             self.d_inv,
             self.b_imp,
             self.s_imp,
+            self.imp_rot,
             np.asarray(config.motion.kp, dtype=float),
             np.asarray(config.motion.kv, dtype=float),
             sel,
@@ -117,7 +120,10 @@ class CascadeController:
             1.0 if fc == 0 else 1.0 - math.exp(-2.0 * math.pi * fc * self.dt),
             config.singular_det,
             config.damping_lambda**2,
+            config.object.correction_gain,
+            config.object.correction_bound,
         )
+        self._form = {"model": FORM_MODEL, "measured": FORM_MEASURED, "corrected": FORM_CORRECTED}[config.object.form]
         # Work arrays: EE pose, Jacobian and J_dot qd of every arm (controller's model), outputs.
         self._p = np.zeros((n_arms, 3))
         self._rot = np.zeros((n_arms, 3, 3))
@@ -141,10 +147,16 @@ class CascadeController:
         desired_ee(self.obj_d.first(), self.grasp_r, self.grasp_rot, self.ee_d.fields())
         for dst, src in zip(self.ee_r.fields(), self.ee_d.fields(), strict=True):
             dst[:] = src
+        self._tune(q)
+
+    def _tune(self, q: Array) -> None:
+        """D_i, B_i, S_i from Lambda_i(q) of the controller's model (T4.14-4.17), in the axes of the
+        current EE rotations (self._rot)."""
         ic = self.config.internal
         for i, arm in enumerate(self.arms):
             d, s, b = impedance_tuning(arm.ee_inertia(q[i]), np.asarray(ic.s0), np.asarray(ic.b0), ic.scale)
             self.d_inv[i], self.b_imp[i], self.s_imp[i] = np.linalg.inv(d), b, s
+        self.imp_rot[:] = self._rot
 
     def compute(self, obs: NDArray[Any]) -> Array:
         """Joint torques (N m, shape (6n,), not clipped) for one observation (float array)."""
@@ -166,13 +178,15 @@ class CascadeController:
             quat = o[lay["object_quat"]]
             self._initialise(q, p_o, quat_to_matrix(quat / np.linalg.norm(quat)))
             self._initialised = True
+        elif self.config.internal.enabled and self.config.internal.frame == "retune":
+            self._tune(q)
         cfg = self.config
         meas = (self._p, self._rot, self._jac, self._jdq, qd, h, p_o, float(o[lay["contact_force"]][2]))
         refs = (*c.first()[:6], o[lay["ref_internal_wrench"]].reshape(n, 6))
-        flags = (cfg.object.enabled, cfg.object.form == "model", cfg.internal.enabled, first)
+        flags = (cfg.object.enabled, self._form, cfg.internal.enabled, first, cfg.internal.frame != "world")
         self.singular_steps += cascade_step(
             meas, refs, self.obj_d.first(), self.ee_d.fields(), self.ee_r.fields(), self.internal_wrench,
-            self._gains, flags, self._qdd, self._jth,
+            self.correction, self._gains, flags, self._qdd, self._jth,
         )
         for i, arm in enumerate(self.arms):
             self._tau[6 * i : 6 * i + 6] = arm.inverse_dynamics(q[i], qd[i], self._qdd[i]) + self._jth[i]

@@ -53,11 +53,16 @@ class InternalLoopConfig:
     s0: Vec6 = (100.0,) * 6
     b0: Vec6 = (1.0,) * 6
     scale: float = 1.0  # thesis fig. 4.7: D_i, B_i, S_i all x10
-    # First-order low-pass on the measured internal wrench [Hz] (0 = off). The thesis's loop is
-    # continuous-time; at 1 kHz with one-step-old sensor data and soft welds, the force-to-
-    # acceleration path D_i^-1 (with D_i from q_i0) is an algebraic loop that oscillates at
-    # ~170 Hz once the EE inertia drifts from its q_i0 value; the filter removes that.
-    filter_hz: float = 100.0
+    # Axes in which D_i, S_i, B_i are held constant (README "internal impedance in the hand's frame"):
+    # "hand": X_i = T X_i0 T^T with T = blkdiag(R_i R_i0^T, R_i R_i0^T) (R_i the EE rotation of the
+    # controller's model now, R_i0 at the first step), so the impedance turns with the hand like its
+    # task-space inertia Lambda_i(q) does; "world": frozen in world axes at q_i0 (thesis-literal);
+    # "retune": T4.14-T4.17 re-evaluated from Lambda_i(q) at every step.
+    frame: Literal["hand", "world", "retune"] = "hand"
+    # First-order low-pass on the measured internal wrench [Hz] (0 = off, the thesis's loop). Not
+    # needed with frame "hand" or "retune"; with "world" the loop leaves the discrete stability region
+    # once Lambda_i(q) turns away from D_i (period-2 oscillation), which a filter masks.
+    filter_hz: float = 0.0
 
     def __post_init__(self) -> None:
         _pd("internal.s0", self.s0)
@@ -88,20 +93,30 @@ class ObjectLoopConfig:
 
     ``stiffness_net`` = S_o - Sigma S_env and ``damping_net`` = B_o - Sigma B_env must be positive
     definite (T5.14); the loop adds Sigma S_env, Sigma B_env of its environment model.
-    ``form``: ``"model"`` is the thesis's form (desired contact force from the wall model at x_od),
-    ``"measured"`` replaces it by the wall's measured contact force (load cell observation).
+    ``form``: ``"model"`` is the thesis's form (desired contact force from the wall model at x_od);
+    ``"measured"`` replaces it by the wall's measured contact force (load cell observation): positive
+    force feedback of loop gain S_env/S_o (README); ``"corrected"`` is the model form plus a bounded
+    integral of the measured force error, f_d = f_model(x_od) + c, dc/dt = k_c (f_c - f_meas) while
+    contact is commanded (f_c > 0), |c| <= c_max: negative feedback, loop pole at -k_c S_env/S_net.
     """
 
     enabled: bool = True
-    form: Literal["model", "measured"] = "model"
+    form: Literal["model", "measured", "corrected"] = "model"
     inertia: Vec6 = (0.1,) * 6
     damping_net: Vec6 = (6.28,) * 6
     stiffness_net: Vec6 = (98.7,) * 6
+    correction_gain: float = 0.02  # k_c [1/s], form "corrected" only (loop pole k_c S_env/S_net ≈ 2 /s)
+    correction_bound: float = 0.01  # c_max [N], form "corrected" only (≈ ±1 N of contact force)
 
     def __post_init__(self) -> None:
         _pd("object.inertia", self.inertia)
         _pd("object.damping_net", self.damping_net)
         _pd("object.stiffness_net", self.stiffness_net)
+        if not (self.correction_gain >= 0 and self.correction_bound >= 0):
+            raise ConfigError(
+                f"object.correction_gain, correction_bound: expected >= 0, got {self.correction_gain}, "
+                f"{self.correction_bound}"
+            )
 
 
 @dataclass(frozen=True)

@@ -98,6 +98,18 @@ def _integrate(p: np.ndarray, r: np.ndarray, v: np.ndarray, w: np.ndarray, a: np
 
 
 @njit(cache=True)
+def rotate_impedance(x0: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """T X0 T^T with T = blkdiag(Q, Q) (a 6x6 task-space matrix X0 re-expressed after a rotation Q)."""
+    t = np.zeros((6, 6))
+    t[:3, :3] = q
+    t[3:, 3:] = q
+    return t @ x0 @ t.T
+
+
+FORM_MODEL, FORM_MEASURED, FORM_CORRECTED = 0, 1, 2
+
+
+@njit(cache=True)
 def cascade_step(
     meas: tuple,
     refs: tuple,
@@ -105,6 +117,7 @@ def cascade_step(
     ee_d: tuple,
     ee_r: tuple,
     h_filt: np.ndarray,
+    corr: np.ndarray,
     gains: tuple,
     flags: tuple,
     qdd: np.ndarray,
@@ -115,18 +128,21 @@ def cascade_step(
     meas = (p (n,3), R (n,3,3), J (n,6,6), Jdq (n,6), qd (n,6), h (n,6), p_o (3,), f_meas) from the
     controller's model and the observation; refs = (p, R, v, w, a, dw, h_int_d (n,6)) commanded;
     obj_d = x_od state (p, R, v, w, a, dw) and ee_r = x_ir state ((n,...) each), updated in place;
-    ee_d: work arrays for x_id; h_filt (n,6): the filtered internal wrench (in/out);
-    gains = (grasp_r, grasp_rot, D^-1, B, S (n,6,6), kp, kv, sel, s_o, b_o, d_o^-1 (6,), wall_z,
-    radius, s_env, b_env, dt, alpha, singular_det, lambda^2); flags = (object_on, model_form,
-    internal_on, first_step).
+    ee_d: work arrays for x_id; h_filt (n,6): the filtered internal wrench (in/out); corr (1,): the
+    integral correction c [N] of form "corrected" (in/out);
+    gains = (grasp_r, grasp_rot, D^-1, B, S (n,6,6), rot0 (n,3,3), kp, kv, sel, s_o, b_o, d_o^-1 (6,),
+    wall_z, radius, s_env, b_env, dt, alpha, singular_det, lambda^2, k_c, c_max): D^-1, B, S are in the
+    axes of the EE rotations rot0; flags = (object_on, form (FORM_*), internal_on, first_step,
+    hand_frame). With hand_frame the internal impedance is re-expressed in the EE's current axes:
+    X_i = T X T^T, T = blkdiag(R_i rot0_i^T, R_i rot0_i^T).
     """
     p, rot, jac, jdq, qd, h, p_o, f_meas = meas
     pc, rc, vc, wc, ac, dwc, h_int_d = refs
     od_p, od_r, od_v, od_w, od_a, od_dw = obj_d
     er_p, er_r, er_v, er_w, er_a, er_dw = ee_r
-    (grasp_r, grasp_rot, d_inv, b_imp, s_imp, kp, kv, sel, s_o, b_o, d_o_inv,
-     wall_z, radius, s_env, b_env, dt, alpha, singular_det, lam2) = gains
-    object_on, model_form, internal_on, first = flags
+    (grasp_r, grasp_rot, d_inv, b_imp, s_imp, rot0, kp, kv, sel, s_o, b_o, d_o_inv,
+     wall_z, radius, s_env, b_env, dt, alpha, singular_det, lam2, k_c, c_max) = gains
+    object_on, form, internal_on, first, hand_frame = flags
     n = p.shape[0]
 
     # Internal wrench (T3.43) with the grasp vectors r_i = p_i - p_o, then the low-pass.
@@ -160,11 +176,17 @@ def cascade_step(
         # x_od (T5.12) or measured by the load cell.
         pen_c = pc[2] + radius - wall_z
         f_c = s_env * pen_c + b_env * vc[2] if pen_c > 0.0 else 0.0
-        if model_form:
+        if first:
+            corr[0] = 0.0
+        if form == FORM_MEASURED:
+            f_d = f_meas
+        else:
             pen_d = od_p[2] + radius - wall_z
             f_d = s_env * pen_d + b_env * od_v[2] if pen_d > 0.0 else 0.0
-        else:
-            f_d = f_meas
+            if form == FORM_CORRECTED:
+                f_d += corr[0]
+                if f_c > 0.0:  # integrate the measured error only while contact is commanded
+                    corr[0] = min(c_max, max(-c_max, corr[0] + dt * k_c * (f_c - f_meas)))
         dxdd = d_o_inv * (sel * (f_c - f_d) - b_o * dxd - s_o * dx)
         od_a[:] = ac - dxdd[:3]
         # e = e(R_od, R_oc): e_dd = L_dot^T w_oc + L^T dw_oc - L_dot w_od - L dw_od, solved for dw_od.
@@ -187,7 +209,13 @@ def cascade_step(
             e[3:] = orientation_error3(d_r[i], er_r[i])
             ed[:3] = er_v[i] - d_v[i]
             ed[3:] = lm.T @ er_w[i] - lm @ d_w[i]
-            edd = d_inv[i] @ (h_int_d[i] - h_filt[i] - b_imp[i] @ ed - s_imp[i] @ e)
+            if hand_frame:
+                q_rel = rot[i] @ rot0[i].T
+                di, bi, si = rotate_impedance(d_inv[i], q_rel), rotate_impedance(b_imp[i], q_rel), \
+                    rotate_impedance(s_imp[i], q_rel)
+            else:
+                di, bi, si = d_inv[i], b_imp[i], s_imp[i]
+            edd = di @ (h_int_d[i] - h_filt[i] - bi @ ed - si @ e)
             er_a[i] = d_a[i] + edd[:3]
             # e = e(R_id, R_ir): L^T dw_ir = e_dd - L_dot^T w_ir + L_dot w_id + L dw_id.
             er_dw[i] = np.linalg.solve(lm.T.copy(), edd[3:] - ld.T @ er_w[i] + ld @ d_w[i] + lm @ d_dw[i])
