@@ -1,12 +1,15 @@
-"""The controller's model of one Philips arm, in Pinocchio (spec system.md, controllers.md §1).
+"""The controller's model of one arm, in Pinocchio (spec system.md, controllers.md §1).
 
-Built programmatically from :class:`~coop_envs.params.ArmParams` and a base position, with the
-same structure as the MuJoCo arm that :mod:`coop_envs.scene` generates; passing parameters that
-differ from the plant's gives a mismatched model. Quantities after :meth:`ArmModel.update`:
+The Philips arm is built programmatically from :class:`~coop_envs.params.ArmParams` and a base
+position, with the same structure as the MuJoCo arm that :mod:`coop_envs.scene` generates; a URDF
+arm (``arm_model`` "panda" or "ur5") is parsed from the same URDF as its MJCF
+(:func:`coop_envs.robots.build_robot_model`, base position and rotation, ``ArmParams.mass_factor``).
+Passing parameters that differ from the plant's gives a mismatched model. With nj joints
+(6 for the Philips arm and the UR5, 7 for the Panda), quantities after :meth:`ArmModel.update`:
 
-- ``M``: joint-space inertia (6x6, kg m^2), ``nle``: C(q, qd) qd + g(q) (N m), ``gravity()``: g(q);
+- ``M``: joint-space inertia (nj x nj, kg m^2), ``nle``: C(q, qd) qd + g(q) (N m), ``gravity()``: g(q);
 - ``p``, ``R``: end-effector (grasp) frame position (m) and rotation, world;
-- ``J``: geometric Jacobian (6x6), rows [linear; angular], world-aligned at the EE frame;
+- ``J``: geometric Jacobian (6 x nj), rows [linear; angular], world-aligned at the EE frame;
 - ``Jdot_qdot``: J_dot qd = [classical linear acceleration; angular acceleration] at qdd = 0.
 """
 
@@ -16,7 +19,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from coop_envs.params import ArmParams, LinkParams
+from coop_envs.params import ArmParams, LinkParams, SceneParams
 
 Array = NDArray[np.float64]
 
@@ -63,21 +66,42 @@ def build_arm_model(params: ArmParams, base_position: Array, gravity: Array) -> 
 
 
 class ArmModel:
-    """Rigid-body quantities of one arm at a given state, from Pinocchio (see module docstring)."""
+    """Rigid-body quantities of one arm at a given state, from Pinocchio (see module docstring).
 
-    def __init__(self, params: ArmParams, base_position: Array, gravity: Array) -> None:
+    ``arm_model``: "philips" (from ``params``) or a URDF arm of :mod:`coop_envs.robots`, whose base is
+    also rotated by ``base_rotvec`` (rad, base to world).
+    """
+
+    def __init__(
+        self,
+        params: ArmParams,
+        base_position: Array,
+        gravity: Array,
+        arm_model: str = "philips",
+        base_rotvec: Array | tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ) -> None:
         self.params = params
-        self.model = build_arm_model(params, base_position, gravity)
+        self.arm_model = arm_model
+        if arm_model == "philips":
+            self.model = build_arm_model(params, base_position, gravity)
+        else:
+            from coop_envs.robots import build_robot_model
+
+            self.model = build_robot_model(
+                arm_model, base_position, np.asarray(base_rotvec, dtype=float), gravity, params.mass_factor,
+                params.sensor_mass,
+            )
         self.data = self.model.createData()
         self.frame_id = self.model.getFrameId(EE_FRAME)
-        self.M = np.zeros((6, 6))
-        self.nle = np.zeros(6)
-        self.J = np.zeros((6, 6))
+        nj = self.nj = self.model.nv
+        self.M = np.zeros((nj, nj))
+        self.nle = np.zeros(nj)
+        self.J = np.zeros((6, nj))
         self.Jdot_qdot = np.zeros(6)
         self.p = np.zeros(3)
         self.R = np.eye(3)
-        self._zero = np.zeros(6)
-        self._lower = np.tril_indices(6, -1)
+        self._zero = np.zeros(nj)
+        self._lower = np.tril_indices(nj, -1)
 
     def update(self, q: Array, v: Array) -> None:
         """Compute M, nle, EE pose, J and J_dot qd at joint positions q (rad), velocities v (rad/s)."""
@@ -117,7 +141,7 @@ class ArmModel:
         return pose.translation.copy(), pose.rotation.copy()
 
     def jacobian(self, q: Array) -> Array:
-        """Geometric EE Jacobian (6x6, [linear; angular], world-aligned) at q."""
+        """Geometric EE Jacobian (6 x nj, [linear; angular], world-aligned) at q."""
         return pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, pin.LOCAL_WORLD_ALIGNED)
 
     def gravity(self, q: Array) -> Array:
@@ -134,3 +158,12 @@ class ArmModel:
         m = np.triu(m) + np.triu(m, 1).T
         j = self.jacobian(q)
         return np.linalg.inv(j @ np.linalg.solve(m, j.T))
+
+
+def scene_arm_models(scene: SceneParams) -> list[ArmModel]:
+    """The plant's own (true) model of every arm of a scene with Philips or URDF arms."""
+    g = np.asarray(scene.gravity, dtype=float)
+    return [
+        ArmModel(scene.arm, np.asarray(b, dtype=float), g, scene.arm_model, scene.base_rotvec(i))
+        for i, b in enumerate(scene.base_positions)
+    ]

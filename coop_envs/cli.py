@@ -26,8 +26,10 @@ if TYPE_CHECKING:
 
     Policy = Callable[[NDArray[np.float32]], NDArray[np.float32]]
 
+ARM_MODELS_WITH_JOINTS = ("philips", "panda", "ur5")  # coop_envs.params.ARM_MODELS minus "ideal"
+
 _PEAK_TORQUE_HELP = (
-    "also print, for each scenario run on Philips arms, the peak joint torque (N m) and the minimum "
+    "also print, for each scenario run on Philips arms (or --arm-model), the peak joint torque (N m) and the minimum "
     "manipulability over its commanded motion: reference IK on a 10 ms grid, joint velocities and "
     "accelerations by finite differences, tau = M qdd + C qd + g + J^T h_i with h = G^+ w_o + h_Id, "
     "w_o the object wrench the commanded motion, contact force and disturbance need. Open loop: the "
@@ -47,23 +49,31 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
     scenarios = list_scenarios()
     width = max(map(len, scenarios))
-    if not args.peak_torque:
+    if not args.peak_torque and args.arm_model is None:
         for name, description in scenarios.items():
             print(f"{name:<{width}}  {description}")
         return 0
 
+    from coop_envs.config import replace_nested
     from coop_envs.params import load_scene
     from coop_envs.reference_demand import reference_demand
+    from coop_envs.robots import layout_overrides
 
     scene = load_scene()
-    print(f"{'scenario':<{width}}  {'peak torque [N m]':>17}  {'min manipulability':>18}  description")
+    if args.arm_model is not None:
+        scene = replace_nested(scene, layout_overrides(args.arm_model, scene.n_arms), "--arm-model")
+    limits = scene.action_scale()
+    print(f"arm model: {scene.arm_model}")
+    head = f"{'peak torque [N m]':>17}  {'peak / limit':>12}  {'min manipulability':>18}"
+    print(f"{'scenario':<{width}}  {head}  description")
     for name, description in scenarios.items():
         config = load_scenario(name)
         if _uses_ideal_arms(config.controller):
-            cells = f"{'-':>17}  {'-':>18}"
+            cells = f"{'-':>17}  {'-':>12}  {'-':>18}"
         else:
             demand = reference_demand(scene, config)
-            cells = f"{demand.peak_torque:>17.3f}  {demand.min_manipulability:>18.4f}"
+            ratio = demand.peak_torque_ratio(limits)
+            cells = f"{demand.peak_torque:>17.3f}  {ratio:>12.3f}  {demand.min_manipulability:>18.4f}"
         print(f"{name:<{width}}  {cells}  {description}")
     return 0
 
@@ -161,6 +171,13 @@ def _build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("scenarios", help="list the scenarios", description="List the scenarios.")
     p.add_argument("--peak-torque", action="store_true", help=_PEAK_TORQUE_HELP)
+    p.add_argument(
+        "--arm-model",
+        choices=ARM_MODELS_WITH_JOINTS,
+        default=None,
+        help="print the reference-motion demand (as --peak-torque, with peak torque / limit) for these arms; "
+        "panda and ur5 need the [robots] extra",
+    )
     p.set_defaults(func=_cmd_scenarios)
 
     p = sub.add_parser(

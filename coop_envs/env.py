@@ -27,13 +27,14 @@ from gymnasium.error import ResetNeeded
 from numpy.typing import NDArray
 
 from coop_envs import core
-from coop_envs.arm_model import ArmModel
+from coop_envs.arm_model import scene_arm_models
 from coop_envs.config import from_dict, load_yaml, replace_nested
 from coop_envs.errors import InvalidActionError
 from coop_envs.geometry import internal_wrench, matrix_to_quat, quat_to_matrix, rotvec_to_matrix
 from coop_envs.kinematics import grasp_frames, seed_for, solve_ik
-from coop_envs.params import SceneParams, load_scene
+from coop_envs.params import URDF_ARMS, SceneParams, load_scene
 from coop_envs.physics import CoopPhysics
+from coop_envs.robots import joint_count, layout_overrides
 from coop_envs.scenarios import References, ScenarioConfig, ScenarioReference, load_scenario
 from coop_envs.task import (
     REWARD_TERMS,
@@ -65,7 +66,8 @@ class ObservationLayout:
 def observation_layout(n_arms: int, arm_model: str) -> ObservationLayout:
     """The observation's parts, in order (world axes throughout):
 
-    Philips arms: ``q`` (6N, rad), ``qd`` (6N, rad/s). Ideal arms: ``ee_pos`` (3N, m), ``ee_quat``
+    Philips and URDF arms: ``q`` (nj N, rad), ``qd`` (nj N, rad/s), nj joints per arm (Panda 7, else 6).
+    Ideal arms: ``ee_pos`` (3N, m), ``ee_quat``
     (4N, [w x y z]), ``ee_twist`` (6N, [m/s; rad/s]). Then for all: ``wrench`` (6N, measured h_i,
     EE on object at the grasp, [N; N m]), ``object_pos`` (3, m), ``object_quat`` (4), ``object_vel``
     (3, m/s), ``object_angvel`` (3, rad/s), ``contact_force`` (3, N, object on wall: load cell),
@@ -74,8 +76,9 @@ def observation_layout(n_arms: int, arm_model: str) -> ObservationLayout:
     (6N, desired h_I, N, N m), ``ref_contact_force`` (3, N), ``time`` (1, s).
     """
     parts: list[tuple[str, int]]
-    if arm_model == "philips":
-        parts = [("q", 6 * n_arms), ("qd", 6 * n_arms)]
+    if arm_model != "ideal":
+        nj = joint_count(arm_model)
+        parts = [("q", nj * n_arms), ("qd", nj * n_arms)]
     else:
         parts = [("ee_pos", 3 * n_arms), ("ee_quat", 4 * n_arms), ("ee_twist", 6 * n_arms)]
     parts += [
@@ -126,7 +129,8 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             :class:`TerminationLimits`, as instances, mappings or YAML paths.
         scene: :class:`SceneParams`, a YAML path, or None (configs/scene/default.yaml).
         scene_overrides: nested mapping of scene fields to replace, e.g. ``{"object": {"mass": 0.5}}``.
-        n_arms, arm_model: shortcuts for the scene fields of the same names (``"philips"``/``"ideal"``).
+        n_arms, arm_model: shortcuts for the scene fields of the same names (``"philips"``, ``"ideal"``,
+            ``"panda"``, ``"ur5"``; a URDF arm also takes its default base layout, coop_envs.robots).
         width, height: rendered image size (pixels).
         all_internal_wrench_definitions: also report definitions 2 (De Pascali, R29) and 3 (Erhart &
             Hirche, R26/R27) of the internal wrench in ``info`` (see :meth:`internal_wrench_definitions`).
@@ -160,6 +164,9 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             overrides["n_arms"] = n_arms
         if arm_model is not None:
             overrides["arm_model"] = arm_model
+        if overrides.get("arm_model") in URDF_ARMS and "base_positions" not in overrides:
+            n_layout = int(overrides.get("n_arms", params.n_arms))
+            overrides = layout_overrides(overrides["arm_model"], n_layout) | overrides
         if "n_arms" in overrides and "grasp_directions" not in overrides:
             overrides["grasp_directions"] = _ring_directions(int(overrides["n_arms"]))
             if params.arm_model == "philips" and overrides.get("arm_model", params.arm_model) == "philips":
@@ -170,7 +177,9 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.limits: TerminationLimits = _as_config(TerminationLimits, limits, "limits")
         self.width, self.height = width, height
         self.all_internal_wrench_definitions = all_internal_wrench_definitions
-        self.fast = fast
+        # The compiled core (coop_envs.core) packs 6 actuators per arm; 7-joint arms (Panda) take the
+        # reference path until it is generalised.
+        self.fast = fast and (self.scene.arm_model in ("philips", "ideal") or joint_count(self.scene.arm_model) == 6)
 
         n = self.scene.n_arms
         self.n_arms = n
@@ -178,14 +187,10 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         p0 = np.array(self.scenario.initial_pose.position)
         self.physics = CoopPhysics(self.scene, p0, rotvec_to_matrix(np.array(self.scenario.initial_pose.rotvec)))
         # The plant's true kinematics, used only to place the arms at their grasps at reset.
-        self._ik_arms = (
-            [ArmModel(self.scene.arm, np.array(b), np.array(self.scene.gravity)) for b in self.scene.base_positions]
-            if self.scene.arm_model == "philips"
-            else []
-        )
+        self._ik_arms = scene_arm_models(self.scene) if self.scene.arm_model != "ideal" else []
         self.obs_layout = observation_layout(n, self.scene.arm_model)
         self.action_scale = self.scene.action_scale()
-        self.action_space = spaces.Box(-1.0, 1.0, (6 * n,), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, self.action_scale.shape, np.float32)
         # Bounds: the whole finite float32 range (Gymnasium's checker rejects infinite bounds).
         big = float(np.finfo(np.float32).max)
         self.observation_space = spaces.Box(-big, big, (self.obs_layout.size,), np.float32)
@@ -272,10 +277,10 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         frames = grasp_frames(self.scene, p_o, r_o)
         ph = self.physics
         ph.reset()
-        if self.scene.arm_model == "philips":
+        if self.scene.arm_model != "ideal":
             q = np.array(
                 [
-                    solve_ik(arm, p, r, seed_for(self.scene.base_positions[i]))
+                    solve_ik(arm, p, r, seed_for(self.scene.base_positions[i], self.scene.arm_model))
                     for i, (arm, (p, r)) in enumerate(zip(self._ik_arms, frames, strict=True))
                 ]
             )
@@ -510,11 +515,16 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             h_sum[:, :3] += sc.ideal_ee_mass * np.asarray(sc.gravity)
         else:
             q, qd = ph.arm_q(), ph.arm_qd()
+            nj = q.shape[1]
             for i, arm in enumerate(self._ik_arms):
                 arm.update(q[i], qd[i])
                 lam = np.linalg.inv(arm.J @ np.linalg.solve(arm.M, arm.J.T))
                 m_blocks[i] = lam
-                h_sum[i] = np.linalg.solve(arm.J.T, command[6 * i : 6 * i + 6] - arm.nle) + lam @ arm.Jdot_qdot
+                tau = command[nj * i : nj * i + nj] - arm.nle
+                # J^-T (tau - nle) for 6 joints; its dynamically consistent form Lambda J M^-1 (tau - nle)
+                # for redundant arms (equal when J is square).
+                jt_inv = np.linalg.solve(arm.J.T, tau) if nj == 6 else lam @ arm.J @ np.linalg.solve(arm.M, tau)
+                h_sum[i] = jt_inv + lam @ arm.Jdot_qdot
         h = h_sum.ravel()
         return {
             "nullspace": internal_wrench(ph.ee_wrenches().ravel(), p - p_o),

@@ -37,9 +37,13 @@ def solve_ik(
 ) -> Array:
     """Joint angles (rad) putting the EE frame at (p_target, r_target), started from ``seed``.
 
+    Redundant arms (nj > 6) take the minimum-norm damped step plus a pull towards ``seed`` in the
+    Jacobian's null space (gain 0.5 per iteration, while the error exceeds 1e-6), so the redundancy
+    is resolved near the seed.
     Raises CoopEnvsError if the pose error does not fall below ``tol`` (m, rad) in ``max_iter``.
     """
     q = np.array(seed, dtype=float)
+    nj = q.size
     err = np.inf
     for _ in range(max_iter):
         p, r = arm.forward(q)
@@ -48,15 +52,26 @@ def solve_ik(
         if err < tol:
             return q
         jac = arm.jacobian(q)
-        q = q + np.linalg.solve(jac.T @ jac + 1e-10 * np.eye(6), jac.T @ e)
+        if nj == 6:
+            q = q + np.linalg.solve(jac.T @ jac + 1e-10 * np.eye(6), jac.T @ e)
+        else:
+            pinv = jac.T @ np.linalg.inv(jac @ jac.T + 1e-10 * np.eye(6))
+            q += pinv @ e
+            if err > 1e-6:
+                q = q + 0.5 * (np.eye(nj) - pinv @ jac) @ (seed - q)
     raise CoopEnvsError(f"IK did not converge to the grasp pose: residual {err:.3g} (expected < {tol:g})")
 
 
-def seed_for(base_position: tuple[float, float, float]) -> Array:
-    """The elbow-down IK seed of an arm whose base is at ``base_position`` (m, world)."""
+def seed_for(base_position: tuple[float, float, float], arm_model: str = "philips") -> Array:
+    """The IK seed of an arm whose base is at ``base_position`` (m, world): elbow-down for the Philips
+    arm, :func:`coop_envs.robots.ik_seed` for a URDF arm."""
+    if arm_model != "philips":
+        from coop_envs.robots import ik_seed
+
+        return ik_seed(arm_model, base_position)
     return RIGHT_ARM_SEED * (_MIRROR if base_position[1] < 0 else 1.0)
 
 
 def manipulability(jac: Array) -> float:
-    """Yoshikawa's manipulability sqrt(det(J J^T)) of a 6x6 geometric Jacobian."""
+    """Yoshikawa's manipulability sqrt(det(J J^T)) of a 6 x nj geometric Jacobian."""
     return float(np.sqrt(max(np.linalg.det(jac @ jac.T), 0.0)))

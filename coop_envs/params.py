@@ -36,6 +36,10 @@ from coop_envs.errors import ConfigError
 
 Vec3 = tuple[float, float, float]
 
+# Arms of example-robot-data's URDFs (coop_envs.robots; the [robots] extra).
+URDF_ARMS = ("panda", "ur5")
+ARM_MODELS = ("philips", "ideal", *URDF_ARMS)
+
 
 def _check_vec(name: str, value: tuple[float, ...], n: int) -> None:
     if len(value) != n:
@@ -81,9 +85,12 @@ class ArmParams:
     # Plant-only joint friction (the thesis neglects it): viscous [N m s/rad], Coulomb [N m].
     joint_damping: float = 0.0
     joint_frictionloss: float = 0.0
+    # URDF arms (panda, ur5) only: every link mass and inertia of the URDF times this [-] (the
+    # Philips arm's links above are scaled by ``scaled`` directly).
+    mass_factor: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("upper_arm_length", "forearm_length", "hand_length", "sensor_mass"):
+        for name in ("upper_arm_length", "forearm_length", "hand_length", "sensor_mass", "mass_factor"):
             positive(name, getattr(self, name))
         _check_vec("torque_limit", self.torque_limit, 6)
         for i, v in enumerate(self.torque_limit):
@@ -108,6 +115,7 @@ class ArmParams:
             self.torque_limit,
             self.joint_damping,
             self.joint_frictionloss,
+            self.mass_factor * mass_factor,
         )
 
 
@@ -165,10 +173,14 @@ class SceneParams:
     """Everything that defines the simulated scene. Positions in m (world), time in s."""
 
     n_arms: int = 2
+    # "philips" (thesis arm, 6 DOF), "ideal" (free-floating end-effectors), or a URDF arm from
+    # example-robot-data (the [robots] extra, see coop_envs.robots): "panda" (7 DOF), "ur5" (6 DOF).
     arm_model: str = "philips"
     arm: ArmParams = ArmParams()
     # Base positions of the arms (m, world). Default: right arm y = +0.21, left arm y = -0.21.
     base_positions: tuple[Vec3, ...] = ((0.0, 0.21, 0.0), (0.0, -0.21, 0.0))
+    # Base rotations (rotation vectors, rad, base to world), one per arm; () = unrotated bases.
+    base_rotations: tuple[Vec3, ...] = ()
     object: ObjectParams = ObjectParams()
     wall: WallParams = WallParams()
     weld: WeldParams = WeldParams()
@@ -185,11 +197,16 @@ class SceneParams:
     def __post_init__(self) -> None:
         if not 2 <= self.n_arms <= 6:
             raise ConfigError(f"n_arms: expected 2 to 6, got {self.n_arms}")
-        if self.arm_model not in ("philips", "ideal"):
-            raise ConfigError(f"arm_model: expected 'philips' or 'ideal', got {self.arm_model!r}")
-        if self.arm_model == "philips" and self.n_arms != len(self.base_positions):
+        if self.arm_model not in ARM_MODELS:
+            raise ConfigError(f"arm_model: expected one of {list(ARM_MODELS)}, got {self.arm_model!r}")
+        if self.arm_model != "ideal" and self.n_arms != len(self.base_positions):
             raise ConfigError(
                 f"base_positions: expected {self.n_arms} positions, got {len(self.base_positions)}"
+            )
+        if self.base_rotations and len(self.base_rotations) != len(self.base_positions):
+            raise ConfigError(
+                f"base_rotations: expected {len(self.base_positions)} rotation vectors or none, "
+                f"got {len(self.base_rotations)}"
             )
         if len(self.grasp_directions) != self.n_arms:
             raise ConfigError(
@@ -202,12 +219,20 @@ class SceneParams:
 
     def action_scale(self) -> np.ndarray:
         """Physical value of action 1.0 per actuator: joint torque limits (N m) of every arm, or for
-        ideal EEs the force (N) and moment (N m) limits; shape (6 n_arms,)."""
+        ideal EEs the force (N) and moment (N m) limits; shape (nj n_arms,), nj = 6 for ideal EEs."""
         if self.arm_model == "philips":
             per_arm = np.asarray(self.arm.torque_limit, dtype=float)
+        elif self.arm_model in URDF_ARMS:
+            from coop_envs.robots import torque_limits
+
+            per_arm = torque_limits(self.arm_model)
         else:
             per_arm = np.array([self.ideal_force_limit] * 3 + [self.ideal_moment_limit] * 3)
         return np.tile(per_arm, self.n_arms)
+
+    def base_rotvec(self, i: int) -> Vec3:
+        """Rotation vector (rad) of arm i's base; zero when ``base_rotations`` is empty."""
+        return self.base_rotations[i] if self.base_rotations else (0.0, 0.0, 0.0)
 
     def grasp_points_object(self) -> np.ndarray:
         """Grasp points r_i^o in the object frame (m), shape (n_arms, 3)."""

@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 from coop_envs import core
 from coop_envs.geometry import orientation_error
 from coop_envs.params import SceneParams, WallParams
-from coop_envs.scene import JOINT_NAMES, build_mjcf
+from coop_envs.scene import arm_joint_names, build_mjcf
 
 Array = NDArray[np.float64]
 
@@ -63,7 +63,7 @@ class CoopPhysics:
             self.arm_qpos = np.zeros((n, 0), dtype=int)
             self.arm_dof = np.zeros((n, 0), dtype=int)
         else:
-            names = [[f"arm{i}_{j}" for j in JOINT_NAMES] for i in range(n)]
+            names = [[f"arm{i}_{j}" for j in arm_joint_names(scene.arm_model)] for i in range(n)]
             self.arm_qpos = np.array([[m.joint(nm).qposadr[0] for nm in row] for row in names])
             self.arm_dof = np.array([[m.joint(nm).dofadr[0] for nm in row] for row in names])
         self.arm_sites = np.array([m.site(f"arm{i}_grasp").id for i in range(n)])
@@ -86,7 +86,7 @@ class CoopPhysics:
         mujoco.mj_resetData(self.model, self.data)
 
     def set_state(self, q_arms: Array | None, object_position: Array, object_quat: Array) -> None:
-        """Arm joint angles (n, 6) (ignored for ideal arms), object pose; zero velocities; forward()."""
+        """Arm joint angles (n, nj) (ignored for ideal arms), object pose; zero velocities; forward()."""
         d = self.data
         d.qvel[:] = 0.0
         if q_arms is not None and not self.ideal:
@@ -158,11 +158,11 @@ class CoopPhysics:
 
     # --- measurements ----------------------------------------------------------------------------
     def arm_q(self) -> Array:
-        """Joint angles (rad), shape (n, 6)."""
+        """Joint angles (rad), shape (n, nj)."""
         return self.data.qpos[self.arm_qpos]
 
     def arm_qd(self) -> Array:
-        """Joint velocities (rad/s), shape (n, 6)."""
+        """Joint velocities (rad/s), shape (n, nj)."""
         return self.data.qvel[self.arm_dof]
 
     def ee_wrenches(self) -> Array:

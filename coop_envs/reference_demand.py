@@ -1,4 +1,4 @@
-"""What a scenario's commanded motion demands of the Philips arms: joint torques and manipulability.
+"""What a scenario's commanded motion demands of the arms (Philips or URDF): joint torques, manipulability.
 
 An open-loop estimate, with no controller and no simulation, on a time grid (default 10 ms):
 
@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from coop_envs.arm_model import ArmModel
+from coop_envs.arm_model import scene_arm_models
 from coop_envs.errors import ConfigError
 from coop_envs.geometry import grasp_matrix, grasp_pinv
 from coop_envs.kinematics import grasp_frames, manipulability, seed_for, solve_ik
@@ -41,9 +41,9 @@ class ReferenceDemand:
     t: Array
     """Grid times (s), (T,)."""
     q: Array
-    """Reference IK joint angles (rad), (T, n_arms, 6)."""
+    """Reference IK joint angles (rad), (T, n_arms, nj)."""
     torque: Array
-    """Inverse-dynamics joint torques (N m), (T, n_arms, 6)."""
+    """Inverse-dynamics joint torques (N m), (T, n_arms, nj)."""
     manipulability: Array
     """Yoshikawa manipulability of each arm's geometric Jacobian, (T, n_arms)."""
 
@@ -51,6 +51,11 @@ class ReferenceDemand:
     def peak_torque(self) -> float:
         """Largest absolute joint torque over time, arms and joints (N m)."""
         return float(np.abs(self.torque).max())
+
+    def peak_torque_ratio(self, limits: Array) -> float:
+        """Largest |tau_j| / limit_j over time, arms and joints; ``limits`` (N m) per joint, (nj,) or (n_arms nj,)."""
+        lim = np.asarray(limits, dtype=float).reshape(-1, self.torque.shape[2])[0]
+        return float((np.abs(self.torque) / lim).max())
 
     @property
     def min_manipulability(self) -> float:
@@ -61,19 +66,19 @@ class ReferenceDemand:
 def reference_demand(scene: SceneParams, scenario: ScenarioConfig, dt: float = 0.01) -> ReferenceDemand:
     """Torques and manipulability along ``scenario``'s commanded motion (see the module docstring).
 
-    ``scene`` must have Philips arms (else ConfigError); raises CoopEnvsError if the IK fails on the way.
+    ``scene`` must have Philips or URDF arms (else ConfigError); raises CoopEnvsError if the IK fails on the way.
     """
-    if scene.arm_model != "philips":
-        raise ConfigError(f"scene.arm_model: expected 'philips', got {scene.arm_model!r}")
+    if scene.arm_model == "ideal":
+        raise ConfigError(f"scene.arm_model: expected an arm with joints, got {scene.arm_model!r}")
     gravity = np.asarray(scene.gravity, dtype=float)
-    arms = [ArmModel(scene.arm, np.asarray(b, dtype=float), gravity) for b in scene.base_positions]
+    arms = scene_arm_models(scene)
     n = scene.n_arms
     ref = ScenarioReference(scenario, scene.grasp_points_object(), scene.wall.stiffness)
     refs = References.allocate(n)
     t = np.arange(0.0, scenario.duration + 0.5 * dt, dt)
-    q = np.zeros((t.size, n, 6))
+    q = np.zeros((t.size, n, arms[0].nj))
     wrenches = np.zeros((t.size, n, 6))
-    seeds = [seed_for(b) for b in scene.base_positions]
+    seeds = [seed_for(b, scene.arm_model) for b in scene.base_positions]
     obj = scene.object
     for k, tk in enumerate(t):
         ref.evaluate(float(tk), refs)

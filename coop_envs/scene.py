@@ -19,6 +19,15 @@ from coop_envs.params import ArmParams, LinkParams, SceneParams
 Array = NDArray[np.float64]
 
 JOINT_NAMES = ("shoulder_roll", "shoulder_pitch", "elbow_pitch", "forearm_yaw", "wrist_pitch", "wrist_yaw")
+
+
+def arm_joint_names(arm_model: str) -> tuple[str, ...]:
+    """Joint names (without the ``arm{i}_`` prefix) of one arm: the Philips arm's or the URDF's."""
+    if arm_model == "philips":
+        return JOINT_NAMES
+    from coop_envs.robots import joint_names
+
+    return joint_names(arm_model)
 _JOINT_AXES = ("0 0 1", "0 1 0", "0 1 0", "0 0 1", "0 1 0", "1 0 0")
 
 
@@ -83,6 +92,20 @@ def _philips_arm(i: int, base: tuple[float, float, float], arm: ArmParams) -> st
     </body>"""
 
 
+def _urdf_arm(scene: SceneParams, i: int, actuators: list[str]) -> str:
+    """MJCF of URDF arm i (coop_envs.robots); appends its torque motors (published limits) to ``actuators``."""
+    from coop_envs.robots import arm_mjcf, joint_names, torque_limits
+
+    arm = scene.arm
+    body = arm_mjcf(
+        scene.arm_model, f"arm{i}_", scene.base_positions[i], scene.base_rotvec(i), arm.mass_factor,
+        arm.joint_damping, arm.joint_frictionloss, arm.sensor_mass,
+    )
+    for name, lim in zip(joint_names(scene.arm_model), torque_limits(scene.arm_model), strict=True):
+        actuators.append(f'<motor name="arm{i}_{name}" joint="arm{i}_{name}" ctrlrange="{-lim:.12g} {lim:.12g}"/>')
+    return body
+
+
 def _ideal_arm(i: int, pos: Array, quat: Array, scene: SceneParams) -> str:
     """MJCF of "ideal" manipulator i: a free-floating EE body at its grasp point, wrench-driven."""
     p = f"arm{i}_"
@@ -135,6 +158,8 @@ def build_mjcf(scene: SceneParams, object_position: Array, object_rotation: Arra
                 actuators.append(
                     f'<motor name="arm{i}_{name}" joint="arm{i}_{name}" ctrlrange="{-lim:.12g} {lim:.12g}"/>'
                 )
+        elif scene.arm_model != "ideal":
+            bodies.append(_urdf_arm(scene, i, actuators))
         else:
             world_rot = object_rotation @ rot
             pos = object_position + object_rotation @ r_o[i]
@@ -144,6 +169,11 @@ def build_mjcf(scene: SceneParams, object_position: Array, object_rotation: Arra
         )
         sensors.append(f'<force name="arm{i}_force" site="arm{i}_grasp"/>')
         sensors.append(f'<torque name="arm{i}_torque" site="arm{i}_grasp"/>')
+    meshes = ""
+    if scene.arm_model not in ("philips", "ideal"):
+        from coop_envs.robots import mesh_assets
+
+        meshes = mesh_assets(scene.arm_model)
     wall = scene.wall
     centre = np.asarray(object_position, dtype=float)
     cam = _camera(centre + np.array([0.35, 1.3, -0.75]), centre + np.array([0.05, 0.0, 0.05]))
@@ -159,7 +189,7 @@ def build_mjcf(scene: SceneParams, object_position: Array, object_rotation: Arra
   <asset>
     <texture name="grid" type="2d" builtin="checker" width="256" height="256" rgb1="0.85 0.85 0.85"
              rgb2="0.7 0.7 0.7"/>
-    <material name="grid" texture="grid" texrepeat="6 6"/>
+    <material name="grid" texture="grid" texrepeat="6 6"/>{meshes}
   </asset>
   <worldbody>
     <light pos="0.8 0.6 -0.4" dir="-0.6 -0.4 0.5" diffuse="0.8 0.8 0.8"/>

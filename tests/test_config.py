@@ -110,7 +110,7 @@ def test_replace_nested_rejects_bad_overrides(overrides: dict, message: str) -> 
     ("cls", "kwargs", "message"),
     [
         (SceneParams, {"n_arms": 1}, r"n_arms: expected 2 to 6, got 1"),
-        (SceneParams, {"arm_model": "kuka"}, r"arm_model: expected 'philips' or 'ideal', got 'kuka'"),
+        (SceneParams, {"arm_model": "kuka"}, r"arm_model: expected one of \[.*'panda', 'ur5'\], got 'kuka'"),
         (SceneParams, {"integrator": "leapfrog"}, r"integrator: expected a MuJoCo integrator name, got 'leapfrog'"),
         (SceneParams, {"timestep": 0.0}, r"timestep: expected a positive number, got 0.0"),
         (SceneParams, {"base_positions": ((0.0, 0.21, 0.0),)}, r"base_positions: expected 2 positions, got 1"),

@@ -1,0 +1,186 @@
+"""URDF arms (Franka Panda, UR5) from example-robot-data: scene, models, cross-checks, env API."""
+
+from __future__ import annotations
+
+import importlib.metadata
+import re
+import warnings
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+from coop_envs import robots
+from coop_envs.arm_model import ArmModel, scene_arm_models
+from coop_envs.env import CoopImpedanceEnv
+from coop_envs.errors import ConfigError
+from coop_envs.params import ArmParams, SceneParams
+from coop_envs.scene import build_mjcf
+
+ROBOTS = ("panda", "ur5")
+P0 = np.array([-0.4, 0.0, 0.2])
+
+
+def _scene(arm_model: str, **kwargs: object) -> SceneParams:
+    pos, rot = robots.default_layout(arm_model, 2)
+    return SceneParams(arm_model=arm_model, base_positions=pos, base_rotations=rot, **kwargs)
+
+
+def _random_states(m: mujoco.MjModel, nj: int, seed: int, count: int = 10) -> list[tuple[np.ndarray, np.ndarray]]:
+    rng = np.random.default_rng(seed)
+    return [(rng.uniform(-1.5, 1.5, 2 * nj), rng.uniform(-2.0, 2.0, 2 * nj)) for _ in range(count)]
+
+
+@pytest.mark.parametrize("arm_model", ROBOTS)
+def test_pinocchio_matches_mujoco_scene(arm_model: str) -> None:
+    """M, bias forces, EE pose, J and J_dot qd of Pinocchio's URDF model equal the MJCF's to 1e-9."""
+    scene = _scene(arm_model)
+    m = mujoco.MjModel.from_xml_string(build_mjcf(scene, P0, np.eye(3)))
+    d = mujoco.MjData(m)
+    arms = scene_arm_models(scene)
+    nj = arms[0].nj
+    assert nj == (7 if arm_model == "panda" else 6)
+    full = np.zeros((m.nv, m.nv))
+    jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    worst = np.zeros(5)
+    for q, v in _random_states(m, nj, seed=1):
+        mujoco.mj_resetData(m, d)
+        d.qpos[: 2 * nj], d.qvel[: 2 * nj] = q, v
+        mujoco.mj_forward(m, d)
+        mujoco.mj_fullM(m, d, full)
+        for i, arm in enumerate(arms):
+            sl = slice(i * nj, (i + 1) * nj)
+            arm.update(q[sl], v[sl])
+            site = m.site(f"arm{i}_grasp").id
+            mujoco.mj_jacSite(m, d, jp, jr, site)
+            jac = np.vstack([jp[:, sl], jr[:, sl]])
+            mujoco.mj_jacDot(m, d, jp, jr, d.site_xpos[site], m.site_bodyid[site])
+            jdot_qd = np.concatenate([jp[:, sl] @ v[sl], jr[:, sl] @ v[sl]])
+            # Pinocchio's J_dot qd is the classical acceleration; MuJoCo's J_dot qd of the world point
+            # is the same for the angular part and for the linear part of a point fixed on the body.
+            worst = np.maximum(
+                worst,
+                [
+                    np.abs(full[sl, sl] - arm.M).max(),
+                    np.abs(d.qfrc_bias[sl] - arm.nle).max(),
+                    np.abs(jac - arm.J).max(),
+                    np.abs(jdot_qd - arm.Jdot_qdot).max(),
+                    np.abs(d.site_xpos[site] - arm.p).max() + np.abs(d.site_xmat[site].reshape(3, 3) - arm.R).max(),
+                ],
+            )
+    assert (worst < 1e-9).all(), f"M, bias, J, Jdot qd, pose errors: {worst}"
+
+
+@pytest.mark.parametrize("arm_model", ROBOTS)
+def test_mujoco_own_urdf_import_matches_pinocchio(arm_model: str) -> None:
+    """MuJoCo's own URDF compiler (package:// resolved, collision meshes) gives Pinocchio's M and bias to 1e-9.
+
+    An independent parse of the same URDF: the fingers stay movable there, so the arm block of M and
+    the arm's bias forces at zero finger position and velocity are compared with the locked model.
+    """
+    root = robots.robots_dir()
+    spec = robots.robot_spec(arm_model)
+    text = (root / spec.urdf).read_text()
+    text = text.replace("package://example-robot-data/robots/", f"{root}/")
+    text = re.sub(r"<visual>.*?</visual>", "", text, flags=re.S)  # the .dae visuals; collision .stl stay
+    text = text.replace("</robot>", '<mujoco><compiler strippath="false" fusestatic="false"/></mujoco></robot>')
+    m = mujoco.MjModel.from_xml_string(text)
+    m.opt.gravity[:] = (-9.81, 0.0, 0.0)
+    d = mujoco.MjData(m)
+    arm = ArmModel(ArmParams(sensor_mass=1e-300), np.zeros(3), np.array([-9.81, 0.0, 0.0]), arm_model)
+    nj = arm.nj
+    full = np.zeros((m.nv, m.nv))
+    worst = np.zeros(2)
+    for q, v in _random_states(m, nj, seed=2):
+        d.qpos[:], d.qvel[:] = 0.0, 0.0
+        d.qpos[:nj], d.qvel[:nj] = q[:nj], v[:nj]
+        mujoco.mj_forward(m, d)
+        mujoco.mj_fullM(m, d, full)
+        arm.update(q[:nj], v[:nj])
+        worst = np.maximum(worst, [np.abs(full[:nj, :nj] - arm.M).max(), np.abs(d.qfrc_bias[:nj] - arm.nle).max()])
+    assert (worst < 1e-9).all(), f"M, bias errors: {worst}"
+
+
+@pytest.mark.parametrize("arm_model", ROBOTS)
+def test_scene_structure(arm_model: str) -> None:
+    """Torque motors with the URDF's published limits, a F/T sensor body and weld per arm, fingers locked."""
+    scene = _scene(arm_model)
+    m = mujoco.MjModel.from_xml_string(build_mjcf(scene, P0, np.eye(3)))
+    expected = {"panda": [87.0] * 4 + [12.0] * 3, "ur5": [150.0] * 3 + [28.0] * 3}[arm_model]
+    np.testing.assert_array_equal(m.actuator_ctrlrange[:, 1], expected * 2)
+    np.testing.assert_array_equal(scene.action_scale(), expected * 2)
+    assert m.nu == m.nv - 6 == 2 * len(expected)  # no finger joints: only the arms and the object's free joint
+    for i in range(2):
+        ft = m.body(f"arm{i}_ft")
+        assert ft.mass[0] == pytest.approx(scene.arm.sensor_mass)
+        assert m.site(f"arm{i}_grasp").bodyid[0] == ft.id
+        assert m.sensor(f"arm{i}_force").objid[0] == m.site(f"arm{i}_grasp").id
+    assert m.nmesh > 0 and m.neq == 2
+
+
+def test_philips_scene_is_unchanged_by_the_robots_options() -> None:
+    """The Philips scene's MJCF has no mesh asset and the same arm joints as before URDF arms existed."""
+    text = build_mjcf(SceneParams(), P0, np.eye(3))
+    assert "<mesh" not in text and "base_rotations" not in text
+    m = mujoco.MjModel.from_xml_string(text)
+    assert m.nu == 12 and m.nmesh == 0
+
+
+def test_mass_factor_scales_both_models() -> None:
+    """ArmParams.mass_factor scales the URDF arm's M in MuJoCo and Pinocchio alike (gravity-free, linear in mass)."""
+    q = np.array([0.3, 0.9, -0.5, -2.0, -2.0, 1.5, -1.0])
+    base = ArmModel(ArmParams(), np.zeros(3), np.zeros(3), "panda")
+    heavy = ArmModel(ArmParams(mass_factor=1.5), np.zeros(3), np.zeros(3), "panda")
+    base.update(q, np.zeros(7))
+    heavy.update(q, np.zeros(7))
+    np.testing.assert_allclose(heavy.M, 1.5 * base.M, rtol=0, atol=1e-7)  # the sensor's 1e-8 kg is not scaled
+    scene = _scene("panda", arm=ArmParams(mass_factor=1.5, joint_damping=0.2, joint_frictionloss=0.01))
+    m = mujoco.MjModel.from_xml_string(build_mjcf(scene, P0, np.eye(3)))
+    assert m.body("arm0_link3").mass[0] == pytest.approx(1.5 * 3.228604)
+    np.testing.assert_array_equal(m.dof_damping[:14], 0.2)
+    np.testing.assert_array_equal(m.dof_frictionloss[:14], 0.01)
+
+
+@pytest.mark.parametrize("arm_model", ROBOTS)
+def test_env_checkers_pass(arm_model: str) -> None:
+    """Gymnasium's and SB3's env checkers pass on gym.make(..., arm_model=...) with warnings as errors."""
+    e = gym.make("CoopImpedance-v0", arm_model=arm_model).unwrapped
+    nj = robots.joint_count(arm_model)
+    assert e.action_space.shape == (2 * nj,)
+    assert e.obs_layout.slices["q"] == slice(0, 2 * nj)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        gym_check_env(e, skip_render_check=True)
+        sb3_check_env(e, warn=True)
+    e.close()
+
+
+@pytest.mark.parametrize("arm_model", ROBOTS)
+def test_reset_puts_the_arms_on_their_grasps_within_limits(arm_model: str) -> None:
+    """After reset the welds are unstrained (< 1e-9 m) and every joint is inside its URDF range."""
+    e = CoopImpedanceEnv(arm_model=arm_model)
+    _, info = e.reset(seed=3)
+    assert info["grasp_drift_position"] < 1e-9 and info["grasp_drift_rotation"] < 1e-9
+    ranges = robots.joint_ranges(arm_model)
+    q = e.physics.arm_q()
+    assert ((q > ranges[:, 0]) & (q < ranges[:, 1])).all()
+
+
+def test_missing_example_robot_data_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without example-robot-data, a URDF arm raises an error that names the [robots] extra."""
+
+    def missing(name: str) -> importlib.metadata.Distribution:
+        raise importlib.metadata.PackageNotFoundError(name)
+
+    monkeypatch.setattr(robots.importlib.metadata, "distribution", missing)
+    with pytest.raises(robots.RobotsUnavailableError, match=r"\[robots\] extra.*coop-envs\[robots\]"):
+        robots.robots_dir()
+
+
+def test_default_layout_only_for_two_arms() -> None:
+    """URDF arms have a default base layout for two arms; three arms need explicit bases."""
+    with pytest.raises(ConfigError, match="default layout for 2 arms"):
+        robots.default_layout("panda", 3)
