@@ -63,17 +63,16 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
     if args.arm_model is not None:
         scene = replace_nested(scene, layout_overrides(args.arm_model, scene.n_arms), "--arm-model")
     limits = scene.action_scale()
-    print(f"arm model: {scene.arm_model}")
-    head = f"{'peak torque [N m]':>17}  {'peak / limit':>12}  {'min manipulability':>18}"
+    head = f"{'peak torque [N m]':>17}  {'min manipulability':>18}  {'peak / limit':>12}"
     print(f"{'scenario':<{width}}  {head}  description")
     for name, description in scenarios.items():
         config = load_scenario(name)
         if _uses_ideal_arms(config.controller):
-            cells = f"{'-':>17}  {'-':>12}  {'-':>18}"
+            cells = f"{'-':>17}  {'-':>18}  {'-':>12}"
         else:
             demand = reference_demand(scene, config)
             ratio = demand.peak_torque_ratio(limits)
-            cells = f"{demand.peak_torque:>17.3f}  {ratio:>12.3f}  {demand.min_manipulability:>18.4f}"
+            cells = f"{demand.peak_torque:>17.3f}  {demand.min_manipulability:>18.4f}  {ratio:>12.3f}"
         print(f"{name:<{width}}  {cells}  {description}")
     return 0
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import functools
 import importlib.metadata
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -185,6 +186,17 @@ def build_robot_model(
     model.appendBodyToJoint(joint, pin.Inertia(sensor_mass, tip.translation, np.zeros((3, 3))), pin.SE3.Identity())
     model.addFrame(pin.Frame(EE_FRAME, joint, 0, tip, pin.FrameType.OP_FRAME))
     return model
+
+
+def mujoco_urdf_text(arm_model: str) -> str:
+    """The robot's URDF as MuJoCo's own URDF compiler takes it (an independent parse for cross-checks):
+    ``package://`` resolved, the ``.dae`` visuals dropped (the collision ``.stl`` meshes stay), paths kept,
+    fixed links not fused. The fingers stay movable there."""
+    root = robots_dir()
+    text = (root / robot_spec(arm_model).urdf).read_text()
+    text = text.replace("package://example-robot-data/robots/", f"{root}/")
+    text = re.sub(r"<visual>.*?</visual>", "", text, flags=re.S)
+    return text.replace("</robot>", '<mujoco><compiler strippath="false" fusestatic="false"/></mujoco></robot>')
 
 
 # --- MJCF ------------------------------------------------------------------------------------------

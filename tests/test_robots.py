@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import importlib.metadata
-import re
 import warnings
 
 import gymnasium as gym
@@ -81,13 +80,7 @@ def test_mujoco_own_urdf_import_matches_pinocchio(arm_model: str) -> None:
     An independent parse of the same URDF: the fingers stay movable there, so the arm block of M and
     the arm's bias forces at zero finger position and velocity are compared with the locked model.
     """
-    root = robots.robots_dir()
-    spec = robots.robot_spec(arm_model)
-    text = (root / spec.urdf).read_text()
-    text = text.replace("package://example-robot-data/robots/", f"{root}/")
-    text = re.sub(r"<visual>.*?</visual>", "", text, flags=re.S)  # the .dae visuals; collision .stl stay
-    text = text.replace("</robot>", '<mujoco><compiler strippath="false" fusestatic="false"/></mujoco></robot>')
-    m = mujoco.MjModel.from_xml_string(text)
+    m = mujoco.MjModel.from_xml_string(robots.mujoco_urdf_text(arm_model))
     m.opt.gravity[:] = (-9.81, 0.0, 0.0)
     d = mujoco.MjData(m)
     arm = ArmModel(ArmParams(sensor_mass=1e-300), np.zeros(3), np.array([-9.81, 0.0, 0.0]), arm_model)
@@ -184,3 +177,69 @@ def test_default_layout_only_for_two_arms() -> None:
     """URDF arms have a default base layout for two arms; three arms need explicit bases."""
     with pytest.raises(ConfigError, match="default layout for 2 arms"):
         robots.default_layout("panda", 3)
+
+
+# --- null-space posture control of redundant arms (baselines/nullspace.py) ------------------------
+def _panda_state(seed: int) -> tuple[ArmModel, np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    arm = ArmModel(ArmParams(), np.zeros(3), np.array([-9.81, 0.0, 0.0]), "panda")
+    q = np.array(robots.robot_spec("panda").seed) + rng.uniform(-0.3, 0.3, 7)
+    qd = rng.uniform(-1.0, 1.0, 7)
+    arm.update(q, qd)
+    return arm, q, qd
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_nullspace_qdd_is_khatibs_dynamically_consistent_resolution(seed: int) -> None:
+    """qdd = J_bar rhs + (I - J_bar J) qdd_0 (J_bar = M^-1 J^T Lambda) to 1e-9, and J qdd = rhs to 1e-9."""
+    from coop_envs.baselines.nullspace import nullspace_qdd, nullspace_work
+
+    arm, q, qd = _panda_state(seed)
+    rng = np.random.default_rng(100 + seed)
+    rhs, q_p = rng.normal(0.0, 1.0, 6), q + rng.normal(0.0, 0.2, 7)
+    kp, kd = np.full(7, 25.0), np.full(7, 10.0)
+    qdd = np.zeros(7)
+    damped = nullspace_qdd(arm.J, arm.M, rhs, q, qd, q_p, kp, kd, 1e-4, 4e-4, nullspace_work(7), qdd)
+    m_inv = np.linalg.inv(arm.M)
+    lam = np.linalg.inv(arm.J @ m_inv @ arm.J.T)
+    j_bar = m_inv @ arm.J.T @ lam
+    qdd0 = kp * (q_p - q) - kd * qd
+    expected = j_bar @ rhs + (np.eye(7) - j_bar @ arm.J) @ qdd0
+    assert damped == 0
+    np.testing.assert_allclose(qdd, expected, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(arm.J @ qdd, rhs, rtol=0, atol=1e-9)
+
+
+def test_posture_acceleration_is_in_the_null_space_and_kinetically_decoupled() -> None:
+    """The posture gains change qdd only by dq with J dq = 0, M-orthogonal to the task part J_bar rhs (1e-9).
+
+    M-orthogonality (dq^T M J_bar rhs = 0) is what the dynamically consistent J_bar adds over J^+.
+    """
+    from coop_envs.baselines.nullspace import nullspace_qdd, nullspace_work
+
+    arm, q, qd = _panda_state(7)
+    rhs, q_p = np.linspace(-1.0, 1.0, 6), q + 0.3
+    out = []
+    for kp, kd in ((0.0, 0.0), (25.0, 10.0), (400.0, 40.0)):
+        qdd = np.zeros(7)
+        nullspace_qdd(arm.J, arm.M, rhs, q, qd, q_p, np.full(7, kp), np.full(7, kd), 1e-4, 4e-4, nullspace_work(7), qdd)
+        out.append(qdd)
+    for other in out[1:]:
+        dq = other - out[0]
+        assert np.abs(dq).max() > 1e-2  # the posture task does act
+        np.testing.assert_allclose(arm.J @ dq, 0.0, atol=1e-9)
+        assert abs(dq @ arm.M @ out[0]) < 1e-9 * np.linalg.norm(dq) * np.linalg.norm(arm.M @ out[0])
+
+
+def test_scenarios_cli_with_arm_model(capsys: pytest.CaptureFixture[str]) -> None:
+    """`coop-envs scenarios --arm-model panda` gives each arm scenario a peak torque below the Panda's limits."""
+    from coop_envs.cli import main
+
+    assert main(["scenarios", "--arm-model", "panda"]) == 0
+    rows = [line.split() for line in capsys.readouterr().out.splitlines()[1:]]
+    checked = 0
+    for name, torque, manipulability, ratio, *_ in rows:
+        if not name.startswith("report_"):
+            assert 1.0 < float(torque) < 87.0 and float(manipulability) > 0.01 and 0.0 < float(ratio) < 1.0
+            checked += 1
+    assert checked >= 10
