@@ -243,3 +243,20 @@ def test_scenarios_cli_with_arm_model(capsys: pytest.CaptureFixture[str]) -> Non
             assert 1.0 < float(torque) < 87.0 and float(manipulability) > 0.01 and 0.0 < float(ratio) < 1.0
             checked += 1
     assert checked >= 10
+
+
+@pytest.mark.parametrize("arm_model", ROBOTS)
+def test_fast_env_matches_reference_path(arm_model: str) -> None:
+    """The UR5 (6 joints) runs the compiled env core bit-identically to fast=False; the Panda, the reference path."""
+    runs = []
+    for fast in (True, False):
+        e = CoopImpedanceEnv(arm_model=arm_model, fast=fast)
+        assert e.fast == (fast and arm_model == "ur5")
+        obs, _ = e.reset(seed=5)
+        rng = np.random.default_rng(5)
+        out = [obs]
+        for _ in range(30):
+            obs, reward, *_ = e.step((0.05 * rng.uniform(-1, 1, e.action_space.shape)).astype(np.float32))
+            out += [obs, np.array([reward], np.float32)]
+        runs.append(np.concatenate(out))
+    np.testing.assert_array_equal(runs[0], runs[1])
