@@ -1,36 +1,44 @@
-"""Evaluation of a trained agent against the cascade alone on the same seeded, held-out episodes.
+"""Evaluation of a trained agent against the classical baselines on the same seeded, held-out episodes.
 
-``coop-envs evaluate --policy residual --model PATH --mismatch NAME [NAME ...] --episodes N --seed S``
-runs, for each mismatch config, episode k with reset seed ``HELD_OUT_SEED_BASE + S + k`` (training
-never uses seeds that high, see :mod:`coop_envs.agents.train`; for ``randomized`` the seed also fixes the
-plant draw) once with the agent and once with the cascade alone (the same env with a zero
-residual, bit-identical to the cascade on that plant). The agent's env config is the one it was
-trained with (``config.yaml`` of its run directory).
+``coop-envs evaluate --policy residual --model PATH --mismatch NAME|YAML [...] --episodes N --seed S
+[--scenario NAME] [--controller NAME]`` runs, for each mismatch config, episode k with reset seed
+``HELD_OUT_SEED_BASE + S + k`` (training never uses seeds that high, see :mod:`coop_envs.agents.train`;
+for a randomized mismatch the seed also fixes the plant draw) once with the agent and once with each
+baseline: ``cascade`` (the agent's base controller with a zero residual, bit-identical to the cascade
+alone on that plant) and ``cascade_pi`` (the same controller with the integral set-point adaptation
+of ``configs/controllers/cascade_pi.yaml``, :func:`with_adaptation`). The env config is the one the
+agent was trained with (``config.yaml`` of its run directory); ``--scenario`` / ``--controller``
+replace its scenario / base controller for agent and baselines alike.
 
 Metrics per episode (N, m, rad; RMS over the episode after ``STARTUP_WINDOW``):
 ``contact_force_error_rms`` ||f_ext - f_ext,c||; ``internal_wrench_error_rms`` the reward's
 ||f_I - f_Id|| + 10 ||mu_I - mu_Id|| (N-equivalent, moments weighted 10 N/(N m));
 ``internal_force_error_rms`` ||f_I - f_Id|| alone (stacked arms); ``position_error_rms`` and
-``rotation_error_rms`` of the object; ``episode_return`` (the env's reward); ``duration`` (s,
-simulated time until the episode ended); ``terminated``. An episode that ends within the start-up
-window is measured over all its steps.
-Reported: mean and 95% bootstrap CI over episodes, and the relative improvement of the agent over
-the cascade, 1 - mean(agent) / mean(cascade) (for the return: (R_agent - R_cascade) / |R_cascade|),
-with a paired bootstrap CI.
+``rotation_error_rms`` of the object; the same two wrench RMS over the contact phase only
+(``*_rms_contact``: from the contact command's start, scenarios with contact) and over the phase
+before it (``*_rms_free``); ``episode_return`` (the env's reward); ``duration`` (s, simulated time
+until the episode ended); ``terminated``. An episode that ends within the start-up window is
+measured over all its steps; a phase the episode never reached is NaN and left out of its mean.
+Reported: mean and 95% bootstrap CI over episodes per policy, and the relative improvement of the
+agent over each baseline, 1 - mean(agent) / mean(baseline) (for the return: (R_agent - R_base) /
+|R_base|), with a paired bootstrap CI; ``improvement`` is the one over ``cascade``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import re
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
+from coop_envs.agents.mismatch import MismatchConfig, load_mismatch
 from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
 from coop_envs.agents.train import HELD_OUT_SEED_BASE, TrainConfig, algorithm_class
+from coop_envs.baselines.config import CascadeConfig, load_controller_config
 from coop_envs.baselines.evaluate import STARTUP_WINDOW, Rollout, plot_rollouts
 from numpy.typing import NDArray
 
@@ -45,12 +53,17 @@ METRICS = (
     "internal_force_error_rms",
     "position_error_rms",
     "rotation_error_rms",
+    "contact_force_error_rms_contact",
+    "internal_wrench_error_rms_contact",
+    "contact_force_error_rms_free",
+    "internal_wrench_error_rms_free",
     "episode_return",
     "duration",
     "terminated",
 )
 MOMENT_WEIGHT = 10.0  # [N / (N m)], as RewardWeights.moment_scale
 BOOTSTRAP_SAMPLES = 10_000
+DEFAULT_BASELINES = ("cascade",)  # + "cascade_pi" once CascadeConfig.adaptation exists
 
 
 def episode(env: CoopImpedanceResidualEnv, act: Act, seed: int) -> Rollout:
@@ -67,25 +80,34 @@ def episode(env: CoopImpedanceResidualEnv, act: Act, seed: int) -> Rollout:
     return Rollout(**series, clipped=clipped, terminated=bool(terminated))
 
 
-def tracking_metrics(r: Rollout) -> dict[str, float]:
-    """The module's metrics of one rollout (see the module docstring)."""
+def tracking_metrics(r: Rollout, contact_start: float | None = None) -> dict[str, float]:
+    """The module's metrics of one rollout (see the module docstring); ``contact_start`` [s] of the
+    scenario's contact command (None: no contact phase, the ``*_contact`` / ``*_free`` metrics are NaN)."""
     run = r.time >= STARTUP_WINDOW
     if not run.any():  # ended within the start-up window: the whole episode
         run[:] = True
 
-    def rms(x: NDArray[np.float64]) -> float:
-        return float(np.sqrt(np.mean(x[run] ** 2)))
+    def rms(x: NDArray[np.float64], mask: NDArray[np.bool_] = run) -> float:
+        return float(np.sqrt(np.mean(x[mask] ** 2))) if mask.any() else float("nan")
 
     dh = r.internal_wrench - r.internal_wrench_desired
-    return {
-        "contact_force_error_rms": rms(np.linalg.norm(r.contact_force - r.contact_force_commanded, axis=1)),
-        "internal_wrench_error_rms": rms(
-            np.array([wrench_error(h, hd, MOMENT_WEIGHT) for h, hd in zip(r.internal_wrench, r.internal_wrench_desired,
-                                                                          strict=True)])
-        ),
+    force_err = np.linalg.norm(r.contact_force - r.contact_force_commanded, axis=1)
+    wrench_err = np.array(
+        [wrench_error(h, hd, MOMENT_WEIGHT) for h, hd in zip(r.internal_wrench, r.internal_wrench_desired, strict=True)]
+    )
+    out = {
+        "contact_force_error_rms": rms(force_err),
+        "internal_wrench_error_rms": rms(wrench_err),
         "internal_force_error_rms": rms(np.linalg.norm(dh.reshape(len(dh), -1, 2, 3)[:, :, 0], axis=(1, 2))),
         "position_error_rms": rms(np.linalg.norm(r.object_position_error, axis=1)),
         "rotation_error_rms": rms(np.linalg.norm(r.object_rotation_error, axis=1)),
+    }
+    contact = r.time >= contact_start if contact_start is not None else np.zeros(len(r.time), bool)
+    free = run & ~contact
+    for name, err in (("contact_force_error", force_err), ("internal_wrench_error", wrench_err)):
+        out[f"{name}_rms_contact"] = rms(err, contact) if contact_start is not None else float("nan")
+        out[f"{name}_rms_free"] = rms(err, free)
+    return out | {
         "episode_return": float(r.reward.sum()),
         "duration": float(r.time[-1]),
         "terminated": float(r.terminated),
@@ -99,30 +121,47 @@ def bootstrap_ci(
     rng = np.random.default_rng(seed)
     n = len(values)
     draws = np.array([stat(values[rng.integers(0, n, n)]) for _ in range(BOOTSTRAP_SAMPLES)])
-    lo, hi = np.nanpercentile(draws, [2.5, 97.5])
+    lo, hi = np.nanpercentile(draws, [2.5, 97.5]) if np.isfinite(draws).any() else (np.nan, np.nan)
     return float(lo), float(hi)
 
 
 def _improvement(pair: NDArray[np.float64], metric: str) -> float:
-    """Relative improvement of column 0 (agent) over column 1 (cascade), see the module docstring."""
-    agent, cascade = pair[:, 0].mean(), pair[:, 1].mean()
+    """Relative improvement of column 0 (agent) over column 1 (a baseline), see the module docstring."""
+    agent, base = np.nanmean(pair[:, 0]), np.nanmean(pair[:, 1])
     if metric == "episode_return":
-        return float((agent - cascade) / abs(cascade)) if cascade != 0 else float("nan")
-    return float(1.0 - agent / cascade) if cascade != 0 else float("nan")
+        return float((agent - base) / abs(base)) if base != 0 else float("nan")
+    return float(1.0 - agent / base) if base != 0 else float("nan")
 
 
-def summarize(agent: list[dict[str, float]], cascade: list[dict[str, float]]) -> dict[str, dict[str, Any]]:
-    """Per metric: mean and CI of agent and cascade, and the relative improvement with its CI."""
+def _mean_ci(values: NDArray[np.float64]) -> dict[str, Any]:
+    ok = values[np.isfinite(values)]
+    if not ok.size:
+        return {"mean": float("nan"), "ci95": (float("nan"), float("nan")), "n": 0}
+    return {"mean": float(ok.mean()), "ci95": bootstrap_ci(ok, np.mean), "n": int(ok.size)}
+
+
+def summarize(runs: dict[str, list[dict[str, float]]]) -> dict[str, dict[str, Any]]:
+    """Per metric: mean and CI of every policy (``agent`` first, then the baselines), and the agent's
+    relative improvement over each baseline with its paired CI (``improvement``: over ``cascade``)."""
     out: dict[str, dict[str, Any]] = {}
+    names = list(runs)
     for m in METRICS:
-        pair = np.array([[a[m], c[m]] for a, c in zip(agent, cascade, strict=True)])
-        out[m] = {
-            "agent": {"mean": float(pair[:, 0].mean()), "ci95": bootstrap_ci(pair[:, 0], np.mean)},
-            "cascade": {"mean": float(pair[:, 1].mean()), "ci95": bootstrap_ci(pair[:, 1], np.mean)},
-        }
-        if m not in ("terminated", "duration"):
-            out[m]["improvement"] = _improvement(pair, m)
-            out[m]["improvement_ci95"] = bootstrap_ci(pair, lambda p, m=m: _improvement(p, m))
+        cols = np.array([[ep[m] for ep in runs[n]] for n in names]).T  # (episodes, policies)
+        if not np.isfinite(cols).any():
+            continue
+        out[m] = {n: _mean_ci(cols[:, k]) for k, n in enumerate(names)}
+        if m in ("terminated", "duration"):
+            continue
+        over: dict[str, dict[str, Any]] = {}
+        for k, n in enumerate(names[1:], start=1):
+            pair = cols[:, [0, k]]
+            pair = pair[np.isfinite(pair).all(axis=1)]
+            if len(pair):
+                over[n] = {"mean": _improvement(pair, m), "ci95": bootstrap_ci(pair, lambda p, m=m: _improvement(p, m))}
+        out[m]["improvement_over"] = over
+        if "cascade" in over:
+            out[m]["improvement"] = over["cascade"]["mean"]
+            out[m]["improvement_ci95"] = over["cascade"]["ci95"]
     return out
 
 
@@ -140,55 +179,129 @@ def load_model(model_path: str | Path, config: TrainConfig) -> Any:
     return algorithm_class(config.algorithm).load(model_path, device="cpu")
 
 
-def evaluate_agent(
-    model_path: str | Path, mismatch: str, episodes: int, seed: int
-) -> tuple[dict[str, Any], tuple[Rollout, Rollout]]:
-    """Agent and cascade on ``episodes`` held-out episodes of ``mismatch``: summary and first rollouts."""
+def load_policy(model_path: str | Path) -> tuple[TrainConfig, Act]:
+    """The run's config and the agent's deterministic action function (observation normalisation
+    of ``vecnormalize.pkl`` beside the model applied when present)."""
     config = run_config(model_path)
     model = load_model(model_path, config)
-    env_config: ResidualEnvConfig = config.env
-    agent_env = CoopImpedanceResidualEnv(env_config, mismatch=mismatch, record=True)
-    cascade_config = dataclasses.replace(env_config, base="cascade")
-    cascade_env = CoopImpedanceResidualEnv(cascade_config, mismatch=mismatch, record=True)
-    zero = np.zeros(cascade_env.action_space.shape, np.float32)
+    stats = observation_normalizer(Path(model_path))
 
     def act(obs: NDArray[np.float32]) -> NDArray[np.float32]:
-        return model.predict(obs, deterministic=True)[0]
+        return model.predict(stats(obs) if stats is not None else obs, deterministic=True)[0]
 
+    return config, act
+
+
+def observation_normalizer(model_path: Path) -> Callable[[NDArray[np.float32]], NDArray[np.float32]] | None:
+    """The frozen VecNormalize observation transform saved beside ``model_path`` (None if there is none)."""
+    path = model_path.with_name(model_path.stem + "_vecnormalize.pkl")
+    if not path.exists():
+        path = model_path.parent / "vecnormalize.pkl"
+    if not path.exists():
+        return None
+    import pickle
+
+    with path.open("rb") as f:
+        vn = pickle.load(f)
+    vn.training = False
+    return lambda obs: vn.normalize_obs(obs).astype(np.float32)
+
+
+def with_adaptation(base: CascadeConfig, pi: CascadeConfig) -> CascadeConfig:
+    """``base`` with the integral set-point adaptation of ``pi`` (cascade_pi on any base controller)."""
+    return dataclasses.replace(base, name=f"{base.name}+pi", adaptation=pi.adaptation)
+
+
+def baseline_controller(name: str, base: CascadeConfig) -> CascadeConfig:
+    """The controller of baseline ``name``: ``cascade`` = ``base``; ``cascade_pi`` = ``base`` with the
+    adaptation of configs/controllers/cascade_pi.yaml; any other name is a controller config."""
+    if name == "cascade":
+        return base
+    if name == "cascade_pi":
+        return with_adaptation(base, load_controller_config("cascade_pi"))
+    return load_controller_config(name)
+
+
+def evaluate_agent(
+    model_path: str | Path,
+    mismatch: str | Path | MismatchConfig,
+    episodes: int,
+    seed: int,
+    *,
+    scenario: str | None = None,
+    controller: str | None = None,
+    baselines: tuple[str, ...] = DEFAULT_BASELINES,
+) -> tuple[dict[str, Any], dict[str, Rollout]]:
+    """Agent and baselines on ``episodes`` held-out episodes of ``mismatch``: summary and first rollouts.
+
+    ``scenario`` / ``controller`` replace the run's env scenario / base controller (None: the run's).
+    """
+    if episodes < 1:
+        raise ConfigError(f"episodes: expected >= 1, got {episodes}")
+    mm = mismatch if isinstance(mismatch, MismatchConfig) else load_mismatch(mismatch)
+    config, act = load_policy(model_path)
+    env_config: ResidualEnvConfig = config.env
+    if scenario is not None:
+        env_config = dataclasses.replace(env_config, scenario=scenario, controller=controller)
+    elif controller is not None:
+        env_config = dataclasses.replace(env_config, controller=controller)
+    agent_env = CoopImpedanceResidualEnv(env_config, mismatch=mm, record=True)
     seeds = [HELD_OUT_SEED_BASE + seed + k for k in range(episodes)]
-    agent_runs = [episode(agent_env, act, s) for s in seeds]
-    cascade_runs = [episode(cascade_env, lambda obs: zero, s) for s in seeds]
-    agent_m = [tracking_metrics(r) for r in agent_runs]
-    cascade_m = [tracking_metrics(r) for r in cascade_runs]
+    rollouts = {"agent": [episode(agent_env, act, s) for s in seeds]}
+    base_config = dataclasses.replace(env_config, base="cascade")
+    for name in baselines:
+        probe = CoopImpedanceResidualEnv(base_config, mismatch=mm)
+        ctrl = baseline_controller(name, probe.controller_config)
+        env = CoopImpedanceResidualEnv(base_config, mismatch=mm, record=True, controller=ctrl)
+        zero = np.zeros(env.action_space.shape, np.float32)
+        rollouts[name] = [episode(env, lambda obs, z=zero: z, s) for s in seeds]
+    contact = agent_env.scenario.contact
+    start = contact.ramp.start if contact is not None else None
+    per_ep = {k: [tracking_metrics(r, start) for r in v] for k, v in rollouts.items()}
     doc = {
         "model": str(model_path),
-        "mismatch": mismatch,
+        "name": mm.name,
+        "mismatch": str(mismatch) if not isinstance(mismatch, MismatchConfig) else mm.name,
+        "scenario": agent_env.scenario.name,
+        "controller": agent_env.controller_config.name,
         "episodes": episodes,
         "seeds": seeds,
-        "summary": summarize(agent_m, cascade_m),
-        "per_episode": {"agent": agent_m, "cascade": cascade_m},
+        "summary": summarize(per_ep),
+        "per_episode": per_ep,
     }
-    return doc, (agent_runs[0], cascade_runs[0])
+    return doc, {k: v[0] for k, v in rollouts.items()}
 
 
 def _cell(s: dict[str, Any]) -> str:
     return f"{s['mean']:.4g} [{s['ci95'][0]:.4g}, {s['ci95'][1]:.4g}]"
 
 
-def print_summary(mismatch: str, summary: dict[str, dict[str, Any]]) -> None:
-    """Agent and cascade side by side, with the relative improvement (%)."""
-    print(f"\n== {mismatch} ==")
-    print(f"{'metric':<26} {'agent (mean [95% CI])':>34} {'cascade (mean [95% CI])':>34} {'improvement %':>26}")
+def print_summary(title: str, summary: dict[str, dict[str, Any]]) -> None:
+    """Every policy side by side, with the agent's relative improvement over each baseline (%)."""
+    print(f"\n== {title} ==")
+    names = [k for k in next(iter(summary.values())) if k not in ("improvement", "improvement_ci95",
+                                                                    "improvement_over")]
+    head = f"{'metric':<32}" + "".join(f"{n + ' (mean [95% CI])':>34}" for n in names)
+    bases = names[1:]
+    print(head + "".join(f"{'vs ' + b + ' %':>26}" for b in bases))
     for m, s in summary.items():
-        imp = ""
-        if "improvement" in s:
-            lo, hi = s["improvement_ci95"]
-            imp = f"{100 * s['improvement']:.1f} [{100 * lo:.1f}, {100 * hi:.1f}]"
-        print(f"{m:<26} {_cell(s['agent']):>34} {_cell(s['cascade']):>34} {imp:>26}")
+        row = f"{m:<32}" + "".join(f"{_cell(s[n]):>34}" for n in names)
+        for b in bases:
+            imp = s.get("improvement_over", {}).get(b)
+            row += f"{100 * imp['mean']:>10.1f} [{100 * imp['ci95'][0]:.1f}, {100 * imp['ci95'][1]:.1f}]" if imp else ""
+        print(row)
+
+
+def safe_name(name: str) -> str:
+    """``name`` usable as a file-name part: anything but letters, digits, '-', '_', '.' becomes '_'."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", name).strip(".") or "mismatch"
 
 
 def cmd_evaluate_agent(args: Any) -> int:
-    """The ``--policy residual`` branch of ``coop-envs evaluate``: tables, evaluation.json, figures."""
+    """The ``--policy residual`` branch of ``coop-envs evaluate``: tables, evaluation.json, figures.
+
+    evaluation.json maps each mismatch config's ``name`` to its document; figure_NAME.png per config.
+    """
     import torch
 
     torch.set_num_threads(1)
@@ -196,13 +309,18 @@ def cmd_evaluate_agent(args: Any) -> int:
         raise ConfigError("--policy residual needs --model PATH (a model.zip of coop-envs train)")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    docs = []
-    for name in args.mismatch:
-        doc, (agent_run, cascade_run) = evaluate_agent(args.model, name, args.episodes, args.seed)
-        print_summary(name, doc["summary"])
-        title = f"{name}: agent vs cascade (seed {doc['seeds'][0]})"
-        plot_rollouts({"agent": agent_run, "cascade": cascade_run}, title, out / f"figure_{name}.png")
-        docs.append(doc)
+    docs: dict[str, Any] = {}
+    for source in args.mismatch:
+        mm = load_mismatch(source)
+        if mm.name in docs:
+            raise ConfigError(f"--mismatch: expected distinct config names, got {mm.name!r} twice")
+        doc, first = evaluate_agent(
+            args.model, mm, args.episodes, args.seed, scenario=args.scenario, controller=args.controller
+        )
+        print_summary(f"{mm.name} / {doc['scenario']}", doc["summary"])
+        title = f"{mm.name} on {doc['scenario']}: agent vs baselines (seed {doc['seeds'][0]})"
+        plot_rollouts(first, title, out / f"figure_{safe_name(mm.name)}.png")
+        docs[mm.name] = doc
     (out / "evaluation.json").write_text(json.dumps(docs, indent=2, allow_nan=True))
     print(f"wrote {out / 'evaluation.json'} and {len(docs)} figure(s) in {out}")
     return 0

@@ -205,6 +205,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         mismatch: overrides ``config.mismatch``: a name, a YAML path or a :class:`MismatchConfig`.
         record: when True, ``info["trace"]`` holds the decision's per-physics-step series (for
             :mod:`coop_envs.agents.evaluate`).
+        controller: overrides the base controller config (``config.controller``, else the scenario's).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
@@ -215,6 +216,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         mismatch: str | Path | MismatchConfig | None = None,
         record: bool = False,
         fast: bool = True,
+        controller: CascadeConfig | None = None,
     ) -> None:
         self.config = as_env_config(config)
         cfg = self.config
@@ -223,7 +225,9 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         self.record = record
         self.fast = fast
         self.scenario = residual_scenario(cfg)
-        self.controller_config: CascadeConfig = load_controller_config(cfg.controller or self.scenario.controller)
+        self.controller_config: CascadeConfig = (
+            controller if controller is not None else load_controller_config(cfg.controller or self.scenario.controller)
+        )
         self.nominal_scene: SceneParams = load_scene()
         n = self.nominal_scene.n_arms
         self.n_arms = n
@@ -254,16 +258,21 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         self._needs_reset = True
 
     def _make_inner(self, plant: PlantMismatch) -> CoopImpedanceEnv:
-        """The plant env for ``plant``, its commanded penetration from the controller's wall model."""
+        """The plant env for ``plant``: its scene, sensor model and motor gains; the commands (the
+        commanded penetration and internal wrench) planned with the controller's wall model and the
+        nominal grasp points."""
         env = CoopImpedanceEnv(
             scenario=self.scenario,
             scene=plant.scene(self.nominal_scene),
-            sensor_noise=plant.sensor_noise,
+            sensor_noise=plant.plant_sensor_noise(),
             limits=self.config.limits,
             fast=self.fast,
         )
+        gear = plant.motor_gear(self.n_arms)
+        if gear is not None:
+            env.physics.model.actuator_gear[:, 0] = gear
         env.reference = ScenarioReference(
-            env.scenario, env.scene.grasp_points_object(), self.controller_config.environment.stiffness
+            env.scenario, self.nominal_scene.grasp_points_object(), self.controller_config.environment.stiffness
         )
         return env
 
@@ -284,7 +293,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         super().reset(seed=seed)
         if options:
             raise ValueError(f"reset options: expected none, got {sorted(options)}")
-        plant = self.mismatch.draw(self.np_random)
+        plant = self.mismatch.draw(self.np_random, self.nominal_scene)
         if plant != self.plant:
             self.inner.close()
             self.inner = self._make_inner(plant)

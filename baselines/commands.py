@@ -47,7 +47,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         from coop_envs.agents.evaluate import cmd_evaluate_agent
 
         return cmd_evaluate_agent(args)
-    cfg, name, runs = _run(args.scenario, args.controller, args.episodes, args.seed)
+    cfg, name, runs = _run(args.scenario or DEFAULT_SCENARIO, args.controller, args.episodes, args.seed)
     per_ep = [metrics(r, _contact_start(cfg)) for r in runs]
     summary = mean_metrics(per_ep)
     _print_table({f"{cfg.name} / {name}": summary})
@@ -85,14 +85,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def add_parsers(sub: Any) -> None:
     """Register evaluate and compare on an argparse subparsers object."""
     p = sub.add_parser("evaluate", help="run the cascade baseline on a scenario, print and save metrics")
-    p.add_argument("--scenario", default=DEFAULT_SCENARIO)
+    p.add_argument("--scenario", default=None,
+                   help=f"scenario name or YAML (default: {DEFAULT_SCENARIO}; residual: the agent's training scenario)")
     p.add_argument("--policy", default="cascade", choices=["cascade", "residual"],
                    help="cascade (default), or residual: a trained agent (--model) against the cascade")
     p.add_argument("--model", default=None,
                    help="residual: the agent's model.zip (from coop-envs train); its run's config.yaml sets the env")
-    p.add_argument("--mismatch", nargs="+", default=["randomized"],
-                   help="residual: mismatch config name(s) (configs/mismatch/); held-out episodes")
-    p.add_argument("--controller", default=None, help="controller config name or YAML (default: the scenario's)")
+    p.add_argument("--mismatch", nargs="+", default=["randomized_heldout"],
+                   help="residual: mismatch config name(s) (configs/mismatch/) or YAML path(s); held-out episodes")
+    p.add_argument("--controller", default=None,
+                   help="controller config name or YAML (default: the scenario's; residual: the agent's base)")
     p.add_argument("--episodes", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="out/evaluate")

@@ -49,6 +49,9 @@ from coop_envs.task import (
 Array = NDArray[np.float64]
 
 DEFAULT_SCENARIO = "wall_all_loops"
+# The observation parts a real set-up measures (delayed by SensorNoise.delay_steps); the rest are commands.
+MEASURED_PARTS = ("q", "qd", "ee_pos", "ee_quat", "ee_twist", "wrench", "object_pos", "object_quat", "object_vel",
+                  "object_angvel", "contact_force")
 
 
 @dataclass(frozen=True)
@@ -197,6 +200,11 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.dt = self.scene.timestep
         self._refs = References.allocate(n)
         self._obs = np.zeros(self.obs_layout.size)
+        self._measured = np.concatenate(
+            [np.arange(sl.start, sl.stop) for name, sl in self.obs_layout.slices.items() if name in MEASURED_PARTS]
+        )
+        self._delay_buffer = np.zeros((self.sensor_noise.delay_steps, self._measured.size))
+        self._delay_pos = 0
         self._bias = np.zeros(6 * n)
         self._grasp_o = self.scene.grasp_points_object()
         self._build_core()
@@ -303,6 +311,8 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             self._draw_noise()
             self._post(False, 0)
             self._mocap()
+            if noise.delay_steps:
+                self._delay_measured(self._obs32)
             return self._obs32.copy(), self._info_fast(0, False)
         h = self.physics.ee_wrenches().ravel().copy()
         f_ext = self.physics.wall_force()
@@ -383,6 +393,8 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         else:
             self._row += 1
         self._mocap()
+        if self.sensor_noise.delay_steps:
+            self._delay_measured(self._obs32)
         terminated = diverged or code == 2
         truncated = not terminated and self._steps >= self._max_steps
         if terminated or truncated:
@@ -482,7 +494,25 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         obs[lay["ref_internal_wrench"]] = refs.h_int
         obs[lay["ref_contact_force"]] = refs.f_contact
         obs[lay["time"]] = ph.time
+        if self.sensor_noise.delay_steps:
+            self._delay_measured(obs)
         return obs.astype(np.float32)
+
+    def _delay_measured(self, obs: NDArray[Any]) -> None:
+        """Replace the measured parts of ``obs`` by those of ``delay_steps`` observations ago (in place).
+
+        A ring buffer of the last ``delay_steps`` measured vectors; at reset (step 0) it is filled
+        with the current one, so the first observations repeat the reset state.
+        """
+        current = obs[self._measured]
+        buf = self._delay_buffer
+        if self._steps == 0:
+            buf[:] = current
+            self._delay_pos = 0
+        k = self._delay_pos
+        obs[self._measured] = buf[k]
+        buf[k] = current
+        self._delay_pos = (k + 1) % len(buf)
 
     def true_internal_wrench(self, h: Array | None = None) -> Array:
         """h_I = (I - G^+ G) h (T3.43) on the simulated (noise-free) wrenches h (default: read now)

@@ -59,6 +59,9 @@ class SensorNoise:
 
     Wrench noise: white Gaussian each step plus a bias (fixed vector, plus a Gaussian bias drawn per
     episode from the env's seeded generator). Motion capture: white Gaussian on position/rotation.
+    Delay: every measured observation part (encoders, F/T sensors, motion capture, load cell)
+    arrives ``delay_steps`` physics steps late (references and time are current); at reset the
+    history is filled with the reset observation.
     """
 
     force_std: float = 0.0  # [N]
@@ -68,10 +71,13 @@ class SensorNoise:
     random_bias_std: float = 0.0  # [N] / [N m], per episode, per component
     mocap_position_std: float = 0.0  # [m]
     mocap_rotation_std: float = 0.0  # [rad]
+    delay_steps: int = 0  # [physics steps], extra delay of the measured parts
 
     def __post_init__(self) -> None:
         for name in ("force_std", "torque_std", "random_bias_std", "mocap_position_std", "mocap_rotation_std"):
             non_negative(name, getattr(self, name))
+        if isinstance(self.delay_steps, bool) or not isinstance(self.delay_steps, int) or self.delay_steps < 0:
+            raise ConfigError(f"delay_steps: expected an integer >= 0, got {self.delay_steps!r}")
         if len(self.force_bias) != 3 or len(self.torque_bias) != 3:
             raise ConfigError("force_bias/torque_bias: expected 3 numbers each")
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import json
 import warnings
 from pathlib import Path
 
@@ -86,6 +87,8 @@ def _plant_signature(env: CoopImpedanceResidualEnv) -> tuple[object, ...]:
         m.body_inertia.tobytes(),
         m.dof_damping.tobytes(),
         m.dof_frictionloss.tobytes(),
+        m.actuator_gear.tobytes(),
+        m.site_pos.tobytes(),
         env.inner.scene.wall.stiffness,
         env.inner.sensor_noise,
     )
@@ -103,7 +106,8 @@ def test_mismatch_configs_change_the_plant_not_the_controller() -> None:
     """Every mismatch config loads; all but nominal change the built plant; none changes the controller's models."""
     names = list_mismatches()
     assert {"nominal", "heavy_object", "heavy_links", "joint_friction", "sensor_noise_bias", "stiff_wall",
-            "soft_wall", "randomized"} <= set(names)
+            "soft_wall", "randomized", "randomized_heldout", "actuator_gain", "sensor_delay", "grasp_offset",
+            "very_stiff_wall"} <= set(names)
     nominal = CoopImpedanceResidualEnv(mismatch="nominal")
     nominal.reset(seed=0)
     for name in names:
@@ -212,8 +216,32 @@ def test_resume_from_checkpoint(smoke_runs: tuple[Path, Path], tmp_path: Path) -
 
 def test_committed_agent_loads_and_evaluates() -> None:
     """The committed agent loads and its evaluation on two held-out episodes runs."""
-    doc, (agent_run, cascade_run) = evaluate_agent(TRAINED, "randomized", 2, 0)
-    assert doc["seeds"] == [HELD_OUT_SEED_BASE, HELD_OUT_SEED_BASE + 1]
+    doc, first = evaluate_agent(TRAINED, "randomized_heldout", 2, 0)
+    assert doc["seeds"] == [HELD_OUT_SEED_BASE, HELD_OUT_SEED_BASE + 1] and doc["name"] == "randomized_heldout"
     s = doc["summary"]["contact_force_error_rms"]
     assert np.isfinite(s["agent"]["mean"]) and np.isfinite(s["cascade"]["mean"])
-    assert len(agent_run.time) > 0 and len(cascade_run.time) > 0
+    assert all(len(r.time) > 0 for r in first.values())
+
+
+def test_evaluate_cli_accepts_a_yaml_path_and_keys_by_name(tmp_path: Path) -> None:
+    """--mismatch PATH.yaml works; evaluation.json is keyed by the config's name; the figure name is safe."""
+    from coop_envs.cli import main
+
+    path = tmp_path / "odd name.yaml"
+    path.write_text((MISMATCH_DIR / "stiff_wall.yaml").read_text().replace("name: stiff_wall", "name: my/wall"))
+    out = tmp_path / "ev"
+    code = main(["evaluate", "--policy", "residual", "--model", str(TRAINED), "--mismatch", str(path),
+                 "--episodes", "1", "--scenario", "wall_all_loops", "--controller", "all_loops", "--out", str(out)])
+    assert code == 0
+    doc = json.loads((out / "evaluation.json").read_text())
+    assert list(doc) == ["my/wall"] and doc["my/wall"]["controller"] == "all_loops"
+    assert (out / "figure_my_wall.png").exists()
+
+
+def test_evaluate_honours_scenario_and_controller() -> None:
+    """--scenario / --controller replace the agent's env scenario and base controller (not ignored)."""
+    doc, first = evaluate_agent(TRAINED, "nominal", 1, 0, scenario="free_motion_internal")
+    assert doc["scenario"] == "free_motion_internal" and doc["controller"] == "motion_internal"
+    assert not np.any(first["cascade"].contact_force)
+    doc, _ = evaluate_agent(TRAINED, "nominal", 1, 0, controller="motion_object")
+    assert doc["scenario"] == "wall_all_loops" and doc["controller"] == "motion_object"
