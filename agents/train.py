@@ -252,8 +252,11 @@ def _replay_buffer_of(checkpoint: Path) -> Path:
     return checkpoint.with_name(f"{prefix}_replay_buffer_{steps}_steps.pkl")
 
 
-def train(config: TrainConfig, out_dir: Path, resume: Path | None = None) -> Path:
-    """Train ``config`` into ``out_dir`` (or continue from checkpoint ``resume``); returns model.zip's path."""
+def train(config: TrainConfig, out_dir: Path, resume: Path | None = None, callbacks: list | None = None) -> Path:
+    """Train ``config`` into ``out_dir`` (or continue from checkpoint ``resume``); returns model.zip's path.
+
+    ``callbacks``: further SB3 callbacks, run after the built-in ones (e.g. the sweep's Tune reporter).
+    """
     import torch
     from stable_baselines3.common.callbacks import CheckpointCallback
 
@@ -277,11 +280,11 @@ def train(config: TrainConfig, out_dir: Path, resume: Path | None = None) -> Pat
         name_prefix="model",
         save_replay_buffer=config.save_replay_buffer,
     )
-    callbacks = [checkpoint] if config.time_limit_s is None else [checkpoint, _time_limit_callback(config.time_limit_s)]
+    builtin = [checkpoint] if config.time_limit_s is None else [checkpoint, _time_limit_callback(config.time_limit_s)]
     t0 = time.perf_counter()
     model.learn(
         total_timesteps=config.total_timesteps - start_steps,
-        callback=callbacks,
+        callback=[*builtin, *(callbacks or [])],
         progress_bar=config.progress_bar,
         reset_num_timesteps=resume is None,
         tb_log_name=config.algorithm,

@@ -206,6 +206,9 @@ def _build_parser() -> argparse.ArgumentParser:
 
     add_train_parser(sub)
     add_bench_parser(sub)
+    from coop_envs.agents.sweep import add_parser as add_sweep_parser
+
+    add_sweep_parser(sub)
     add_study_parser(sub)
     return parser
 

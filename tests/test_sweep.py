@@ -1,0 +1,224 @@
+"""Tests of ``coop-envs sweep`` (agents/sweep.py): strict sweep configs, no Ray in the core, the
+smoke sweep on embedded Ray, retries of a killed trial, and interrupt + --resume."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from coop_envs.agents.sweep import (
+    SWEEP_DIR,
+    SweepConfig,
+    aggregate,
+    configuration_key,
+    load_sweep_config,
+    trial_metrics,
+    validate,
+)
+
+from coop_envs.config import from_dict
+from coop_envs.errors import CoopEnvsError
+
+SMOKE = yaml.safe_load((SWEEP_DIR / "smoke.yaml").read_text())
+
+
+def _sweep(**changes: object) -> SweepConfig:
+    return from_dict(SweepConfig, {**SMOKE, **changes}, "test")
+
+
+def test_smoke_config_loads_and_expands_to_four_valid_trials() -> None:
+    """configs/sweep/smoke.yaml: 2 seeds x 2 training mismatches, every trial a valid TrainConfig."""
+    config = load_sweep_config("smoke")
+    base = validate(config)
+    assert config.grid == {"seed": (0, 1), "env.mismatch": ("nominal", "soft_wall")}
+    assert base.torch_threads == config.resources.torch_threads and not base.progress_bar
+    assert base.n_envs == 1 and base.net_arch == (16, 16)  # the overrides reached the TrainConfig
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"gird": {"seed": [0]}}, "unknown key 'gird'"),
+        ({"grid": {"env.mismatchh": ["nominal"]}}, "unknown key 'mismatchh'"),
+        ({"grid": {"learning_rate": [-1.0]}}, "learning_rate: expected a positive number"),
+        ({"grid": {"env.mismatch": ["nope"]}}, "unknown mismatch config 'nope'"),
+        ({"grid": {"seed": [0], "env.mismatch": ["stiff_wall"]}}, "also a training mismatch"),
+        ({"grid": {"torch_threads": [2]}}, "set by the sweep"),
+        ({"search": "optuna"}, "expected a space and no grid"),
+        ({"space": {"learning_rate": {"uniform": [1e-4, 1e-3]}}}, "takes no space"),
+        ({"search": "random", "space": {"gamma": {"uniform": [0.9, 0.8]}}}, "low < high"),
+        ({"search": "random", "space": {"gamma": {"uniform": [0.9, 0.99], "choice": [0.9]}}}, "exactly one"),
+        ({"search": "random", "space": {"gamma": {"uniform": [0.5, 1.5]}}}, "gamma: expected a number in (0, 1]"),
+        ({"evaluation": {"mismatches": [], "episodes": 1}}, "at least one mismatch"),
+    ],
+)
+def test_bad_sweep_configs_are_rejected_naming_the_field(changes: dict[str, object], message: str) -> None:
+    """Unknown keys, unknown TrainConfig paths, invalid values (also at a search-space bound),
+    unknown or trained-on evaluation mismatches and inconsistent search settings are rejected."""
+    with pytest.raises(CoopEnvsError) as info:
+        validate(_sweep(**changes))
+    assert message in str(info.value)
+
+
+def test_trial_metrics_follow_the_evaluation_means() -> None:
+    """A trial's improvement is 1 - agent/cascade of the evaluation's mean RMS errors; score averages."""
+    def doc(name: str, f: tuple[float, float], w: tuple[float, float]) -> dict[str, object]:
+        summary = {
+            "contact_force_error_rms": {"agent": {"mean": f[0]}, "cascade": {"mean": f[1]}},
+            "internal_wrench_error_rms": {"agent": {"mean": w[0]}, "cascade": {"mean": w[1]}},
+        }
+        return {"mismatch": name, "summary": summary}
+
+    m = trial_metrics([doc("a", (1.0, 2.0), (3.0, 2.0)), doc("b", (1.0, 4.0), (1.0, 1.0))])
+    assert m["a/contact_force_improvement"] == 0.5 and m["a/internal_wrench_improvement"] == -0.5
+    assert m["b/contact_force_improvement"] == 0.75 and m["b/internal_wrench_improvement"] == 0.0
+    assert m["score"] == pytest.approx((0.0 + 0.375) / 2)
+
+
+def test_aggregate_groups_seeds_and_ranks_configurations() -> None:
+    """Trials that differ only in the seed form one configuration; its mean and bootstrap CI are over
+    the seeds (the CI brackets the mean); the best configuration comes first; unfinished are left out."""
+    config = _sweep(grid={"seed": [0, 1, 2], "learning_rate": [1e-4, 1e-3]})
+    rng = np.random.default_rng(0)
+    trials = []
+    for lr, offset in ((1e-4, 0.0), (1e-3, 0.3)):
+        for seed in (0, 1, 2):
+            f, w = offset + 0.1 * rng.standard_normal(2)
+            metrics = {"x/contact_force_improvement": f, "x/internal_wrench_improvement": w, "score": (f + w) / 2}
+            trials.append({"status": "finished", "params": {"seed": seed, "learning_rate": lr},
+                           "config": {"seed": seed}, "metrics": metrics})
+    trials.append({"status": "errored", "params": {"seed": 3, "learning_rate": 1e-4}, "config": {}, "metrics": {}})
+    rows = aggregate(trials, config)
+    assert [r["configuration"] for r in rows] == [configuration_key({"learning_rate": 1e-3}),
+                                                  configuration_key({"learning_rate": 1e-4})]
+    for r, lr in zip(rows, (1e-3, 1e-4), strict=True):
+        values = [t["metrics"]["x/contact_force_improvement"] for t in trials[:6] if t["params"]["learning_rate"] == lr]
+        cell = r["per_mismatch"]["x"]["contact_force"]
+        assert r["seeds"] == [0, 1, 2] and cell["n"] == 3
+        assert cell["mean"] == pytest.approx(np.mean(values))
+        eps = 1e-12  # a resample of one value three times has that mean to rounding
+        assert min(values) - eps <= cell["ci95"][0] <= cell["mean"] <= cell["ci95"][1] <= max(values) + eps
+
+
+def test_core_package_and_gym_make_never_import_ray() -> None:
+    """Importing coop_envs, both gym.make calls, the CLI parser and even agents.sweep leave Ray unimported."""
+    code = (
+        "import sys, gymnasium as gym, coop_envs\n"
+        "gym.make('CoopImpedance-v0'); gym.make('CoopImpedanceResidual-v0')\n"
+        "from coop_envs.cli import _build_parser; _build_parser()\n"
+        "import coop_envs.agents.sweep\n"
+        "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('ray', 'optuna'))\n"
+        "assert not bad, bad\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
+
+
+# ----------------------------------------------------------------------------------------------
+# Embedded Ray (each sweep runs in a subprocess: its own Ray instance, shut down at exit)
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env.pop("RAY_ADDRESS", None)
+    env["RAY_USAGE_STATS_ENABLED"] = "0"
+    return env
+
+
+def _sweep_cmd(config: Path | str, out: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "coop_envs.cli", "sweep", "--config", str(config), "--out", str(out), *extra]
+
+
+def _check_finished(doc: dict[str, object], n: int) -> None:
+    trials = doc["trials"]
+    assert len(trials) == n
+    for t in trials:
+        assert t["status"] == "finished" and t["finite"], t
+        assert t["metrics"] and all(math.isfinite(v) for v in t["metrics"].values())
+        assert Path(t["checkpoint"], "model.zip").exists() and Path(t["model"]).exists()
+        assert t["decisions"] > 0 and t["wall_time_s"] > 0
+
+
+def test_smoke_sweep_runs_four_trials_on_embedded_ray(tmp_path: Path) -> None:
+    """`coop-envs sweep --config smoke` on embedded Ray: 4 finished trials with finite metrics, a
+    checkpoint and a model each, learning curves, and sweep.md aggregating 2 configurations x 2 seeds."""
+    out = tmp_path / "smoke"
+    run = subprocess.run(_sweep_cmd("smoke", out), env=_env(), capture_output=True, text=True, timeout=900)
+    assert run.returncode == 0, run.stderr[-3000:]
+    doc = json.loads((out / "sweep.json").read_text())
+    _check_finished(doc, 4)
+    assert {tuple(sorted(t["params"].items())) for t in doc["trials"]} == {
+        (("env.mismatch", m), ("seed", s)) for m in ("nominal", "soft_wall") for s in (0, 1)
+    }
+    assert all(t["curve"] for t in doc["trials"])
+    assert len(doc["aggregate"]) == 2 and all(r["seeds"] == [0, 1] for r in doc["aggregate"])
+    md = (out / "sweep.md").read_text()
+    assert md.count("| stiff_wall |") == 2 and "Best configuration" in md
+    assert len(list((out / "curves").glob("*.png"))) == 2
+    assert "Trial status" in run.stdout  # Tune's progress reporter
+
+
+def _wait_for(predicate: object, what: str, proc: subprocess.Popen[str], timeout: float = 600.0) -> None:
+    t0 = time.monotonic()
+    while not predicate():  # type: ignore[operator]
+        if proc.poll() is not None:
+            output = proc.stdout.read() if proc.stdout else ""
+            raise AssertionError(f"sweep exited ({proc.returncode}) while waiting for {what}: {output[-3000:]}")
+        if time.monotonic() - t0 > timeout:
+            proc.kill()
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.5)
+
+
+def _attempts(trial: Path) -> list[dict[str, object]]:
+    log = trial / "attempts.log"
+    return [json.loads(line) for line in log.read_text().splitlines()] if log.exists() else []
+
+
+def _finished_in_tune(trial: Path) -> bool:
+    result = trial / "result.json"
+    return result.exists() and any(json.loads(line).get("finished") for line in result.read_text().splitlines())
+
+
+def test_killed_trial_is_retried_and_interrupted_sweep_resumes(tmp_path: Path) -> None:
+    """A trial whose worker is SIGKILLed restarts from its Tune checkpoint; SIGINT stops the sweep
+    with one trial finished and one not; --resume finishes the other without re-running the first."""
+    config = {**SMOKE, "name": "resume", "grid": {"seed": [0], "env.mismatch": ["nominal", "soft_wall"]},
+              "resources": {"cpus": 1, "torch_threads": 1, "max_concurrent_trials": 1}}
+    path = tmp_path / "resume.yaml"
+    path.write_text(yaml.safe_dump(config))
+    out = tmp_path / "out"
+    experiment = out / "tune"
+    proc = subprocess.Popen(_sweep_cmd(path, out), env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+
+    def trials() -> list[Path]:
+        return sorted(experiment.glob("trial_*")) if experiment.exists() else []
+
+    _wait_for(lambda: any(list(t.glob("checkpoint_*")) and _attempts(t) for t in trials()), "a checkpoint", proc)
+    killed = next(t for t in trials() if list(t.glob("checkpoint_*")) and _attempts(t))
+    os.kill(int(_attempts(killed)[0]["pid"]), signal.SIGKILL)  # the trial's worker dies mid-training
+    _wait_for(lambda: len(trials()) == 2 and sum(map(_finished_in_tune, trials())) == 1, "one finished trial", proc)
+    proc.send_signal(signal.SIGINT)
+    output, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 1, output[-3000:]  # interrupted: not every trial finished
+    done = next(t for t in trials() if _finished_in_tune(t))
+    done_attempts = _attempts(done)
+    partial = json.loads((out / "sweep.json").read_text())
+    assert sorted(t["status"] for t in partial["trials"]) == ["finished", "unfinished"]
+
+    run = subprocess.run(_sweep_cmd(path, out, "--resume"), env=_env(), capture_output=True, text=True, timeout=900)
+    assert run.returncode == 0, run.stderr[-3000:]
+    doc = json.loads((out / "sweep.json").read_text())
+    _check_finished(doc, 2)
+    assert _attempts(done) == done_attempts  # the finished trial was not run again
+    retried = _attempts(killed)
+    assert len(retried) >= 2 and retried[1]["resumed_from"], retried  # restarted from its Tune checkpoint
