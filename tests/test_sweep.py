@@ -109,6 +109,27 @@ def test_aggregate_groups_seeds_and_ranks_configurations() -> None:
         assert min(values) - eps <= cell["ci95"][0] <= cell["mean"] <= cell["ci95"][1] <= max(values) + eps
 
 
+def test_optuna_search_suggests_valid_trials_in_the_space() -> None:
+    """Tune's OptunaSearch over the sweep's space suggests parameters inside the bounds/choices, and
+    each suggestion is a valid trial TrainConfig."""
+    from coop_envs.agents.sweep import _param_space, trial_train_config
+    from ray.tune.search.optuna import OptunaSearch
+
+    space = {"learning_rate": {"loguniform": [1e-4, 1e-3]}, "seed": {"choice": [0, 1, 2]},
+             "env.decision_hz": {"uniform": [25.0, 50.0]}, "n_epochs": {"randint": [1, 4]}}
+    config = _sweep(grid={}, search="optuna", space=space, num_samples=4)
+    base = validate(config)
+    searcher = OptunaSearch(seed=0)
+    assert searcher.set_search_properties(config.metric, config.mode, _param_space(config))
+    for k in range(8):
+        params = searcher.suggest(f"t{k}")
+        assert 1e-4 <= params["learning_rate"] <= 1e-3 and params["seed"] in (0, 1, 2)
+        assert 25.0 <= params["env.decision_hz"] <= 50.0 and params["n_epochs"] in (1, 2, 3)
+        trial = trial_train_config(base, params)
+        assert trial.env.decision_hz == params["env.decision_hz"] and trial.n_epochs == params["n_epochs"]
+        searcher.on_trial_complete(f"t{k}", {config.metric: float(k), "training_iteration": 1})
+
+
 def test_core_package_and_gym_make_never_import_ray() -> None:
     """Importing coop_envs, both gym.make calls, the CLI parser and even agents.sweep leave Ray unimported."""
     code = (
