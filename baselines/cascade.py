@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 from coop_envs.baselines.config import CascadeConfig
 from coop_envs.baselines.kernel import FORM_CORRECTED, FORM_MEASURED, FORM_MODEL, cascade_step, desired_ee
+from coop_envs.baselines.nullspace import nullspace_qdd, nullspace_work
 from coop_envs.baselines.policy import ControllerPolicy
 from numpy.typing import NDArray
 
@@ -77,9 +78,13 @@ class CascadeController:
             )
         self.config = config
         self.n = n_arms
-        self.layout: ObservationLayout = observation_layout(n_arms, "philips")
+        self.layout: ObservationLayout = observation_layout(n_arms, config.arm_model)
         g = np.asarray(config.gravity)
-        self.arms = [ArmModel(config.arm, np.asarray(b), g) for b in config.base_positions[:n_arms]]
+        self.arms = [
+            ArmModel(config.arm, np.asarray(b), g, config.arm_model, config.base_rotvec(i))
+            for i, b in enumerate(config.base_positions[:n_arms])
+        ]
+        self.nj = nj = self.arms[0].nj
         env = config.environment
         fc = config.internal.filter_hz
         self.dt = config.timestep
@@ -131,7 +136,18 @@ class CascadeController:
         self._jdq = np.zeros((n_arms, 6))
         self._qdd = np.zeros((n_arms, 6))
         self._jth = np.zeros((n_arms, 6))
-        self._tau = np.zeros(6 * n_arms)
+        self._tau = np.zeros(nj * n_arms)
+        # Redundant arms (nj > 6): the kernel works in task space (identity "Jacobian", EE twists for
+        # qd), returning rhs = u - J_dot qd in _qdd; nullspace_qdd resolves it with the posture PD
+        # (docs/nullspace.md). The posture q_p is the first observation's q.
+        self._redundant = nj > 6
+        self._jfull = np.zeros((n_arms, 6, nj))
+        self._twist = np.zeros((n_arms, 6))
+        self._qdd_joint = np.zeros(nj)
+        self._q_posture = np.zeros((n_arms, nj))
+        ns = config.nullspace
+        self._ns_gains = (np.full(nj, ns.kp), np.full(nj, ns.kd))
+        self._ns_work = nullspace_work(nj)
 
     def reset(self) -> None:
         """Forget the episode: the next ``compute`` re-reads the grasp and re-initialises the loops."""
@@ -162,34 +178,51 @@ class CascadeController:
         """Joint torques (N m, shape (6n,), not clipped) for one observation (float array)."""
         lay = self.layout.slices
         o = np.asarray(obs, dtype=float)
-        n = self.n
-        q = o[lay["q"]].reshape(n, 6)
-        qd = o[lay["qd"]].reshape(n, 6)
+        n, nj = self.n, self.nj
+        q = o[lay["q"]].reshape(n, nj)
+        qd = o[lay["qd"]].reshape(n, nj)
         h = o[lay["wrench"]].reshape(n, 6)
         p_o = o[lay["object_pos"]]
         c = self.obj_c
         c.p[0], c.R[0], c.v[0] = o[lay["ref_pos"]], o[lay["ref_rot"]].reshape(3, 3), o[lay["ref_vel"]]
         c.w[0], c.a[0], c.dw[0] = o[lay["ref_angvel"]], o[lay["ref_acc"]], o[lay["ref_angacc"]]
         for i, arm in enumerate(self.arms):
-            arm.update_kinematics(q[i], qd[i])
-            self._p[i], self._rot[i], self._jac[i], self._jdq[i] = arm.p, arm.R, arm.J, arm.Jdot_qdot
+            if self._redundant:
+                arm.update(q[i], qd[i])  # M too, for the null-space resolution
+                self._jfull[i], self._jac[i], self._twist[i] = arm.J, np.eye(6), arm.J @ qd[i]
+                self._p[i], self._rot[i], self._jdq[i] = arm.p, arm.R, arm.Jdot_qdot
+            else:
+                arm.update_kinematics(q[i], qd[i])
+                self._p[i], self._rot[i], self._jac[i], self._jdq[i] = arm.p, arm.R, arm.J, arm.Jdot_qdot
         first = not self._initialised
         if first:
             quat = o[lay["object_quat"]]
             self._initialise(q, p_o, quat_to_matrix(quat / np.linalg.norm(quat)))
+            self._q_posture[:] = q
             self._initialised = True
         elif self.config.internal.enabled and self.config.internal.frame == "retune":
             self._tune(q)
         cfg = self.config
-        meas = (self._p, self._rot, self._jac, self._jdq, qd, h, p_o, float(o[lay["contact_force"]][2]))
+        meas = (self._p, self._rot, self._jac, self._jdq, self._twist if self._redundant else qd, h, p_o,
+                float(o[lay["contact_force"]][2]))
         refs = (*c.first()[:6], o[lay["ref_internal_wrench"]].reshape(n, 6))
         flags = (cfg.object.enabled, self._form, cfg.internal.enabled, first, cfg.internal.frame != "world")
         self.singular_steps += cascade_step(
             meas, refs, self.obj_d.first(), self.ee_d.fields(), self.ee_r.fields(), self.internal_wrench,
             self.correction, self._gains, flags, self._qdd, self._jth,
         )
+        if not self._redundant:
+            for i, arm in enumerate(self.arms):
+                self._tau[6 * i : 6 * i + 6] = arm.inverse_dynamics(q[i], qd[i], self._qdd[i]) + self._jth[i]
+            return self._tau
+        kp, kd = self._ns_gains
         for i, arm in enumerate(self.arms):
-            self._tau[6 * i : 6 * i + 6] = arm.inverse_dynamics(q[i], qd[i], self._qdd[i]) + self._jth[i]
+            self.singular_steps += nullspace_qdd(
+                self._jfull[i], arm.M, self._qdd[i], q[i], qd[i], self._q_posture[i], kp, kd, cfg.singular_det,
+                cfg.damping_lambda**2, self._ns_work, self._qdd_joint,
+            )
+            tau = arm.inverse_dynamics(q[i], qd[i], self._qdd_joint) + self._jfull[i].T @ h[i]
+            self._tau[nj * i : nj * i + nj] = tau
         return self._tau
 
 
@@ -202,5 +235,5 @@ class CascadePolicy(ControllerPolicy[CascadeController]):
     def __init__(self, config: CascadeConfig, n_arms: int = 2) -> None:
         self.config = config
         self.n_arms = n_arms
-        scale = np.tile(np.asarray(config.arm.torque_limit), n_arms)
+        scale = np.tile(config.torque_limits(), n_arms)
         super().__init__(lambda: CascadeController(config, n_arms), scale)

@@ -13,6 +13,7 @@ from coop_envs.baselines.config import load_controller_config
 from coop_envs.baselines.evaluate import Rollout, mean_metrics, metrics, plot_rollouts, rollout
 
 from coop_envs.env import DEFAULT_SCENARIO, CoopImpedanceEnv
+from coop_envs.errors import CoopEnvsError
 from coop_envs.scenarios import ScenarioConfig
 
 
@@ -20,13 +21,16 @@ def _contact_start(cfg: ScenarioConfig) -> float | None:
     return cfg.contact.ramp.start if cfg.contact is not None else None
 
 
-def _run(scenario: str, controller: str | None, episodes: int, seed: int) -> tuple[ScenarioConfig, str, list[Rollout]]:
-    """Episodes of the cascade with ``controller`` (default: the scenario's own) on ``scenario``."""
+def _run(
+    scenario: str, controller: str | None, episodes: int, seed: int, arm_model: str | None = None
+) -> tuple[ScenarioConfig, str, list[Rollout]]:
+    """Episodes of the cascade with ``controller`` (default: the scenario's own) on ``scenario``, on the
+    default scene's arms or on ``arm_model``'s (the controller then models those arms, nominally)."""
     from tqdm import tqdm
 
-    env = CoopImpedanceEnv(scenario=scenario)
+    env = CoopImpedanceEnv(scenario=scenario, arm_model=arm_model)
     name = controller or env.scenario.controller
-    policy = CascadePolicy(load_controller_config(name), env.n_arms)
+    policy = CascadePolicy(load_controller_config(name).for_scene(env.scene), env.n_arms)
     runs = [rollout(env, policy, seed + k) for k in tqdm(range(episodes), desc=f"{scenario} / {name}", unit="ep")]
     env.close()
     return env.scenario, name, runs
@@ -46,8 +50,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.policy == "residual":
         from coop_envs.agents.evaluate import cmd_evaluate_agent
 
+        if args.arm_model not in (None, "philips"):
+            raise CoopEnvsError(f"--arm-model: the residual agents expect 'philips', got {args.arm_model!r}")
         return cmd_evaluate_agent(args)
-    cfg, name, runs = _run(args.scenario or DEFAULT_SCENARIO, args.controller, args.episodes, args.seed)
+    cfg, name, runs = _run(args.scenario or DEFAULT_SCENARIO, args.controller, args.episodes, args.seed, args.arm_model)
     per_ep = [metrics(r, _contact_start(cfg)) for r in runs]
     summary = mean_metrics(per_ep)
     _print_table({f"{cfg.name} / {name}": summary})
@@ -69,7 +75,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     table: dict[str, dict[str, float]] = {}
     cfg: ScenarioConfig | None = None
     for c in args.configs:
-        cfg, name, rs = _run(args.scenario, c, 1, args.seed)
+        cfg, name, rs = _run(args.scenario, c, 1, args.seed, args.arm_model)
         runs[name] = rs[0]
         table[name] = {k: float(v) for k, v in metrics(rs[0], _contact_start(cfg)).items()}
     assert cfg is not None
@@ -98,10 +104,14 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--episodes", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="out/evaluate")
+    p.add_argument("--arm-model", default=None, choices=["philips", "panda", "ur5"],
+                   help="the arms (default: the scene's, Philips); panda and ur5 need the [robots] extra")
     p.set_defaults(func=cmd_evaluate)
     p = sub.add_parser("compare", help="overlay controller configs on one scenario")
     p.add_argument("--scenario", default=DEFAULT_SCENARIO)
     p.add_argument("--configs", nargs="+", required=True)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="out/compare")
+    p.add_argument("--arm-model", default=None, choices=["philips", "panda", "ur5"],
+                   help="the arms (default: the scene's, Philips)")
     p.set_defaults(func=cmd_compare)

@@ -6,6 +6,7 @@ Defaults are the thesis's values (spec controllers.md). Gains are diagonals of 6
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -14,7 +15,7 @@ import numpy as np
 
 from coop_envs.config import CONFIG_ROOT, load_named, positive
 from coop_envs.errors import ConfigError
-from coop_envs.params import ArmParams
+from coop_envs.params import ARM_MODELS, ArmParams, SceneParams
 
 Vec6 = tuple[float, float, float, float, float, float]
 
@@ -120,6 +121,19 @@ class ObjectLoopConfig:
 
 
 @dataclass(frozen=True)
+class NullspaceConfig:
+    """Posture PD of redundant arms (nj > 6) in the null space of the task (docs/nullspace.md):
+    qdd_0 = K_p (q_p - q) - K_d qd, q_p the grasp posture at the first control step; ignored for 6 joints."""
+
+    kp: float = 25.0  # K_p [1/s^2], every joint
+    kd: float = 10.0  # K_d [1/s], every joint
+
+    def __post_init__(self) -> None:
+        if self.kp < 0 or self.kd < 0:
+            raise ConfigError(f"nullspace.kp/kd: expected >= 0, got {self.kp}, {self.kd}")
+
+
+@dataclass(frozen=True)
 class CascadeConfig:
     """The whole cascade: loops, the controller's models of the arms and of the environment."""
 
@@ -136,8 +150,16 @@ class CascadeConfig:
     # Damped inverse of J: used when |det J| < singular_det; damping lambda [-] (Nakamura-Hanafusa).
     singular_det: float = 1e-4
     damping_lambda: float = 0.02
+    # The controller's arms: "philips" (from ``arm``) or a URDF arm ("panda", "ur5"; ``arm`` supplies
+    # mass_factor / sensor_mass), bases rotated by ``base_rotations`` (rotation vectors [rad]; () = none).
+    arm_model: str = "philips"
+    base_rotations: tuple[tuple[float, float, float], ...] = ()
+    nullspace: NullspaceConfig = field(default_factory=NullspaceConfig)
 
     def __post_init__(self) -> None:
+        if self.arm_model not in ARM_MODELS or self.arm_model == "ideal":
+            names = [a for a in ARM_MODELS if a != "ideal"]
+            raise ConfigError(f"arm_model: expected one of {names}, got {self.arm_model!r}")
         positive("timestep", self.timestep)
         positive("singular_det", self.singular_det)
         positive("damping_lambda", self.damping_lambda)
@@ -151,6 +173,30 @@ class CascadeConfig:
         """B_o = (B_o - Sigma B_env) + Sigma B_env, diagonal (6,)."""
         sel = np.asarray(self.environment.contact_directions)
         return np.asarray(self.object.damping_net) + sel * self.environment.damping
+
+
+    def for_scene(self, scene: SceneParams) -> CascadeConfig:
+        """This config on the arms of ``scene``: its arm model, base layout and gravity (the controller's
+        arm parameters ``arm`` stay this config's own, so a plant mismatch stays a mismatch)."""
+        return dataclasses.replace(
+            self,
+            arm_model=scene.arm_model,
+            base_positions=scene.base_positions,
+            base_rotations=scene.base_rotations,
+            gravity=scene.gravity,
+        )
+
+    def base_rotvec(self, i: int) -> tuple[float, float, float]:
+        """Rotation vector (rad) of arm i's base; zero when ``base_rotations`` is empty."""
+        return self.base_rotations[i] if self.base_rotations else (0.0, 0.0, 0.0)
+
+    def torque_limits(self) -> np.ndarray:
+        """Joint torque limits (N m) of one of the controller's arms: the Philips arm's or the URDF's."""
+        if self.arm_model == "philips":
+            return np.asarray(self.arm.torque_limit, dtype=float)
+        from coop_envs.robots import torque_limits
+
+        return torque_limits(self.arm_model)
 
 
 def list_controller_configs() -> dict[str, str]:

@@ -264,6 +264,12 @@ def arm_mjcf(
     base = pin.SE3(base_rotation(base_rotvec), np.asarray(base_position, dtype=float))
     ee_joint, tip = _grasp_placement(model, spec)
     opened = [f'<body name="{prefix}base" {_pose(base)}>', *_geoms(geom, 0, mesh_prefix)]
+    # A visual pedestal from the base down to the floor plane x = -0.9 m (world), along the base's -z.
+    drop = base_position[0] + 0.9
+    if drop > 0 and abs(base.rotation[0, 2] - 1.0) < 1e-9:
+        opened.append(
+            f'<geom class="visual" type="cylinder" fromto="0 0 0 0 0 {-drop!r}" size="0.08" rgba="0.3 0.3 0.35 1"/>'
+        )
     for j in range(1, model.njoints):
         ine = model.inertias[j]
         c = ine.inertia * mass_factor

@@ -176,7 +176,10 @@ def build_mjcf(scene: SceneParams, object_position: Array, object_rotation: Arra
         meshes = mesh_assets(scene.arm_model)
     wall = scene.wall
     centre = np.asarray(object_position, dtype=float)
-    cam = _camera(centre + np.array([0.35, 1.3, -0.75]), centre + np.array([0.05, 0.0, 0.05]))
+    if scene.arm_model in ("philips", "ideal"):
+        cam = _camera(centre + np.array([0.35, 1.3, -0.75]), centre + np.array([0.05, 0.0, 0.05]))
+    else:  # the URDF arms' bases stand farther out
+        cam = _camera(centre + np.array([0.9, 0.4, -1.9]), centre + np.array([0.15, 0.0, 0.1]))
     return f"""<mujoco model="coop_impedance">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{scene.timestep:.12g}" gravity="{_fmt(scene.gravity)}" integrator="{scene.integrator}">

@@ -260,3 +260,67 @@ def test_fast_env_matches_reference_path(arm_model: str) -> None:
             out += [obs, np.array([reward], np.float32)]
         runs.append(np.concatenate(out))
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+# --- the cascade on URDF arms ------------------------------------------------------------------
+def _cascade_rollout(
+    arm_model: str, scenario: str, duration: float | None = None, **nullspace: float
+) -> dict[str, np.ndarray]:
+    """The scenario's cascade on the URDF arms (nominal model); per-step series of the physical outcomes."""
+    import dataclasses
+
+    from coop_envs.baselines.cascade import CascadePolicy
+    from coop_envs.baselines.config import NullspaceConfig, load_controller_config
+
+    env = CoopImpedanceEnv(scenario=scenario, arm_model=arm_model)
+    config = load_controller_config(env.scenario.controller).for_scene(env.scene)
+    if nullspace:
+        config = dataclasses.replace(config, nullspace=NullspaceConfig(**nullspace))
+    policy = CascadePolicy(config, 2)
+    policy.reset()
+    obs, _ = env.reset(seed=0)
+    keys = ("time", "contact", "pos_err", "rot_err", "h_int", "q", "ee", "clipped")
+    out: dict[str, list[np.ndarray]] = {k: [] for k in keys}
+    steps = round((duration or env.scenario.duration) / env.dt)
+    for _ in range(steps):
+        obs, _, terminated, truncated, info = env.step(policy.act(obs))
+        assert not terminated
+        for k, v in zip(keys, (info["time"], info["contact_force"][2], info["position_error"], info["rotation_error"],
+                               info["internal_wrench"], env.physics.arm_q(), env.physics.grasp_points(),
+                               info["action_clipped"]), strict=True):
+            out[k].append(np.array(v, dtype=float))
+        if truncated:
+            break
+    env.close()
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def test_panda_wall_all_loops_reaches_5n_within_2_percent() -> None:
+    """Two Pandas (7 DOF, null-space posture PD) press the sphere on the wall: mean force over the last
+    0.3 s within 2 % of the commanded 5 N, no torque saturation, grasp held."""
+    run = _cascade_rollout("panda", "wall_all_loops")
+    late = run["time"] > run["time"][-1] - 0.3
+    assert run["time"][-1] > 1.49
+    assert abs(run["contact"][late].mean() - 5.0) <= 0.1
+    assert run["clipped"].sum() == 0
+
+
+def test_nullspace_gains_leave_ee_motion_and_internal_wrench_unchanged() -> None:
+    """Changing the posture gains (25/10 -> 100/20) moves the Panda elbows (> 1e-3 rad) but changes the EE
+    positions by < 1e-5 m, the object pose error by < 1e-5 m / 1e-5 rad and the internal wrench by
+    < 1e-3 N (wall_all_loops, 0.7 s: approach and contact onset)."""
+    soft = _cascade_rollout("panda", "wall_all_loops", 0.7, kp=25.0, kd=10.0)
+    stiff = _cascade_rollout("panda", "wall_all_loops", 0.7, kp=100.0, kd=20.0)
+    assert np.abs(soft["q"] - stiff["q"]).max() > 1e-3
+    assert np.abs(soft["ee"] - stiff["ee"]).max() < 1e-5
+    assert np.abs(soft["pos_err"] - stiff["pos_err"]).max() < 1e-5
+    assert np.abs(soft["rot_err"] - stiff["rot_err"]).max() < 1e-5
+    assert np.abs(soft["h_int"] - stiff["h_int"]).max() < 1e-3
+
+
+def test_six_joint_arms_ignore_the_nullspace_gains() -> None:
+    """For the 6-DOF UR5 the posture gains have no effect: torques bit-identical."""
+    a = _cascade_rollout("ur5", "wall_all_loops", 0.05, kp=25.0, kd=10.0)
+    b = _cascade_rollout("ur5", "wall_all_loops", 0.05, kp=400.0, kd=40.0)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
