@@ -34,11 +34,12 @@ PATHS = ("fast", "reference")
 ROWS = ("mj_step_us", "env_step_us", "act_step_us", "residual_step_us", "controller_p50_us", "controller_p99_us")
 
 
-def _raw_mj_step(steps: int) -> float:
-    """Mean thread CPU time (µs) of one ``mj_step`` of the default scene at the grasp configuration."""
+def _raw_mj_step(steps: int, arm_model: str | None = None) -> float:
+    """Mean thread CPU time (µs) of one ``mj_step`` of the default scene (or ``arm_model``'s) at the grasp
+    configuration."""
     import mujoco
 
-    env = gym.make("CoopImpedance-v0")
+    env = gym.make("CoopImpedance-v0", arm_model=arm_model)
     env.reset(seed=0)
     ph = env.unwrapped.physics
     m, d = ph.model, ph.data
@@ -54,9 +55,9 @@ def _raw_mj_step(steps: int) -> float:
     return out
 
 
-def _env_zero(fast: bool, steps: int) -> float:
+def _env_zero(fast: bool, steps: int, arm_model: str | None = None) -> float:
     """Mean thread CPU time (µs) of ``env.step(0)`` (resets excluded)."""
-    env = gym.make("CoopImpedance-v0", fast=fast)
+    env = gym.make("CoopImpedance-v0", fast=fast, arm_model=arm_model)
     zero = np.zeros(env.action_space.shape, np.float32)
     env.reset(seed=0)
     for _ in range(20):  # warm-up (compilation, checker)
@@ -74,13 +75,14 @@ def _env_zero(fast: bool, steps: int) -> float:
     return 1e6 * total / steps
 
 
-def _act_step(fast: bool, steps: int) -> tuple[float, float, float]:
+def _act_step(fast: bool, steps: int, arm_model: str | None = None) -> tuple[float, float, float]:
     """Mean thread CPU time (µs) of cascade ``act`` + ``env.step``, and the controller's p50 and p99 (µs)."""
     from coop_envs.baselines.cascade import CascadePolicy
     from coop_envs.baselines.config import load_controller_config
 
-    env = gym.make("CoopImpedance-v0", fast=fast)
-    policy = CascadePolicy(load_controller_config(env.unwrapped.scenario.controller), env.unwrapped.n_arms)
+    env = gym.make("CoopImpedance-v0", fast=fast, arm_model=arm_model)
+    config = load_controller_config(env.unwrapped.scenario.controller).for_scene(env.unwrapped.scene)
+    policy = CascadePolicy(config, env.unwrapped.n_arms)
     obs, _ = env.reset(seed=0)
     policy.act(obs)  # warm-up: loads the compiled kernels
     policy.reset()
@@ -122,16 +124,17 @@ def _residual(fast: bool, steps: int) -> float:
     return 1e6 * total / physics_steps
 
 
-def measure(path: str, steps: int) -> dict[str, float]:
-    """One repeat of every row for ``path`` ("fast" or "reference"), in this process."""
+def measure(path: str, steps: int, arm_model: str | None = None) -> dict[str, float]:
+    """One repeat of every row for ``path`` ("fast" or "reference"), in this process; ``arm_model`` (panda,
+    ur5) times that pair instead of the default scene's (the residual env has Philips arms only: NaN)."""
     import coop_envs  # noqa: F401  (registers the envs)
 
     fast = path == "fast"
-    raw = _raw_mj_step(steps)
-    env_us = _env_zero(fast, steps)
-    act_us, p50, p99 = _act_step(fast, steps)
-    res_us = _residual(fast, steps)
-    raw_after = _raw_mj_step(steps)
+    raw = _raw_mj_step(steps, arm_model)
+    env_us = _env_zero(fast, steps, arm_model)
+    act_us, p50, p99 = _act_step(fast, steps, arm_model)
+    res_us = _residual(fast, steps) if arm_model in (None, "philips") else float("nan")
+    raw_after = _raw_mj_step(steps, arm_model)
     raw = min(raw, raw_after)  # the same scene before and after: the less disturbed figure
     return {
         "mj_step_us": raw,
@@ -154,14 +157,16 @@ def _steps_per_decision() -> int:
     return round(1.0 / (cfg.decision_hz * 1e-3))
 
 
-def run(paths: tuple[str, ...], steps: int, repeats: int) -> dict[str, list[dict[str, float]]]:
+def run(
+    paths: tuple[str, ...], steps: int, repeats: int, arm_model: str | None = None
+) -> dict[str, list[dict[str, float]]]:
     """``repeats`` separate processes per path; each returns :func:`measure`'s dict."""
     out: dict[str, list[dict[str, float]]] = {p: [] for p in paths}
     for _ in range(repeats):
         for p in paths:
             cmd = [sys.executable, "-c",
                    "import json, sys; from coop_envs.agents.bench import measure; "
-                   f"print(json.dumps(measure({p!r}, {steps})))"]
+                   f"print(json.dumps(measure({p!r}, {steps}, {arm_model!r})))"]
             res = subprocess.run(cmd, capture_output=True, text=True, check=False)
             if res.returncode != 0:
                 raise RuntimeError(f"bench worker ({p}) failed:\n{res.stderr[-2000:]}")
@@ -213,7 +218,7 @@ def flat(results: dict[str, list[dict[str, float]]]) -> dict[str, Any]:
 def cmd_bench(args: argparse.Namespace) -> int:
     """Run the benchmark, print the table and write the flat JSON."""
     paths = PATHS if args.path == "both" else (args.path,)
-    results = run(paths, args.steps, args.repeats)
+    results = run(paths, args.steps, args.repeats, args.arm_model)
     print(table(results))
     doc = flat(results)
     if args.json:
@@ -228,6 +233,8 @@ def add_parser(sub: Any) -> None:
     p = sub.add_parser("bench", help="time mj_step, env.step, the cascade and the residual env (ratios to mj_step)")
     p.add_argument("--steps", type=int, default=2000, help="physics steps per row and repeat (default 2000)")
     p.add_argument("--repeats", type=int, default=3, help="separate processes per path (default 3)")
+    p.add_argument("--arm-model", default=None, choices=("philips", "panda", "ur5"),
+                   help="time this arm pair (default: the default scene's); no residual-env row for panda/ur5")
     p.add_argument("--path", choices=("both", *PATHS), default="both", help="which env path(s) to time")
     p.add_argument("--json", default=None, metavar="PATH", help="write the flat JSON here")
     p.set_defaults(func=cmd_bench)

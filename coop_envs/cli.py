@@ -88,7 +88,7 @@ def _policy(name: str, env: CoopImpedanceEnv) -> Policy:
         from coop_envs.baselines.config import load_controller_config
     except ImportError as exc:
         raise CoopEnvsError(f"policy 'cascade' needs the baselines package: {exc}") from exc
-    policy = CascadePolicy(load_controller_config(env.scenario.controller), env.n_arms)
+    policy = CascadePolicy(load_controller_config(env.scenario.controller).for_scene(env.scene), env.n_arms)
     policy.reset()
     return policy.act
 
@@ -136,7 +136,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
     from coop_envs.env import CoopImpedanceEnv
 
-    env = CoopImpedanceEnv(scenario=args.scenario, render_mode="rgb_array")
+    env = CoopImpedanceEnv(scenario=args.scenario, render_mode="rgb_array", arm_model=args.arm_model)
     try:
         act = _policy(args.policy, env)
         duration = env.scenario.duration if args.duration is None else args.duration
@@ -194,6 +194,7 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=float, default=30.0, help="video frame rate (default 30)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="seconds (default: the scenario's)")
     p.add_argument("--seed", type=int, default=0, help="reset seed (default 0)")
+    p.add_argument("--arm-model", choices=ARM_MODELS_WITH_JOINTS, default=None, help="the arms (default: Philips)")
     p.set_defaults(func=_cmd_render)
 
     from coop_envs.baselines.commands import add_parsers as add_baseline_parsers

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.metadata
 import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import mujoco
@@ -324,3 +325,16 @@ def test_six_joint_arms_ignore_the_nullspace_gains() -> None:
     b = _cascade_rollout("ur5", "wall_all_loops", 0.05, kp=400.0, kd=40.0)
     for k in a:
         np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_evaluate_cli_with_arm_model(tmp_path: Path) -> None:
+    """`coop-envs evaluate --scenario wall_all_loops --arm-model ur5` holds 5 N within 2 %; residual agents refuse."""
+    import json
+
+    from coop_envs.cli import main
+
+    assert main(["evaluate", "--scenario", "wall_all_loops", "--arm-model", "ur5", "--out", str(tmp_path)]) == 0
+    doc = json.loads((tmp_path / "metrics.json").read_text())
+    assert doc["metrics"]["contact_force_steady_state_error"] < 0.1
+    assert doc["metrics"]["clipped_actions"] == 0
+    assert main(["evaluate", "--policy", "residual", "--arm-model", "panda", "--out", str(tmp_path)]) == 2
