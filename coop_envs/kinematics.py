@@ -68,7 +68,7 @@ def seed_for(base_position: tuple[float, float, float], arm_model: str = "philip
     if arm_model != "philips":
         from coop_envs.robots import ik_seed
 
-        return ik_seed(arm_model, base_position)
+        return ik_seed(arm_model)
     return RIGHT_ARM_SEED * (_MIRROR if base_position[1] < 0 else 1.0)
 
 

@@ -142,10 +142,9 @@ def joint_ranges(arm_model: str) -> Array:
     return np.column_stack([model.lowerPositionLimit, model.upperPositionLimit])
 
 
-def ik_seed(arm_model: str, base_position: tuple[float, float, float]) -> Array:
-    """IK seed (rad) of an arm at ``base_position``: the spec's seed for either arm (the default layout's
-    left arm is the right arm turned by pi about the vertical through the object, same joint angles)."""
-    del base_position
+def ik_seed(arm_model: str) -> Array:
+    """IK seed (rad) of either arm: the default layout's left arm is the right arm turned by pi about the
+    vertical through the object, so the same joint angles serve both."""
     return np.array(robot_spec(arm_model).seed, dtype=float)
 
 

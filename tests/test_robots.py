@@ -338,3 +338,24 @@ def test_evaluate_cli_with_arm_model(tmp_path: Path) -> None:
     assert doc["metrics"]["contact_force_steady_state_error"] < 0.1
     assert doc["metrics"]["clipped_actions"] == 0
     assert main(["evaluate", "--policy", "residual", "--arm-model", "panda", "--out", str(tmp_path)]) == 2
+
+
+def test_mismatch_suite_plant_on_panda_pair() -> None:
+    """The mismatch suite's plant (heavier links, joint friction) applies to the Panda pair's MJCF, and the
+    nominal-model cascade holds the grasp on that plant for 0.3 s of wall_all_loops."""
+    from coop_envs.agents.mismatch import PlantMismatch
+    from coop_envs.baselines.cascade import CascadePolicy
+    from coop_envs.baselines.config import load_controller_config
+
+    nominal = _scene("panda")
+    plant = PlantMismatch(link_mass_factor=1.2, joint_damping=0.05, joint_frictionloss=0.005).scene(nominal)
+    m = mujoco.MjModel.from_xml_string(build_mjcf(plant, P0, np.eye(3)))
+    assert m.body("arm1_link4").mass[0] == pytest.approx(1.2 * 3.587895)
+    np.testing.assert_array_equal(m.dof_damping[:14], 0.05)
+    env = CoopImpedanceEnv(scenario="wall_all_loops", scene=plant)
+    policy = CascadePolicy(load_controller_config("all_loops").for_scene(nominal), 2)
+    obs, _ = env.reset(seed=0)
+    for _ in range(300):
+        obs, _, terminated, _, info = env.step(policy.act(obs))
+        assert not terminated
+    assert info["grasp_drift_position"] < 1e-4 and info["position_error"] < 0.02
