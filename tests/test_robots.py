@@ -359,3 +359,19 @@ def test_mismatch_suite_plant_on_panda_pair() -> None:
         obs, _, terminated, _, info = env.step(policy.act(obs))
         assert not terminated
     assert info["grasp_drift_position"] < 1e-4 and info["position_error"] < 0.02
+
+
+def test_z_up_gravity_scene_matches_pinocchio() -> None:
+    """Gravity is a scene vector: a z-up Panda pair (unrotated bases) has Pinocchio's gravity torques to 1e-9."""
+    scene = SceneParams(
+        arm_model="panda", base_positions=((0.0, 0.6, 0.0), (0.0, -0.6, 0.0)), gravity=(0.0, 0.0, -9.81)
+    )
+    m = mujoco.MjModel.from_xml_string(build_mjcf(scene, P0, np.eye(3)))
+    d = mujoco.MjData(m)
+    arms = scene_arm_models(scene)
+    q = np.tile(np.array(robots.robot_spec("panda").seed), 2)
+    d.qpos[:14] = q
+    mujoco.mj_forward(m, d)
+    for i, arm in enumerate(arms):
+        np.testing.assert_allclose(d.qfrc_bias[7 * i : 7 * i + 7], arm.gravity(q[7 * i : 7 * i + 7]), rtol=0, atol=1e-9)
+    assert abs(arms[0].gravity(q[:7])[1]) > 1.0  # the shoulder carries the arm's weight
