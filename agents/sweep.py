@@ -364,7 +364,7 @@ def run_trial(params: dict[str, Any], sweep: SweepConfig, base: TrainConfig, exp
         shutil.rmtree(run_dir, ignore_errors=True)
     with (trial_dir / "attempts.log").open("a") as log:
         log.write(json.dumps({"pid": os.getpid(), "time": time.time(), "resumed_from": str(resume or "")}) + "\n")
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     callback = _report_callback(sweep.report_every, staging, config.save_replay_buffer, sweep.metric)
     model = train(config, run_dir, resume, callbacks=[callback])
     train_s = time.perf_counter() - t0
@@ -377,6 +377,7 @@ def run_trial(params: dict[str, Any], sweep: SweepConfig, base: TrainConfig, exp
         "decisions": int(run["env_decisions"]) + (int(resume.stem.split("_")[-2]) if resume else 0),
         "train_wall_s": train_s,
         "eval_wall_s": time.perf_counter() - t0 - train_s,
+        "cpu_s": time.process_time() - cpu0,  # this process's CPU time for training + evaluation
         "model": str(model),
         "finished": True,
     }
@@ -463,7 +464,8 @@ def collect(results: Any, config: SweepConfig, base: TrainConfig) -> list[dict[s
     """The sweep.json trial records of a Tune ResultGrid."""
     trials = []
     for result in results:
-        params = {k: result.config[k] for k in (*config.grid, *config.space) if k in result.config}
+        trial_config = result.config or {}  # None for a trial that never started
+        params = {k: trial_config[k] for k in (*config.grid, *config.space) if k in trial_config}
         metrics = dict(result.metrics or {})
         finished = bool(metrics.get("finished")) and result.error is None
         curve: list[list[float]] = []
@@ -486,6 +488,7 @@ def collect(results: Any, config: SweepConfig, base: TrainConfig) -> list[dict[s
             "wall_time_s": metrics.get("time_total_s"),
             "train_wall_s": metrics.get("train_wall_s"),
             "eval_wall_s": metrics.get("eval_wall_s"),
+            "cpu_s": metrics.get("cpu_s"),
             "attempts": attempts,
             "checkpoint": result.checkpoint.path if result.checkpoint is not None else None,
             "model": metrics.get("model"),
@@ -624,7 +627,7 @@ def run_sweep(config: SweepConfig, out: Path, address: str | None = None, resume
 
     if resume and not tune.Tuner.can_restore(str(experiment)):
         raise CoopEnvsError(f"--resume: {experiment} holds no restorable Tune experiment")
-    t0 = time.perf_counter()
+    t0, load0 = time.perf_counter(), os.getloadavg()[0]
     results = _tuner(config, base, experiment, resume).fit()
     wall = time.perf_counter() - t0
     trials = collect(results, config, base)
@@ -634,6 +637,7 @@ def run_sweep(config: SweepConfig, out: Path, address: str | None = None, resume
         "config": to_dict(config),
         "address": address or "embedded",
         "wall_time_s": wall,
+        "load_average_1min": [load0, os.getloadavg()[0]],  # at start and end: context for the wall times
         "resumed": resume,
         "trials": trials,
         "aggregate": rows,
