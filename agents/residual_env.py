@@ -322,8 +322,8 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             return self._residual * self._torque_scale / self._limit
         assert self._policy is not None
         w = self._residual * self._wrench_scale
-        arms = self._policy.controller.arms
-        tau = np.concatenate([arm.J.T @ w[6 * i : 6 * i + 6] for i, arm in enumerate(arms)])
+        jac = self._policy.controller.jacobians  # the controller's model at the last step's q
+        tau = np.concatenate([jac[i].T @ w[6 * i : 6 * i + 6] for i in range(len(jac))])
         return tau / self._limit
 
     def step(

@@ -9,221 +9,269 @@ Loops, outermost first, each switchable off (then it passes its input through):
 3. task-space inverse dynamics per arm (T3.18, T3.19): x_ir -> joint torques.
 
 The controller sees only the observation (see coop_envs.env.observation_layout) and its own
-Pinocchio model of the arms (CascadeConfig.arm, possibly different from the plant). The grasp
-(r_i^o, R_i^o) is read once per episode from the first observation: FK of its model and the
-motion-capture object pose. The object's dynamics are not used. Units: SI, world axes.
+model of the arms (CascadeConfig.arm, possibly different from the plant): a Pinocchio model,
+read once into the compiled chain of :mod:`coop_envs.chain`. The grasp (r_i^o, R_i^o) is read once
+per episode from the first observation: FK of its model and the motion-capture object pose. The
+object's dynamics are not used. Units: SI, world axes.
+
+The whole per-step computation is one compiled call,
+:func:`coop_envs.baselines.kernel.controller_step`; ``compute(obs)`` calls it, and compiled loops
+call it through :meth:`CascadeController.kernel_args`, so both give bit-identical torques.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 from coop_envs.baselines.config import CascadeConfig
-from coop_envs.baselines.kernel import FORM_CORRECTED, FORM_MEASURED, FORM_MODEL, cascade_step, desired_ee
-from coop_envs.baselines.nullspace import nullspace_qdd, nullspace_work
+from coop_envs.baselines.kernel import (
+    FORM_CORRECTED,
+    FORM_MEASURED,
+    FORM_MODEL,
+    FP_ALPHA,
+    FP_B_ENV,
+    FP_CMAX,
+    FP_DT,
+    FP_KC,
+    FP_KI_FORCE,
+    FP_KI_INT,
+    FP_LAM2,
+    FP_RADIUS,
+    FP_S_ENV,
+    FP_SCALE,
+    FP_SING_DET,
+    FP_SIZE,
+    FP_WALL_Z,
+    FP_ZBOUND,
+    FRAME_HAND,
+    FRAME_RETUNE,
+    FRAME_WORLD,
+    G_B0,
+    G_BO,
+    G_DOINV,
+    G_KP,
+    G_KV,
+    G_S0,
+    G_SEL,
+    G_SO,
+    IP_CONTACT,
+    IP_FORM,
+    IP_FRAME,
+    IP_INTERNAL_ON,
+    IP_N,
+    IP_NJ,
+    IP_OBJ_POS,
+    IP_OBJ_QUAT,
+    IP_OBJECT_ON,
+    IP_Q,
+    IP_QD,
+    IP_REF_ACC,
+    IP_REF_ANGACC,
+    IP_REF_ANGVEL,
+    IP_REF_CONTACT,
+    IP_REF_HINT,
+    IP_REF_POS,
+    IP_REF_ROT,
+    IP_REF_VEL,
+    IP_SIZE,
+    IP_WRENCH,
+    IS_SINGULAR,
+    N_ROWS,
+    PARAM_FIELDS,
+    STATE_FIELDS,
+    controller_step,
+    pack,
+    state_shapes,
+)
 from coop_envs.baselines.policy import ControllerPolicy
 from numpy.typing import NDArray
 
-from coop_envs.arm_model import ArmModel
+from coop_envs.arm_model import EE_FRAME, ArmModel
+from coop_envs.chain import chain_from_pinocchio
 from coop_envs.env import ObservationLayout, observation_layout
 from coop_envs.errors import ConfigError
-from coop_envs.geometry import quat_to_matrix
 
 Array = NDArray[np.float64]
 
-
-def impedance_tuning(d: Array, s0: Array, b0: Array, scale: float) -> tuple[Array, Array, Array]:
-    """T4.14-T4.17: D = Q Q^T (Cholesky), S = Q S_0 Q^T, B = 2 Q B_0 S_0^(1/2) Q^T, all x ``scale``."""
-    q = np.linalg.cholesky(d)
-    s = q @ np.diag(s0) @ q.T
-    b = 2.0 * q @ np.diag(b0 * np.sqrt(s0)) @ q.T
-    return scale * d, scale * s, scale * b
-
-
-class Trajectory:
-    """Trajectory points of k frames, stacked: position (k,3) m, rotation (k,3,3), velocity (k,3) m/s,
-    angular velocity (k,3) rad/s, accelerations (k,3) m/s^2 and rad/s^2; world axes."""
-
-    __slots__ = ("R", "a", "dw", "p", "v", "w")
-
-    def __init__(self, k: int) -> None:
-        self.p, self.v, self.a = np.zeros((k, 3)), np.zeros((k, 3)), np.zeros((k, 3))
-        self.R = np.tile(np.eye(3), (k, 1, 1))
-        self.w, self.dw = np.zeros((k, 3)), np.zeros((k, 3))
-
-    def fields(self) -> tuple[Array, Array, Array, Array, Array, Array]:
-        """(p, R, v, w, a, dw), the order the kernel takes."""
-        return self.p, self.R, self.v, self.w, self.a, self.dw
-
-    def first(self) -> tuple[Array, Array, Array, Array, Array, Array]:
-        """(p, R, v, w, a, dw) of frame 0, as views."""
-        return self.p[0], self.R[0], self.v[0], self.w[0], self.a[0], self.dw[0]
+_OBS_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
+_FORMS = {"model": FORM_MODEL, "measured": FORM_MEASURED, "corrected": FORM_CORRECTED}
+_FRAMES = {"hand": FRAME_HAND, "world": FRAME_WORLD, "retune": FRAME_RETUNE}
+_OBS_OFFSETS = {
+    IP_Q: "q", IP_QD: "qd", IP_WRENCH: "wrench", IP_OBJ_POS: "object_pos", IP_OBJ_QUAT: "object_quat",
+    IP_CONTACT: "contact_force", IP_REF_POS: "ref_pos", IP_REF_ROT: "ref_rot", IP_REF_VEL: "ref_vel",
+    IP_REF_ANGVEL: "ref_angvel", IP_REF_ACC: "ref_acc", IP_REF_ANGACC: "ref_angacc",
+    IP_REF_HINT: "ref_internal_wrench", IP_REF_CONTACT: "ref_contact_force",
+}
 
 
 class CascadeController:
     """Stateful cascade controller for one env instance; ``compute(obs)`` returns joint torques (N m).
 
-    Python does the Pinocchio calls (EE kinematics before, RNEA after); everything in between is
-    one compiled call, :func:`coop_envs.baselines.kernel.cascade_step`. Args:
+    Args:
         config: the controller config (gains, loops, its own models of arms and wall).
         n_arms: number of arms (the config's base_positions must cover them).
+        models: the controller's Pinocchio models of the arms (serial revolute chains, any joint
+            count; default: ``config.arm_model`` arms of ``config.arm`` at ``config.base_positions``,
+            rotated by ``config.base_rotations``).
+        frame: their end-effector (grasp) frame.
+        layout: the observation layout (default: ``observation_layout(n_arms, config.arm_model)``).
+
+    The compiled step is ``fn(obs, state, params, modulation, tau) -> int`` from :meth:`kernel_args`
+    (:func:`coop_envs.baselines.kernel.controller_step`); ``reset()`` re-arms it for a new episode
+    in place, so compiled callers keep their references.
     """
 
-    def __init__(self, config: CascadeConfig, n_arms: int) -> None:
+    def __init__(
+        self,
+        config: CascadeConfig,
+        n_arms: int,
+        models: Sequence[pin.Model] | None = None,
+        frame: str = EE_FRAME,
+        layout: ObservationLayout | None = None,
+    ) -> None:
         if len(config.base_positions) < n_arms:
             raise ConfigError(
                 f"base_positions: expected at least {n_arms} arm bases, got {len(config.base_positions)}"
             )
         self.config = config
-        self.n = n_arms
-        self.layout: ObservationLayout = observation_layout(n_arms, config.arm_model)
+        self.n = n = n_arms
         g = np.asarray(config.gravity)
-        self.arms = [
-            ArmModel(config.arm, np.asarray(b), g, config.arm_model, config.base_rotvec(i))
-            for i, b in enumerate(config.base_positions[:n_arms])
-        ]
-        self.nj = nj = self.arms[0].nj
-        env = config.environment
-        fc = config.internal.filter_hz
-        self.dt = config.timestep
-        # Per-episode state.
-        self.obj_c = Trajectory(1)  # x_oc, from the observation
-        self.obj_d = Trajectory(1)  # x_od
-        self.ee_d = Trajectory(n_arms)  # x_id
-        self.ee_r = Trajectory(n_arms)  # x_ir
-        self.grasp_r = np.zeros((n_arms, 3))  # r_i^o, object frame [m]
-        self.grasp_rot = np.zeros((n_arms, 3, 3))  # R_i^o
-        self.d_inv = np.zeros((n_arms, 6, 6))  # D_i^-1 [1/kg]
-        self.b_imp = np.zeros((n_arms, 6, 6))  # B_i [N s/m]
-        self.s_imp = np.zeros((n_arms, 6, 6))  # S_i [N/m]
-        self.imp_rot = np.tile(np.eye(3), (n_arms, 1, 1))  # EE rotations whose axes D_i, B_i, S_i are in
-        self.correction = np.zeros(1)  # c [N] of object.form "corrected"
-        self.internal_wrench = np.zeros((n_arms, 6))  # filtered h_I from the measured wrenches
-        self.singular_steps = 0
-        self._initialised = False
-        sel = np.asarray(env.contact_directions)
-        self._gains = (
-            self.grasp_r,
-            self.grasp_rot,
-            self.d_inv,
-            self.b_imp,
-            self.s_imp,
-            self.imp_rot,
-            np.asarray(config.motion.kp, dtype=float),
-            np.asarray(config.motion.kv, dtype=float),
-            sel,
-            config.s_o(),
-            config.b_o(),
-            1.0 / np.asarray(config.object.inertia),
-            env.wall_position,
-            env.object_radius,
-            env.stiffness,
-            env.damping,
-            self.dt,
-            1.0 if fc == 0 else 1.0 - math.exp(-2.0 * math.pi * fc * self.dt),
-            config.singular_det,
-            config.damping_lambda**2,
-            config.object.correction_gain,
-            config.object.correction_bound,
-        )
-        self._form = {"model": FORM_MODEL, "measured": FORM_MEASURED, "corrected": FORM_CORRECTED}[config.object.form]
-        # Work arrays: EE pose, Jacobian and J_dot qd of every arm (controller's model), outputs.
-        self._p = np.zeros((n_arms, 3))
-        self._rot = np.zeros((n_arms, 3, 3))
-        self._jac = np.zeros((n_arms, 6, 6))
-        self._jdq = np.zeros((n_arms, 6))
-        self._qdd = np.zeros((n_arms, 6))
-        self._jth = np.zeros((n_arms, 6))
-        self._tau = np.zeros(nj * n_arms)
-        # Redundant arms (nj > 6): the kernel works in task space (identity "Jacobian", EE twists for
-        # qd), returning rhs = u - J_dot qd in _qdd; nullspace_qdd resolves it with the posture PD
-        # (docs/nullspace.md). The posture q_p is the first observation's q.
-        self._redundant = nj > 6
-        self._jfull = np.zeros((n_arms, 6, nj))
-        self._twist = np.zeros((n_arms, 6))
-        self._qdd_joint = np.zeros(nj)
-        self._q_posture = np.zeros((n_arms, nj))
-        ns = config.nullspace
-        self._ns_gains = (np.full(nj, ns.kp), np.full(nj, ns.kd))
-        self._ns_work = nullspace_work(nj)
+        # Pinocchio models of config's arms (config.arm_model: Philips or URDF; reset-time work, reference).
+        self.arms: list[ArmModel] = []
+        if models is None:
+            self.arms = [
+                ArmModel(config.arm, np.asarray(b), g, config.arm_model, config.base_rotvec(i))
+                for i, b in enumerate(config.base_positions[:n_arms])
+            ]
+            models = [a.model for a in self.arms]
+        elif len(models) != n_arms:
+            raise ConfigError(f"models: expected {n_arms} Pinocchio arm models, got {len(models)}")
+        chains = [chain_from_pinocchio(m, frame) for m in models]
+        self.nj = nj = chains[0].axis.shape[0]
+        if any(c.axis.shape[0] != nj for c in chains):
+            raise ConfigError(f"models: expected arms of equal joint count, got {[c.axis.shape[0] for c in chains]}")
+        self.layout: ObservationLayout = layout or observation_layout(n_arms, config.arm_model)
+        lay = self.layout.slices
+        if lay["q"].stop - lay["q"].start != n * nj:
+            raise ConfigError(f"observation: expected {n * nj} joint positions, got {lay['q'].stop - lay['q'].start}")
+        tab = np.zeros((N_ROWS, 5), np.int64)
+        self._sf, self.views = pack(state_shapes(n, nj, self.layout.size), tab, 0)
+        shapes = {"fp": (FP_SIZE,), "g6": (8, 6)}
+        shapes.update({f: (n, *getattr(chains[0], f).shape) for f in PARAM_FIELDS[2:-2]})
+        shapes.update({"nskp": (nj,), "nskd": (nj,)})
+        pf, pv = pack(shapes, tab, len(STATE_FIELDS))
+        pv["fp"][:], pv["g6"][:] = self._float_params(), self._gain_rows()
+        for f in PARAM_FIELDS[2:-2]:
+            pv[f][:] = [getattr(c, f) for c in chains]
+        pv["nskp"][:], pv["nskd"][:] = config.nullspace.kp, config.nullspace.kd
+        self._si = np.zeros(4 + max(6, nj), np.int64)
+        self.state = (self._sf, self._si)
+        self.params = (pf, self._int_params(), tab)
+        self._obs_shape = (self.layout.size,)
+        self.modulation = np.zeros(10 + 6 * n + n * nj)
+        self.tau = np.zeros(n * nj)
+        self.reset()
+
+    def _int_params(self) -> NDArray[np.int64]:
+        cfg, lay = self.config, self.layout.slices
+        ip = np.zeros(IP_SIZE, np.int64)
+        ip[IP_N], ip[IP_NJ] = self.n, self.nj
+        for k, name in _OBS_OFFSETS.items():
+            ip[k] = lay[name].start
+        ip[IP_OBJECT_ON] = cfg.object.enabled
+        ip[IP_FORM] = _FORMS[cfg.object.form]
+        ip[IP_INTERNAL_ON] = cfg.internal.enabled
+        ip[IP_FRAME] = _FRAMES[cfg.internal.frame]
+        return ip
+
+    def _float_params(self) -> Array:
+        cfg, env, ad = self.config, self.config.environment, self.config.adaptation
+        fc = cfg.internal.filter_hz
+        fp = np.zeros(FP_SIZE)
+        fp[FP_WALL_Z], fp[FP_RADIUS], fp[FP_S_ENV], fp[FP_B_ENV] = (
+            env.wall_position, env.object_radius, env.stiffness, env.damping)
+        fp[FP_DT] = cfg.timestep
+        fp[FP_ALPHA] = 1.0 if fc == 0 else 1.0 - math.exp(-2.0 * math.pi * fc * cfg.timestep)
+        fp[FP_SING_DET], fp[FP_LAM2] = cfg.singular_det, cfg.damping_lambda**2
+        fp[FP_SCALE] = cfg.internal.scale
+        fp[FP_KC], fp[FP_CMAX] = cfg.object.correction_gain, cfg.object.correction_bound
+        fp[FP_KI_INT], fp[FP_KI_FORCE], fp[FP_ZBOUND] = ad.ki_internal, ad.ki_force, ad.force_bound
+        return fp
+
+    def _gain_rows(self) -> Array:
+        cfg = self.config
+        g6 = np.zeros((8, 6))
+        g6[G_KP], g6[G_KV] = cfg.motion.kp, cfg.motion.kv
+        g6[G_SEL] = cfg.environment.contact_directions
+        g6[G_SO], g6[G_BO] = cfg.s_o(), cfg.b_o()
+        g6[G_DOINV] = 1.0 / np.asarray(cfg.object.inertia)
+        g6[G_S0], g6[G_B0] = cfg.internal.s0, cfg.internal.b0
+        return g6
+
+    def kernel_args(self) -> tuple[Any, tuple, tuple, Array, Array]:
+        """(controller_step, state, params, modulation, tau) for compiled callers (no copies)."""
+        return controller_step, self.state, self.params, self.modulation, self.tau
 
     def reset(self) -> None:
-        """Forget the episode: the next ``compute`` re-reads the grasp and re-initialises the loops."""
-        self._initialised = False
-        self.singular_steps = 0
+        """Forget the episode: the next step re-reads the grasp and re-initialises the loops; the
+        modulation returns to neutral (zero offsets, unit gain factors, zero torque residual)."""
+        self._si[:] = 0
+        self.set_modulation()
 
-    def _initialise(self, q: Array, p_o: Array, r_o: Array) -> None:
-        """Grasp from FK and motion capture; x_od = x_oc(0), x_ir = x_id(0); tuning at q_i0 (T4.14-4.17)."""
-        self.grasp_r[:] = (self._p - p_o) @ r_o
-        self.grasp_rot[:] = r_o.T @ self._rot
-        for dst, src in zip(self.obj_d.fields(), self.obj_c.fields(), strict=True):
-            dst[:] = src
-        desired_ee(self.obj_d.first(), self.grasp_r, self.grasp_rot, self.ee_d.fields())
-        for dst, src in zip(self.ee_r.fields(), self.ee_d.fields(), strict=True):
-            dst[:] = src
-        self._tune(q)
+    def set_modulation(
+        self,
+        d_pose: Array | None = None,
+        d_h_int: Array | None = None,
+        gain_factors: Array | None = None,
+        tau_res: Array | None = None,
+    ) -> None:
+        """Set-point/gain/torque modulation, held until changed (INTERFACES.md); None = neutral.
 
-    def _tune(self, q: Array) -> None:
-        """D_i, B_i, S_i from Lambda_i(q) of the controller's model (T4.14-4.17), in the axes of the
-        current EE rotations (self._rot)."""
-        ic = self.config.internal
-        for i, arm in enumerate(self.arms):
-            d, s, b = impedance_tuning(arm.ee_inertia(q[i]), np.asarray(ic.s0), np.asarray(ic.b0), ic.scale)
-            self.d_inv[i], self.b_imp[i], self.s_imp[i] = np.linalg.inv(d), b, s
-        self.imp_rot[:] = self._rot
+        d_pose (6,): x_oc <- (p_c + d_pose[:3] [m], exp(d_pose[3:]) R_c) (world axes); d_h_int (n, 6) or
+        (6n,): added to the desired internal wrench [N; N m] (the caller keeps it in Ker G);
+        gain_factors (4,): factors on [S_env (wall model), S_o, B_o, S_i] (1 = nominal);
+        tau_res (n nj,): added to the joint torques [N m].
+        """
+        n, m = self.n, self.modulation
+        parts = ((d_pose, 0, 6, 0.0), (d_h_int, 6, 6 * n, 0.0), (gain_factors, 6 + 6 * n, 4, 1.0),
+                 (tau_res, 10 + 6 * n, n * self.nj, 0.0))
+        for value, start, size, neutral in parts:
+            if value is None:
+                m[start : start + size] = neutral
+                continue
+            v = np.asarray(value, dtype=float).ravel()
+            if v.shape != (size,) or not np.all(np.isfinite(v)):
+                raise ConfigError(f"modulation: expected {size} finite numbers, got shape {np.shape(value)}")
+            m[start : start + size] = v
+
+    @property
+    def internal_wrench(self) -> Array:
+        """(n, 6) the (filtered) internal wrench of the last step, from the measured wrenches [N; N m]."""
+        return self.views["hfilt"]
+
+    @property
+    def singular_steps(self) -> int:
+        """Steps since reset that used the damped inverse of J."""
+        return int(self._si[IS_SINGULAR])
+
+    @property
+    def jacobians(self) -> Array:
+        """(n, 6, nj) EE Jacobians of the controller's model at the last step's q."""
+        return self.views["jac"]
 
     def compute(self, obs: NDArray[Any]) -> Array:
-        """Joint torques (N m, shape (6n,), not clipped) for one observation (float array)."""
-        lay = self.layout.slices
-        o = np.asarray(obs, dtype=float)
-        n, nj = self.n, self.nj
-        q = o[lay["q"]].reshape(n, nj)
-        qd = o[lay["qd"]].reshape(n, nj)
-        h = o[lay["wrench"]].reshape(n, 6)
-        p_o = o[lay["object_pos"]]
-        c = self.obj_c
-        c.p[0], c.R[0], c.v[0] = o[lay["ref_pos"]], o[lay["ref_rot"]].reshape(3, 3), o[lay["ref_vel"]]
-        c.w[0], c.a[0], c.dw[0] = o[lay["ref_angvel"]], o[lay["ref_acc"]], o[lay["ref_angacc"]]
-        for i, arm in enumerate(self.arms):
-            if self._redundant:
-                arm.update(q[i], qd[i])  # M too, for the null-space resolution
-                self._jfull[i], self._jac[i], self._twist[i] = arm.J, np.eye(6), arm.J @ qd[i]
-                self._p[i], self._rot[i], self._jdq[i] = arm.p, arm.R, arm.Jdot_qdot
-            else:
-                arm.update_kinematics(q[i], qd[i])
-                self._p[i], self._rot[i], self._jac[i], self._jdq[i] = arm.p, arm.R, arm.J, arm.Jdot_qdot
-        first = not self._initialised
-        if first:
-            quat = o[lay["object_quat"]]
-            self._initialise(q, p_o, quat_to_matrix(quat / np.linalg.norm(quat)))
-            self._q_posture[:] = q
-            self._initialised = True
-        elif self.config.internal.enabled and self.config.internal.frame == "retune":
-            self._tune(q)
-        cfg = self.config
-        meas = (self._p, self._rot, self._jac, self._jdq, self._twist if self._redundant else qd, h, p_o,
-                float(o[lay["contact_force"]][2]))
-        refs = (*c.first()[:6], o[lay["ref_internal_wrench"]].reshape(n, 6))
-        flags = (cfg.object.enabled, self._form, cfg.internal.enabled, first, cfg.internal.frame != "world")
-        self.singular_steps += cascade_step(
-            meas, refs, self.obj_d.first(), self.ee_d.fields(), self.ee_r.fields(), self.internal_wrench,
-            self.correction, self._gains, flags, self._qdd, self._jth,
-        )
-        if not self._redundant:
-            for i, arm in enumerate(self.arms):
-                self._tau[6 * i : 6 * i + 6] = arm.inverse_dynamics(q[i], qd[i], self._qdd[i]) + self._jth[i]
-            return self._tau
-        kp, kd = self._ns_gains
-        for i, arm in enumerate(self.arms):
-            self.singular_steps += nullspace_qdd(
-                self._jfull[i], arm.M, self._qdd[i], q[i], qd[i], self._q_posture[i], kp, kd, cfg.singular_det,
-                cfg.damping_lambda**2, self._ns_work, self._qdd_joint,
-            )
-            tau = arm.inverse_dynamics(q[i], qd[i], self._qdd_joint) + self._jfull[i].T @ h[i]
-            self._tau[nj * i : nj * i + nj] = tau
-        return self._tau
+        """Joint torques (N m, shape (n nj,), not clipped) for one observation (float array)."""
+        o = obs
+        if type(o) is not np.ndarray or o.dtype not in _OBS_DTYPES or not o.flags.c_contiguous:
+            o = np.ascontiguousarray(o, dtype=float)
+        if o.shape != self._obs_shape:
+            raise ConfigError(f"observation: expected shape {self._obs_shape}, got {o.shape}")
+        controller_step(o, self.state, self.params, self.modulation, self.tau)
+        return self.tau
 
 
 class CascadePolicy(ControllerPolicy[CascadeController]):

@@ -94,11 +94,16 @@ class ObjectLoopConfig:
 
     ``stiffness_net`` = S_o - Sigma S_env and ``damping_net`` = B_o - Sigma B_env must be positive
     definite (T5.14); the loop adds Sigma S_env, Sigma B_env of its environment model.
-    ``form``: ``"model"`` is the thesis's form (desired contact force from the wall model at x_od);
-    ``"measured"`` replaces it by the wall's measured contact force (load cell observation): positive
-    force feedback of loop gain S_env/S_o (README); ``"corrected"`` is the model form plus a bounded
-    integral of the measured force error, f_d = f_model(x_od) + c, dc/dt = k_c (f_c - f_meas) while
-    contact is commanded (f_c > 0), |c| <= c_max: negative feedback, loop pole at -k_c S_env/S_net.
+    ``form``: ``"model"`` is the thesis's form (desired contact force from the wall model at x_od),
+    ``"measured"`` replaces it by the wall's measured contact force (load cell observation):
+    positive force feedback of loop gain Sigma S_env / S_o ~ 0.99 (kept to show it);
+    ``"corrected"`` is the model form plus a bounded integral correction c of the contact-force
+    error, f_d = f_model(x_od) + c, dc/dt = k_c (f_cmd - f_meas) while contact is commanded
+    (f_cmd > 0, observation ``ref_contact_force``), |c| <= c_max. Negative feedback: a force deficit
+    raises c, which moves x_od into the wall by c / (S_o - Sigma S_env), and the measured force
+    rises by S_wall times that; the integral loop's gain is k_c S_wall / (S_o - Sigma S_env) [1/s]
+    (k_c = 0.02: ~2 1/s on the nominal wall, well below the 31 rad/s object impedance;
+    c_max = 0.01 N: about +-1 N of contact force on the nominal wall).
     """
 
     enabled: bool = True
@@ -134,6 +139,25 @@ class NullspaceConfig:
 
 
 @dataclass(frozen=True)
+class AdaptationConfig:
+    """cascade_pi: integral set-point adaptation, updated every control step (all 0 = off).
+
+    - desired internal wrench offset += ki_internal * dt * (h_Id - h_I measured), projected into Ker G;
+    - object z set-point offset += ki_force * dt * (f_cmd - f_meas) while contact is commanded
+      (f_cmd > 0), clipped to +-force_bound. Loop gain ki_force * S_wall [1/s].
+    """
+
+    ki_internal: float = 0.0  # [1/s]
+    ki_force: float = 0.0  # [m/(N s)]
+    force_bound: float = 0.005  # [m]
+
+    def __post_init__(self) -> None:
+        for name in ("ki_internal", "ki_force", "force_bound"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"adaptation.{name}: expected >= 0, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
 class CascadeConfig:
     """The whole cascade: loops, the controller's models of the arms and of the environment."""
 
@@ -143,6 +167,7 @@ class CascadeConfig:
     internal: InternalLoopConfig = field(default_factory=InternalLoopConfig)
     object: ObjectLoopConfig = field(default_factory=ObjectLoopConfig)
     environment: EnvironmentModel = field(default_factory=EnvironmentModel)
+    adaptation: AdaptationConfig = field(default_factory=AdaptationConfig)
     arm: ArmParams = field(default_factory=ArmParams)  # the controller's model of every arm
     base_positions: tuple[tuple[float, float, float], ...] = ((0.0, 0.21, 0.0), (0.0, -0.21, 0.0))
     gravity: tuple[float, float, float] = (-9.81, 0.0, 0.0)

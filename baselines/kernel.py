@@ -1,249 +1,952 @@
-"""The cascade controller's per-step arithmetic, compiled with Numba (spec controllers.md §1-3).
+"""The cascade controller's whole 1 kHz step as ONE Numba-compiled function (spec controllers.md §1-3).
 
-Everything between the Pinocchio kinematics of the arms and their RNEA runs here in one call:
-internal wrench (T3.43) and its low-pass, object impedance (T5.1/T5.14), desired EE trajectories
-through the rigid grasp, internal-force impedance (T3.33), task-space inverse dynamics up to the
-joint accelerations (T3.18/T3.19), and the integration of the loop states. In NumPy the same
-steps cost about 600 small-array calls (≈250 µs); compiled they cost a few µs.
+:func:`controller_step` takes the observation, the controller's state and parameters (tuples of
+preallocated arrays, :class:`KernelState` / :class:`KernelParams`), the modulation inputs and the
+output torque buffer, and computes, without allocating and without np.linalg:
 
-The 3x3 helpers are the closed forms of the orientation error e (T3.13), its Jacobian L (T3.16)
-and dL/dt; tests/test_cascade.py checks them against the sum-of-columns definitions.
-Conventions: world axes, SI units; wrenches [force; moment] that the EEs exert on the object;
-rotation matrices body-to-world; all arrays float64 and C-contiguous.
+1. the controller's arm model at the measured q, qd (:mod:`coop_envs.chain`: EE pose, J, J_dot qd,
+   link inertias; M when the internal loop re-tunes);
+2. the internal wrench h_I = (I - G^+ G) h (T3.43) from the measured wrenches, optionally low-passed;
+3. the object impedance (T5.1/T5.14): x_oc -> x_od; the desired contact force from the controller's
+   wall model (``model``), the load cell (``measured``), or the model plus a bounded integral
+   correction of the commanded-minus-measured force (``corrected``);
+4. the desired EE trajectories x_id through the rigid grasp;
+5. the internal-force impedance (T3.33): x_id -> x_ir, with D_i, S_i, B_i constant in the hand frame
+   (default), frozen in world axes at q_i0 (thesis-literal) or re-tuned from Lambda_i(q) every step;
+6. task-space inverse dynamics (T3.18/T3.19) to the joint accelerations, with the damped inverse of
+   J near singularities, and RNEA: tau = M qdd + C qd + g + J^T h (+ the torque residual);
+7. the integration of the loop states and of the cascade_pi set-point adaptation.
+
+Small-matrix maths is scalar: 3-vectors and 3x3 matrices are tuples (row-major), 6x6 systems are
+solved by Cholesky/LU on preallocated scratch. Conventions: world axes, SI units; wrenches
+[force; moment] that the EEs exert on the object; rotation matrices body-to-world.
 """
 
 from __future__ import annotations
 
+import math
+from typing import NamedTuple
+
 import numpy as np
+from coop_envs.baselines.nullspace import nullspace_qdd
 from numba import njit
+from numpy.typing import NDArray
+
+from coop_envs.chain import chain_crba, chain_fk, chain_jacobian, chain_link_inertias, chain_rnea, chain_velocities
+
+Array = NDArray[np.float64]
+
+# --- Integer parameters (KernelParams.ip): observation offsets and switches. ---
+IP_N, IP_NJ = 0, 1
+IP_Q, IP_QD, IP_WRENCH, IP_OBJ_POS, IP_OBJ_QUAT, IP_CONTACT = 2, 3, 4, 5, 6, 7
+IP_REF_POS, IP_REF_ROT, IP_REF_VEL, IP_REF_ANGVEL, IP_REF_ACC, IP_REF_ANGACC = 8, 9, 10, 11, 12, 13
+IP_REF_HINT, IP_REF_CONTACT = 14, 15
+IP_OBJECT_ON, IP_FORM, IP_INTERNAL_ON, IP_FRAME = 16, 17, 18, 19
+IP_SIZE = 20
+FORM_MODEL, FORM_MEASURED, FORM_CORRECTED = 0, 1, 2
+FRAME_HAND, FRAME_WORLD, FRAME_RETUNE = 0, 1, 2
+
+# --- Float parameters (KernelParams.fp). ---
+FP_WALL_Z, FP_RADIUS, FP_S_ENV, FP_B_ENV, FP_DT, FP_ALPHA, FP_SING_DET, FP_LAM2 = 0, 1, 2, 3, 4, 5, 6, 7
+FP_SCALE, FP_KC, FP_CMAX, FP_KI_INT, FP_KI_FORCE, FP_ZBOUND = 8, 9, 10, 11, 12, 13
+FP_SIZE = 14
+
+# --- Rows of KernelParams.g6 (diagonals of 6x6 gains). ---
+G_KP, G_KV, G_SEL, G_SO, G_BO, G_DOINV, G_S0, G_B0 = 0, 1, 2, 3, 4, 5, 6, 7
+
+# --- Integer state (KernelState.ist). ---
+IS_INIT, IS_SINGULAR = 0, 1
+
+# --- Trajectory slots of KernelState (p, r, v, w, a, dw): x_oc, x_od, then x_id and x_ir per arm. ---
+SLOT_OC, SLOT_OD = 0, 1
+
+
+@njit(cache=True, inline="always")
+def slot_id(i: int) -> int:
+    """Slot of x_id of arm i."""
+    return 2 + i
+
+
+# The kernel's arrays live in a few flat buffers (one argument each: a Python call unboxes 5 arrays,
+# not 60); params.tab holds each field's (offset, d0, d1, d2, d3) in its buffer, and the kernel
+# rebuilds the views below (no allocation) on every call.
+STATE_FIELDS = (
+    "ob", "tp", "tr", "tv", "tw", "ta", "tdw", "grasp_r", "grasp_rot", "r0", "dinv", "bimp", "simp",
+    "hint", "hfilt", "hoff", "hmeas", "gram", "sc", "p", "r", "jac", "jdq", "qdd", "mm", "sm", "sv",
+    "wr", "wp", "wz", "ww", "wdw", "wa", "wf", "wn", "wc", "wiw",
+    "qpost", "nsm", "nsy", "nsa", "nsj", "nsq0", "nsz",
+)
+PARAM_FIELDS = (
+    "fp", "g6", "plac_r", "plac_p", "axis", "mass", "com", "inertia", "armature", "ee_r", "ee_p", "gravity",
+    "nskp", "nskd",
+)
+
+
+def state_shapes(n: int, nj: int, obs_size: int) -> dict[str, tuple[int, ...]]:
+    """Shapes of the float state fields for n arms of nj joints (see KernelState)."""
+    k, s = max(6, nj), 2 + 2 * n
+    v3, m3 = (n, nj, 3), (n, nj, 3, 3)
+    return {
+        "ob": (obs_size,), "tp": (s, 3), "tr": (s, 3, 3), "tv": (s, 3), "tw": (s, 3), "ta": (s, 3),
+        "tdw": (s, 3), "grasp_r": (n, 3), "grasp_rot": (n, 3, 3), "r0": (n, 3, 3), "dinv": (n, 6, 6),
+        "bimp": (n, 6, 6), "simp": (n, 6, 6), "hint": (n, 6), "hfilt": (n, 6), "hoff": (n, 6),
+        "hmeas": (n, 6), "gram": (6, 6), "sc": (2,), "p": (n, 3), "r": (n, 3, 3), "jac": (n, 6, nj),
+        "jdq": (n, 6), "qdd": (n, nj), "mm": (n, nj, nj), "sm": (6, k, k), "sv": (12, k),
+        "wr": m3, "wp": v3, "wz": v3, "ww": v3, "wdw": v3, "wa": v3, "wf": v3, "wn": v3, "wc": v3, "wiw": m3,
+        "qpost": (n, nj), "nsm": (nj, nj), "nsy": (nj, 6), "nsa": (6, 6), "nsj": (6, 6), "nsq0": (nj,),
+        "nsz": (6,),
+    }
+
+
+def pack(shapes: dict[str, tuple[int, ...]], tab: NDArray[np.int64], row0: int) -> tuple[Array, dict[str, Array]]:
+    """A zeroed flat buffer holding the fields ``shapes`` (in order), their rows tab[row0 + k] =
+    (offset, d0, d1, d2, d3) and numpy views of them (sharing the buffer)."""
+    sizes = [int(np.prod(sh)) for sh in shapes.values()]
+    buf = np.zeros(sum(sizes))
+    views, off = {}, 0
+    for k, ((name, sh), size) in enumerate(zip(shapes.items(), sizes, strict=True)):
+        tab[row0 + k, 0] = off
+        tab[row0 + k, 1 : 1 + len(sh)] = sh
+        views[name] = buf[off : off + size].reshape(sh)
+        off += size
+    return buf, views
+
+
+N_ROWS = len(STATE_FIELDS) + len(PARAM_FIELDS)
+
+
+class KernelParams(NamedTuple):
+    """Constant parameters (views of params' buffer), n arms of nj joints; the chain arrays are
+    coop_envs.chain.Chain's, stacked over arms (the controller's arm model)."""
+
+    ip: NDArray[np.int64]  # IP_* entries
+    fp: Array  # FP_* entries
+    g6: Array  # (8, 6) diagonals G_*
+    plac_r: Array
+    plac_p: Array
+    axis: Array
+    mass: Array
+    com: Array
+    inertia: Array
+    armature: Array
+    ee_r: Array
+    ee_p: Array
+    gravity: Array
+    nskp: Array  # (nj,) null-space posture K_p [1/s^2] (redundant arms)
+    nskd: Array  # (nj,) null-space posture K_d [1/s]
+
+
+class KernelState(NamedTuple):
+    """Mutable state and scratch (views of state's buffers), n arms of nj joints, K = max(6, nj)."""
+
+    ist: NDArray[np.int64]  # IS_* entries
+    piv: NDArray[np.int64]  # (K,) LU pivots
+    ob: Array  # the observation as float64
+    tp: Array  # (2 + 2n, 3) positions of the trajectory slots [m]
+    tr: Array  # (2 + 2n, 3, 3) rotations
+    tv: Array  # (2 + 2n, 3) velocities [m/s]
+    tw: Array  # (2 + 2n, 3) angular velocities [rad/s]
+    ta: Array  # (2 + 2n, 3) accelerations [m/s^2]
+    tdw: Array  # (2 + 2n, 3) angular accelerations [rad/s^2]
+    grasp_r: Array  # (n, 3) r_i^o, object frame [m]
+    grasp_rot: Array  # (n, 3, 3) R_i^o
+    r0: Array  # (n, 3, 3) R_i0, EE rotation at the first step (hand-frame impedance)
+    dinv: Array  # (n, 6, 6) D_i^-1 (at q_i0, or at q when re-tuning)
+    bimp: Array  # (n, 6, 6) B_i
+    simp: Array  # (n, 6, 6) S_i
+    hint: Array  # (n, 6) internal wrench h_I of this step, from the measured wrenches [N; N m]
+    hfilt: Array  # (n, 6) its low-passed value (= hint with the filter off)
+    hoff: Array  # (n, 6) cascade_pi offset of the desired internal wrench [N; N m]
+    hmeas: Array  # (n, 6) scratch: the measured wrenches; then the adaptation's update
+    gram: Array  # (6, 6) Cholesky factor of G G^T of this step
+    sc: Array  # (2,) [force correction c (N), cascade_pi z set-point offset (m)]
+    p: Array  # (n, 3) EE positions from the controller's model [m]
+    r: Array  # (n, 3, 3) EE rotations
+    jac: Array  # (n, 6, nj) EE Jacobians
+    jdq: Array  # (n, 6) J_dot qd
+    qdd: Array  # (n, nj) joint accelerations of the motion loop [rad/s^2]
+    mm: Array  # (n, nj, nj) joint-space inertia
+    sm: Array  # (6, K, K) scratch matrices
+    sv: Array  # (12, K) scratch vectors
+    wr: Array  # (n, nj, 3, 3) ... wiw: coop_envs.chain.ChainWork's fields, stacked over arms
+    wp: Array
+    wz: Array
+    ww: Array
+    wdw: Array
+    wa: Array
+    wf: Array
+    wn: Array
+    wc: Array
+    wiw: Array
+    qpost: Array  # (n, nj) posture of the null-space PD: q at the first step (redundant arms)
+    nsm: Array  # nsm ... nsz: coop_envs.baselines.nullspace.NullspaceWork's fields
+    nsy: Array
+    nsa: Array
+    nsj: Array
+    nsq0: Array
+    nsz: Array
+
+
+@njit(cache=True, inline="always")
+def _v1(buf: Array, tab: NDArray[np.int64], f: int) -> Array:
+    o = tab[f, 0]
+    return buf[o : o + tab[f, 1]]
+
+
+@njit(cache=True, inline="always")
+def _v2(buf: Array, tab: NDArray[np.int64], f: int) -> Array:
+    o, a, b = tab[f, 0], tab[f, 1], tab[f, 2]
+    return buf[o : o + a * b].reshape((a, b))
+
+
+@njit(cache=True, inline="always")
+def _v3(buf: Array, tab: NDArray[np.int64], f: int) -> Array:
+    o, a, b, c = tab[f, 0], tab[f, 1], tab[f, 2], tab[f, 3]
+    return buf[o : o + a * b * c].reshape((a, b, c))
+
+
+@njit(cache=True, inline="always")
+def _v4(buf: Array, tab: NDArray[np.int64], f: int) -> Array:
+    o, a, b, c, d = tab[f, 0], tab[f, 1], tab[f, 2], tab[f, 3], tab[f, 4]
+    return buf[o : o + a * b * c * d].reshape((a, b, c, d))
 
 
 @njit(cache=True)
-def skew3(v: np.ndarray) -> np.ndarray:
-    """S(v) with S(v) x = v cross x."""
-    m = np.zeros((3, 3))
-    m[0, 1], m[0, 2], m[1, 2] = -v[2], v[1], -v[0]
-    m[1, 0], m[2, 0], m[2, 1] = v[2], -v[1], v[0]
-    return m
+def unpack(state: tuple, params: tuple) -> tuple[KernelState, KernelParams]:
+    """The views of the packed (sf, si) state and (pf, ip, tab) params."""
+    sf, si = state
+    pf, ip, tab = params
+    nj = ip[IP_NJ]
+    k = max(6, nj)
+    st = KernelState(
+        si[:4], si[4 : 4 + k], _v1(sf, tab, 0),
+        _v2(sf, tab, 1), _v3(sf, tab, 2), _v2(sf, tab, 3), _v2(sf, tab, 4), _v2(sf, tab, 5), _v2(sf, tab, 6),
+        _v2(sf, tab, 7), _v3(sf, tab, 8), _v3(sf, tab, 9), _v3(sf, tab, 10), _v3(sf, tab, 11), _v3(sf, tab, 12),
+        _v2(sf, tab, 13), _v2(sf, tab, 14), _v2(sf, tab, 15), _v2(sf, tab, 16), _v2(sf, tab, 17),
+        _v1(sf, tab, 18), _v2(sf, tab, 19), _v3(sf, tab, 20), _v3(sf, tab, 21), _v2(sf, tab, 22),
+        _v2(sf, tab, 23), _v3(sf, tab, 24), _v3(sf, tab, 25), _v2(sf, tab, 26),
+        _v4(sf, tab, 27), _v3(sf, tab, 28), _v3(sf, tab, 29), _v3(sf, tab, 30), _v3(sf, tab, 31),
+        _v3(sf, tab, 32), _v3(sf, tab, 33), _v3(sf, tab, 34), _v3(sf, tab, 35), _v4(sf, tab, 36),
+        _v2(sf, tab, 37), _v2(sf, tab, 38), _v2(sf, tab, 39), _v2(sf, tab, 40), _v2(sf, tab, 41),
+        _v1(sf, tab, 42), _v1(sf, tab, 43),
+    )
+    q = 44  # first params row
+    prm = KernelParams(
+        ip, _v1(pf, tab, q), _v2(pf, tab, q + 1), _v4(pf, tab, q + 2), _v3(pf, tab, q + 3), _v3(pf, tab, q + 4),
+        _v2(pf, tab, q + 5), _v3(pf, tab, q + 6), _v4(pf, tab, q + 7), _v2(pf, tab, q + 8), _v3(pf, tab, q + 9),
+        _v2(pf, tab, q + 10), _v2(pf, tab, q + 11), _v1(pf, tab, q + 12), _v1(pf, tab, q + 13),
+    )
+    return st, prm
+
+
+@njit(cache=True, inline="always")
+def _chain(prm: KernelParams, i: int) -> tuple:
+    return (prm.plac_r[i], prm.plac_p[i], prm.axis[i], prm.mass[i], prm.com[i], prm.inertia[i],
+            prm.armature[i], prm.ee_r[i], prm.ee_p[i], prm.gravity[i])
+
+
+@njit(cache=True, inline="always")
+def _work(st: KernelState, i: int) -> tuple:
+    return (st.wr[i], st.wp[i], st.wz[i], st.ww[i], st.wdw[i], st.wa[i], st.wf[i], st.wn[i], st.wc[i], st.wiw[i])
+
+
+# ----------------------------------------------------------------------------------------------
+# 3-vectors and 3x3 matrices as tuples.
+# ----------------------------------------------------------------------------------------------
+
+
+@njit(cache=True, inline="always")
+def _row(a: Array, i: int) -> tuple:
+    return (a[i, 0], a[i, 1], a[i, 2])
+
+
+@njit(cache=True, inline="always")
+def _put(a: Array, i: int, v: tuple) -> None:
+    a[i, 0], a[i, 1], a[i, 2] = v[0], v[1], v[2]
+
+
+@njit(cache=True, inline="always")
+def _mat(a: Array) -> tuple:
+    return (a[0, 0], a[0, 1], a[0, 2], a[1, 0], a[1, 1], a[1, 2], a[2, 0], a[2, 1], a[2, 2])
+
+
+@njit(cache=True, inline="always")
+def _put_mat(a: Array, m: tuple) -> None:
+    a[0, 0], a[0, 1], a[0, 2] = m[0], m[1], m[2]
+    a[1, 0], a[1, 1], a[1, 2] = m[3], m[4], m[5]
+    a[2, 0], a[2, 1], a[2, 2] = m[6], m[7], m[8]
+
+
+@njit(cache=True, inline="always")
+def add3(a: tuple, b: tuple) -> tuple:
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+@njit(cache=True, inline="always")
+def sub3(a: tuple, b: tuple) -> tuple:
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+@njit(cache=True, inline="always")
+def scale3(s: float, a: tuple) -> tuple:
+    return (s * a[0], s * a[1], s * a[2])
+
+
+@njit(cache=True, inline="always")
+def cross3(a: tuple, b: tuple) -> tuple:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@njit(cache=True, inline="always")
+def mv3(m: tuple, v: tuple) -> tuple:
+    """m v."""
+    return (
+        m[0] * v[0] + m[1] * v[1] + m[2] * v[2],
+        m[3] * v[0] + m[4] * v[1] + m[5] * v[2],
+        m[6] * v[0] + m[7] * v[1] + m[8] * v[2],
+    )
+
+
+@njit(cache=True, inline="always")
+def mtv3(m: tuple, v: tuple) -> tuple:
+    """m^T v."""
+    return (
+        m[0] * v[0] + m[3] * v[1] + m[6] * v[2],
+        m[1] * v[0] + m[4] * v[1] + m[7] * v[2],
+        m[2] * v[0] + m[5] * v[1] + m[8] * v[2],
+    )
+
+
+@njit(cache=True, inline="always")
+def mm3(a: tuple, b: tuple) -> tuple:
+    """a b."""
+    return (
+        a[0] * b[0] + a[1] * b[3] + a[2] * b[6], a[0] * b[1] + a[1] * b[4] + a[2] * b[7],
+        a[0] * b[2] + a[1] * b[5] + a[2] * b[8],
+        a[3] * b[0] + a[4] * b[3] + a[5] * b[6], a[3] * b[1] + a[4] * b[4] + a[5] * b[7],
+        a[3] * b[2] + a[4] * b[5] + a[5] * b[8],
+        a[6] * b[0] + a[7] * b[3] + a[8] * b[6], a[6] * b[1] + a[7] * b[4] + a[8] * b[7],
+        a[6] * b[2] + a[7] * b[5] + a[8] * b[8],
+    )
+
+
+@njit(cache=True, inline="always")
+def mmt3(a: tuple, b: tuple) -> tuple:
+    """a b^T."""
+    return (
+        a[0] * b[0] + a[1] * b[1] + a[2] * b[2], a[0] * b[3] + a[1] * b[4] + a[2] * b[5],
+        a[0] * b[6] + a[1] * b[7] + a[2] * b[8],
+        a[3] * b[0] + a[4] * b[1] + a[5] * b[2], a[3] * b[3] + a[4] * b[4] + a[5] * b[5],
+        a[3] * b[6] + a[4] * b[7] + a[5] * b[8],
+        a[6] * b[0] + a[7] * b[1] + a[8] * b[2], a[6] * b[3] + a[7] * b[4] + a[8] * b[5],
+        a[6] * b[6] + a[7] * b[7] + a[8] * b[8],
+    )
+
+
+@njit(cache=True, inline="always")
+def mtm3(a: tuple, b: tuple) -> tuple:
+    """a^T b."""
+    return (
+        a[0] * b[0] + a[3] * b[3] + a[6] * b[6], a[0] * b[1] + a[3] * b[4] + a[6] * b[7],
+        a[0] * b[2] + a[3] * b[5] + a[6] * b[8],
+        a[1] * b[0] + a[4] * b[3] + a[7] * b[6], a[1] * b[1] + a[4] * b[4] + a[7] * b[7],
+        a[1] * b[2] + a[4] * b[5] + a[7] * b[8],
+        a[2] * b[0] + a[5] * b[3] + a[8] * b[6], a[2] * b[1] + a[5] * b[4] + a[8] * b[7],
+        a[2] * b[2] + a[5] * b[5] + a[8] * b[8],
+    )
+
+
+@njit(cache=True, inline="always")
+def _half_trace_minus(m: tuple) -> tuple:
+    t = 0.5 * (m[0] + m[4] + m[8])
+    return (t - 0.5 * m[0], -0.5 * m[1], -0.5 * m[2], -0.5 * m[3], t - 0.5 * m[4], -0.5 * m[5],
+            -0.5 * m[6], -0.5 * m[7], t - 0.5 * m[8])
 
 
 @njit(cache=True)
-def orientation_error3(r_a: np.ndarray, r_b: np.ndarray) -> np.ndarray:
+def orientation_error3(r_a: tuple, r_b: tuple) -> tuple:
     """e(R_a, R_b) = 1/2 vee(R_b R_a^T - R_a R_b^T) (T3.13)."""
-    m = r_b @ r_a.T
-    return 0.5 * np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
+    m = mmt3(r_b, r_a)
+    return (0.5 * (m[7] - m[5]), 0.5 * (m[2] - m[6]), 0.5 * (m[3] - m[1]))
 
 
 @njit(cache=True)
-def _half_trace_minus(m: np.ndarray) -> np.ndarray:
-    out = -0.5 * m
-    t = 0.5 * (m[0, 0] + m[1, 1] + m[2, 2])
-    for k in range(3):
-        out[k, k] += t
-    return out
-
-
-@njit(cache=True)
-def error_jacobian3(r_a: np.ndarray, r_b: np.ndarray) -> np.ndarray:
+def error_jacobian3(r_a: tuple, r_b: tuple) -> tuple:
     """L(R_a, R_b) = 1/2 (tr(R_a R_b^T) I - R_a R_b^T) (T3.16)."""
-    return _half_trace_minus(r_a @ r_b.T)
+    return _half_trace_minus(mmt3(r_a, r_b))
 
 
 @njit(cache=True)
-def error_jacobian_dot3(r_a: np.ndarray, r_b: np.ndarray, w_a: np.ndarray, w_b: np.ndarray) -> np.ndarray:
-    """d/dt L(R_a, R_b) for angular velocities w_a, w_b (world)."""
-    m = r_a @ r_b.T
-    return _half_trace_minus(skew3(w_a) @ m - m @ skew3(w_b))
+def error_jacobian_dot3(r_a: tuple, r_b: tuple, w_a: tuple, w_b: tuple) -> tuple:
+    """d/dt L(R_a, R_b) for angular velocities w_a, w_b (world): half_trace_minus(S(w_a) M - M S(w_b))."""
+    m = mmt3(r_a, r_b)
+    # S(w_a) M: row i = w_a x (column j of M) ... written out per entry.
+    sa = (0.0, -w_a[2], w_a[1], w_a[2], 0.0, -w_a[0], -w_a[1], w_a[0], 0.0)
+    sb = (0.0, -w_b[2], w_b[1], w_b[2], 0.0, -w_b[0], -w_b[1], w_b[0], 0.0)
+    x = mm3(sa, m)
+    y = mm3(m, sb)
+    return _half_trace_minus((x[0] - y[0], x[1] - y[1], x[2] - y[2], x[3] - y[3], x[4] - y[4], x[5] - y[5],
+                              x[6] - y[6], x[7] - y[7], x[8] - y[8]))
 
 
 @njit(cache=True)
-def rodrigues3(rv: np.ndarray) -> np.ndarray:
+def solve3(m: tuple, b: tuple) -> tuple:
+    """x with m x = b (Cramer's rule)."""
+    c0 = m[4] * m[8] - m[5] * m[7]
+    c1 = m[5] * m[6] - m[3] * m[8]
+    c2 = m[3] * m[7] - m[4] * m[6]
+    det = m[0] * c0 + m[1] * c1 + m[2] * c2
+    x0 = b[0] * c0 + b[1] * (m[2] * m[7] - m[1] * m[8]) + b[2] * (m[1] * m[5] - m[2] * m[4])
+    x1 = b[0] * c1 + b[1] * (m[0] * m[8] - m[2] * m[6]) + b[2] * (m[2] * m[3] - m[0] * m[5])
+    x2 = b[0] * c2 + b[1] * (m[1] * m[6] - m[0] * m[7]) + b[2] * (m[0] * m[4] - m[1] * m[3])
+    return (x0 / det, x1 / det, x2 / det)
+
+
+@njit(cache=True)
+def transpose3(m: tuple) -> tuple:
+    return (m[0], m[3], m[6], m[1], m[4], m[7], m[2], m[5], m[8])
+
+
+@njit(cache=True)
+def rodrigues3(rv: tuple) -> tuple:
     """Rotation matrix of the rotation vector rv (rad)."""
-    th2 = rv[0] * rv[0] + rv[1] * rv[1] + rv[2] * rv[2]
+    x, y, z = rv[0], rv[1], rv[2]
+    th2 = x * x + y * y + z * z
     if th2 < 1e-16:
         s, c = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
     else:
-        th = np.sqrt(th2)
-        s, c = np.sin(th) / th, (1.0 - np.cos(th)) / th2
-    k = skew3(rv)
-    return np.eye(3) + s * k + c * (k @ k)
+        th = math.sqrt(th2)
+        s, c = math.sin(th) / th, (1.0 - math.cos(th)) / th2
+    return (1.0 - c * (y * y + z * z), c * x * y - s * z, c * x * z + s * y,
+            c * x * y + s * z, 1.0 - c * (x * x + z * z), c * y * z - s * x,
+            c * x * z - s * y, c * y * z + s * x, 1.0 - c * (x * x + y * y))
+
+
+# ----------------------------------------------------------------------------------------------
+# k x k linear algebra on preallocated scratch (k <= K).
+# ----------------------------------------------------------------------------------------------
 
 
 @njit(cache=True)
-def desired_ee(
-    od: tuple, grasp_r: np.ndarray, grasp_rot: np.ndarray, out: tuple
-) -> None:
-    """x_id of every arm from x_od = (p, R, v, w, a, dw) through the rigid grasp (controllers.md §2)."""
-    p, rot, v, w, a, dw = od
-    d_p, d_r, d_v, d_w, d_a, d_dw = out
-    for i in range(grasp_r.shape[0]):
-        r = rot @ grasp_r[i]
-        wxr = np.cross(w, r)
-        d_p[i] = p + r
-        d_r[i] = rot @ grasp_rot[i]
-        d_v[i] = v + wxr
-        d_w[i] = w
-        d_a[i] = a + np.cross(dw, r) + np.cross(w, wxr)
-        d_dw[i] = dw
+def cholesky(a: Array, k: int) -> None:
+    """In place: the lower Cholesky factor L of the SPD a[:k, :k] (upper triangle left untouched)."""
+    for j in range(k):
+        s = a[j, j]
+        for m in range(j):
+            s -= a[j, m] * a[j, m]
+        d = math.sqrt(s)
+        a[j, j] = d
+        for i in range(j + 1, k):
+            s = a[i, j]
+            for m in range(j):
+                s -= a[i, m] * a[j, m]
+            a[i, j] = s / d
 
 
 @njit(cache=True)
-def _integrate(p: np.ndarray, r: np.ndarray, v: np.ndarray, w: np.ndarray, a: np.ndarray, dw: np.ndarray,
-               dt: float) -> None:
-    """Semi-implicit Euler of one frame, exponential map for the rotation."""
-    v += dt * a
-    w += dt * dw
-    p += dt * v
-    r[:] = rodrigues3(dt * w) @ r
+def cholesky_solve(lf: Array, b: Array, x: Array, k: int) -> None:
+    """x = (L L^T)^-1 b with L the factor from :func:`cholesky` (x may alias b)."""
+    for i in range(k):
+        s = b[i]
+        for m in range(i):
+            s -= lf[i, m] * x[m]
+        x[i] = s / lf[i, i]
+    for i in range(k - 1, -1, -1):
+        s = x[i]
+        for m in range(i + 1, k):
+            s -= lf[m, i] * x[m]
+        x[i] = s / lf[i, i]
 
 
 @njit(cache=True)
-def rotate_impedance(x0: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """T X0 T^T with T = blkdiag(Q, Q) (a 6x6 task-space matrix X0 re-expressed after a rotation Q)."""
-    t = np.zeros((6, 6))
-    t[:3, :3] = q
-    t[3:, 3:] = q
-    return t @ x0 @ t.T
-
-
-FORM_MODEL, FORM_MEASURED, FORM_CORRECTED = 0, 1, 2
+def lu_factor(a: Array, piv: NDArray[np.int64], k: int) -> float:
+    """In place LU with partial pivoting of a[:k, :k]; returns det(a)."""
+    det = 1.0
+    for j in range(k):
+        p = j
+        big = abs(a[j, j])
+        for i in range(j + 1, k):
+            if abs(a[i, j]) > big:
+                big, p = abs(a[i, j]), i
+        piv[j] = p
+        if p != j:
+            det = -det
+            for m in range(k):
+                a[j, m], a[p, m] = a[p, m], a[j, m]
+        d = a[j, j]
+        det *= d
+        if d == 0.0:
+            continue
+        for i in range(j + 1, k):
+            f = a[i, j] / d
+            a[i, j] = f
+            for m in range(j + 1, k):
+                a[i, m] -= f * a[j, m]
+    return det
 
 
 @njit(cache=True)
-def cascade_step(
-    meas: tuple,
-    refs: tuple,
-    obj_d: tuple,
-    ee_d: tuple,
-    ee_r: tuple,
-    h_filt: np.ndarray,
-    corr: np.ndarray,
-    gains: tuple,
-    flags: tuple,
-    qdd: np.ndarray,
-    jth: np.ndarray,
-) -> int:
-    """One control step; fills qdd (n, 6) and jth = J_i^T h_i (n, 6); returns 1 if a damped inverse was used.
+def lu_solve(lu: Array, piv: NDArray[np.int64], b: Array, x: Array, k: int) -> None:
+    """x = a^-1 b from :func:`lu_factor` (x may alias b)."""
+    for i in range(k):
+        x[i] = b[i]
+    for j in range(k):
+        p = piv[j]
+        if p != j:
+            x[j], x[p] = x[p], x[j]
+    for i in range(k):
+        s = x[i]
+        for m in range(i):
+            s -= lu[i, m] * x[m]
+        x[i] = s
+    for i in range(k - 1, -1, -1):
+        s = x[i]
+        for m in range(i + 1, k):
+            s -= lu[i, m] * x[m]
+        x[i] = s / lu[i, i]
 
-    meas = (p (n,3), R (n,3,3), J (n,6,6), Jdq (n,6), qd (n,6), h (n,6), p_o (3,), f_meas) from the
-    controller's model and the observation; refs = (p, R, v, w, a, dw, h_int_d (n,6)) commanded;
-    obj_d = x_od state (p, R, v, w, a, dw) and ee_r = x_ir state ((n,...) each), updated in place;
-    ee_d: work arrays for x_id; h_filt (n,6): the filtered internal wrench (in/out); corr (1,): the
-    integral correction c [N] of form "corrected" (in/out);
-    gains = (grasp_r, grasp_rot, D^-1, B, S (n,6,6), rot0 (n,3,3), kp, kv, sel, s_o, b_o, d_o^-1 (6,),
-    wall_z, radius, s_env, b_env, dt, alpha, singular_det, lambda^2, k_c, c_max): D^-1, B, S are in the
-    axes of the EE rotations rot0; flags = (object_on, form (FORM_*), internal_on, first_step,
-    hand_frame). With hand_frame the internal impedance is re-expressed in the EE's current axes:
-    X_i = T X T^T, T = blkdiag(R_i rot0_i^T, R_i rot0_i^T).
-    """
-    p, rot, jac, jdq, qd, h, p_o, f_meas = meas
-    pc, rc, vc, wc, ac, dwc, h_int_d = refs
-    od_p, od_r, od_v, od_w, od_a, od_dw = obj_d
-    er_p, er_r, er_v, er_w, er_a, er_dw = ee_r
-    (grasp_r, grasp_rot, d_inv, b_imp, s_imp, rot0, kp, kv, sel, s_o, b_o, d_o_inv,
-     wall_z, radius, s_env, b_env, dt, alpha, singular_det, lam2, k_c, c_max) = gains
-    object_on, form, internal_on, first, hand_frame = flags
-    n = p.shape[0]
 
-    # Internal wrench (T3.43) with the grasp vectors r_i = p_i - p_o, then the low-pass.
-    g = np.zeros((6, 6 * n))
-    hv = np.empty(6 * n)
+@njit(cache=True)
+def spd_inverse(a: Array, out: Array, col: Array, k: int) -> None:
+    """out = a^-1 for SPD a (a is overwritten by its Cholesky factor); col: scratch (k,)."""
+    cholesky(a, k)
+    for j in range(k):
+        for i in range(k):
+            col[i] = 1.0 if i == j else 0.0
+        cholesky_solve(a, col, col, k)
+        for i in range(k):
+            out[i, j] = col[i]
+
+
+@njit(cache=True)
+def matvec6(m: Array, v: Array, out: Array, s: float) -> None:
+    """out = s * m v for 6x6 m."""
+    for i in range(6):
+        acc = 0.0
+        for j in range(6):
+            acc += m[i, j] * v[j]
+        out[i] = s * acc
+
+
+# ----------------------------------------------------------------------------------------------
+# Controller pieces.
+# ----------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def desired_ee(st: KernelState, n: int) -> None:
+    """x_id of every arm from x_od through the rigid grasp (controllers.md §2)."""
+    tp, tr, tv, tw, ta, tdw = st.tp, st.tr, st.tv, st.tw, st.ta, st.tdw
+    p, rot, v = _row(tp, SLOT_OD), _mat(tr[SLOT_OD]), _row(tv, SLOT_OD)
+    w, a, dw = _row(tw, SLOT_OD), _row(ta, SLOT_OD), _row(tdw, SLOT_OD)
     for i in range(n):
+        s = slot_id(i)
+        r = mv3(rot, _row(st.grasp_r, i))
+        wxr = cross3(w, r)
+        _put(tp, s, add3(p, r))
+        _put_mat(tr[s], mm3(rot, _mat(st.grasp_rot[i])))
+        _put(tv, s, add3(v, wxr))
+        _put(tw, s, w)
+        _put(ta, s, add3(add3(a, cross3(dw, r)), cross3(w, wxr)))
+        _put(tdw, s, dw)
+
+
+@njit(cache=True)
+def _copy_slot(st: KernelState, dst: int, src: int) -> None:
+    for k in range(3):
+        st.tp[dst, k], st.tv[dst, k], st.tw[dst, k] = st.tp[src, k], st.tv[src, k], st.tw[src, k]
+        st.ta[dst, k], st.tdw[dst, k] = st.ta[src, k], st.tdw[src, k]
+        for m in range(3):
+            st.tr[dst, k, m] = st.tr[src, k, m]
+
+
+@njit(cache=True)
+def _integrate(st: KernelState, s: int, dt: float) -> None:
+    """Semi-implicit Euler of slot s, exponential map for the rotation."""
+    v = add3(_row(st.tv, s), scale3(dt, _row(st.ta, s)))
+    w = add3(_row(st.tw, s), scale3(dt, _row(st.tdw, s)))
+    _put(st.tv, s, v)
+    _put(st.tw, s, w)
+    _put(st.tp, s, add3(_row(st.tp, s), scale3(dt, v)))
+    _put_mat(st.tr[s], mm3(rodrigues3(scale3(dt, w)), _mat(st.tr[s])))
+
+
+@njit(cache=True)
+def _grasp_gram(st: KernelState, n: int, p_o: tuple, a: Array) -> None:
+    """a = G G^T (6x6) for the grasp vectors r_i = p_i - p_o (T3.9), then its Cholesky factor."""
+    sr0 = sr1 = sr2 = 0.0
+    q00 = q01 = q02 = q11 = q12 = q22 = 0.0
+    for i in range(n):
+        r0, r1, r2 = st.p[i, 0] - p_o[0], st.p[i, 1] - p_o[1], st.p[i, 2] - p_o[2]
+        sr0 += r0
+        sr1 += r1
+        sr2 += r2
+        rr = r0 * r0 + r1 * r1 + r2 * r2
+        q00 += rr - r0 * r0
+        q11 += rr - r1 * r1
+        q22 += rr - r2 * r2
+        q01 -= r0 * r1
+        q02 -= r0 * r2
+        q12 -= r1 * r2
+    for i in range(6):
+        for j in range(6):
+            a[i, j] = 0.0
+    fn = float(n)
+    for k in range(3):
+        a[k, k] = fn
+        a[3 + k, 3 + k] = fn
+    # Lower-left block sum S(r_i), upper-right its transpose; lower-right sum S S^T + n I.
+    a[3, 1], a[3, 2], a[4, 0], a[4, 2], a[5, 0], a[5, 1] = -sr2, sr1, sr2, -sr0, -sr1, sr0
+    for i in range(3):
+        for j in range(3):
+            a[j, 3 + i] = a[3 + i, j]
+    a[3, 3] += q00
+    a[4, 4] += q11
+    a[5, 5] += q22
+    a[3, 4] = a[4, 3] = q01
+    a[3, 5] = a[5, 3] = q02
+    a[4, 5] = a[5, 4] = q12
+    cholesky(a, 6)
+
+
+@njit(cache=True)
+def _project_internal(st: KernelState, n: int, p_o: tuple, lf: Array, h: Array, out: Array, y: Array) -> None:
+    """out = (I - G^+ G) h (T3.43), stacked (n, 6), with lf the Cholesky factor of G G^T; y: scratch (>= 6)."""
+    for k in range(6):
+        y[k] = 0.0
+    for i in range(n):
+        r = (st.p[i, 0] - p_o[0], st.p[i, 1] - p_o[1], st.p[i, 2] - p_o[2])
+        f = _row(h, i)
+        m = cross3(r, f)
         for k in range(3):
-            g[k, 6 * i + k] = 1.0
-            g[3 + k, 6 * i + 3 + k] = 1.0
-        g[3:, 6 * i : 6 * i + 3] = skew3(p[i] - p_o)
-        hv[6 * i : 6 * i + 6] = h[i]
-    h_int = hv - g.T @ np.linalg.solve(g @ g.T, g @ hv)
+            y[k] += f[k]
+            y[3 + k] += m[k] + h[i, 3 + k]
+    cholesky_solve(lf, y, y, 6)
+    ym = (y[3], y[4], y[5])
+    for i in range(n):
+        r = (st.p[i, 0] - p_o[0], st.p[i, 1] - p_o[1], st.p[i, 2] - p_o[2])
+        rxm = cross3(r, ym)
+        for k in range(3):
+            out[i, k] = h[i, k] - y[k] + rxm[k]
+            out[i, 3 + k] = h[i, 3 + k] - ym[k]
+
+
+@njit(cache=True)
+def _task_inertia_inverse(st: KernelState, i: int, nj: int, out: Array) -> None:
+    """out = J M^-1 J^T (6x6, the inverse of Lambda_i, T4.14) of arm i at the current q (needs st.mm[i])."""
+    lm, x, col = st.sm[0], st.sm[1], st.sv[11]
+    jac = st.jac[i]
+    for a in range(nj):
+        for b in range(nj):
+            lm[a, b] = st.mm[i, a, b]
+    cholesky(lm, nj)
+    for c in range(6):  # column c of X = M^-1 J^T
+        for a in range(nj):
+            col[a] = jac[c, a]
+        cholesky_solve(lm, col, col, nj)
+        for a in range(nj):
+            x[a, c] = col[a]
+    for r in range(6):
+        for c in range(6):
+            acc = 0.0
+            for a in range(nj):
+                acc += jac[r, a] * x[a, c]
+            out[r, c] = acc
+
+
+@njit(cache=True)
+def _tune(st: KernelState, g6: Array, scale: float, a_inv: Array, dinv: Array, bimp: Array, simp: Array) -> None:
+    """T4.14-T4.17 from a_inv = J M^-1 J^T (destroyed): D^-1 = a_inv / scale; Lambda = a_inv^-1 = Q Q^T,
+    S = scale Q S_0 Q^T, B = 2 scale Q B_0 S_0^(1/2) Q^T."""
+    q, col = st.sm[2], st.sv[11]
+    for r in range(6):
+        for c in range(6):
+            dinv[r, c] = a_inv[r, c] / scale
+    spd_inverse(a_inv, q, col, 6)  # q = Lambda, then its Cholesky factor
+    cholesky(q, 6)
+    for r in range(6):
+        for c in range(r + 1, 6):
+            q[r, c] = 0.0
+    for r in range(6):
+        for c in range(6):
+            s_acc = b_acc = 0.0
+            for m in range(min(r, c) + 1):
+                s_acc += q[r, m] * g6[G_S0, m] * q[c, m]
+                b_acc += q[r, m] * g6[G_B0, m] * math.sqrt(g6[G_S0, m]) * q[c, m]
+            simp[r, c] = scale * s_acc
+            bimp[r, c] = scale * 2.0 * b_acc
+
+
+@njit(cache=True)
+def controller_step(obs: Array, state: tuple, params: tuple, mod: Array, tau: Array) -> int:
+    """One control step of the cascade: joint torques tau (n nj,) [N m] from the observation.
+
+    obs: the env observation (float32 or float64, read as float64); state = (sf, si): float64 and
+    int64 buffers, updated in place; params = (pf, ip, tab): constant float64 buffer, int64
+    switches/offsets, int64 field table; mod: [d_pose (6) | d_h_int (6n) | gain_factors (4) |
+    tau_res (n nj)] (see CascadeController.set_modulation). Returns 1 if a damped inverse of J was
+    used, else 0.
+    """
+    st, prm = unpack(state, params)
+    ip, fp, g6 = prm.ip, prm.fp, prm.g6
+    n, nj = ip[IP_N], ip[IP_NJ]
+    ob = st.ob
+    for k in range(ob.shape[0]):
+        ob[k] = obs[k]
+    first = st.ist[IS_INIT] == 0
+    oq, oqd, owr = ip[IP_Q], ip[IP_QD], ip[IP_WRENCH]
+    m_hint, m_gain, m_tau = 6, 6 + 6 * n, 10 + 6 * n
+    g_env, g_so, g_bo, g_si = mod[m_gain], mod[m_gain + 1], mod[m_gain + 2], mod[m_gain + 3]
+    retune = ip[IP_FRAME] == FRAME_RETUNE
+
+    # 1. The controller's arm model at the measured state.
+    for i in range(n):
+        ch, wk = _chain(prm, i), _work(st, i)
+        q, qd = ob[oq + i * nj : oq + (i + 1) * nj], ob[oqd + i * nj : oqd + (i + 1) * nj]
+        chain_fk(ch, q, wk, st.p[i], st.r[i])
+        chain_jacobian(wk, st.p[i], st.jac[i])
+        chain_velocities(wk, qd, st.p[i], st.jdq[i])
+        chain_link_inertias(ch, wk)
+        if first or retune or nj != 6:
+            chain_crba(ch, wk, st.mm[i])
+
+    # Commanded object trajectory x_oc, with the set-point modulation and the cascade_pi z offset.
+    o = ip[IP_REF_POS]
+    _put(st.tp, SLOT_OC, (ob[o] + mod[0], ob[o + 1] + mod[1], ob[o + 2] + mod[2] + st.sc[1]))
+    o = ip[IP_REF_ROT]
+    rc_obs = (ob[o], ob[o + 1], ob[o + 2], ob[o + 3], ob[o + 4], ob[o + 5], ob[o + 6], ob[o + 7], ob[o + 8])
+    if mod[3] != 0.0 or mod[4] != 0.0 or mod[5] != 0.0:
+        rc_obs = mm3(rodrigues3((mod[3], mod[4], mod[5])), rc_obs)
+    _put_mat(st.tr[SLOT_OC], rc_obs)
+    for k in range(3):
+        st.tv[SLOT_OC, k] = ob[ip[IP_REF_VEL] + k]
+        st.tw[SLOT_OC, k] = ob[ip[IP_REF_ANGVEL] + k]
+        st.ta[SLOT_OC, k] = ob[ip[IP_REF_ACC] + k]
+        st.tdw[SLOT_OC, k] = ob[ip[IP_REF_ANGACC] + k]
+    o = ip[IP_OBJ_POS]
+    p_o = (ob[o], ob[o + 1], ob[o + 2])
+
+    if first:
+        # Grasp from FK and motion capture; x_od = x_oc; x_ir = x_id; tuning at q_i0 (T4.14-T4.17).
+        o = ip[IP_OBJ_QUAT]
+        qw, qx, qy, qz = ob[o], ob[o + 1], ob[o + 2], ob[o + 3]
+        qn = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        qw, qx, qy, qz = qw / qn, qx / qn, qy / qn, qz / qn
+        r_o = (1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qz * qw), 2 * (qx * qz + qy * qw),
+               2 * (qx * qy + qz * qw), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qx * qw),
+               2 * (qx * qz - qy * qw), 2 * (qy * qz + qx * qw), 1 - 2 * (qx * qx + qy * qy))
+        for i in range(n):
+            _put(st.grasp_r, i, mtv3(r_o, sub3(_row(st.p, i), p_o)))
+            _put_mat(st.grasp_rot[i], mtm3(r_o, _mat(st.r[i])))
+            _put_mat(st.r0[i], _mat(st.r[i]))
+            for a in range(nj):
+                st.qpost[i, a] = ob[oq + i * nj + a]
+            _task_inertia_inverse(st, i, nj, st.sm[5])
+            _tune(st, g6, fp[FP_SCALE], st.sm[5], st.dinv[i], st.bimp[i], st.simp[i])
+        _copy_slot(st, SLOT_OD, SLOT_OC)
+        desired_ee(st, n)
+        for i in range(n):
+            _copy_slot(st, 2 + n + i, slot_id(i))
+        st.sc[0] = 0.0
+        st.sc[1] = 0.0
+        for i in range(n):
+            for k in range(6):
+                st.hoff[i, k] = 0.0
+        st.ist[IS_INIT] = 1
+
+    # 2. Internal wrench (T3.43) with r_i = p_i - p_o, and its low-pass.
+    gram, h = st.gram, st.hmeas
+    for i in range(n):
+        for k in range(6):
+            h[i, k] = ob[owr + 6 * i + k]
+    _grasp_gram(st, n, p_o, gram)
+    _project_internal(st, n, p_o, gram, h, st.hint, st.sv[0])
+    alpha = fp[FP_ALPHA]
     for i in range(n):
         for k in range(6):
             if first:
-                h_filt[i, k] = h_int[6 * i + k]
+                st.hfilt[i, k] = st.hint[i, k]
             else:
-                h_filt[i, k] += alpha * (h_int[6 * i + k] - h_filt[i, k])
+                st.hfilt[i, k] += alpha * (st.hint[i, k] - st.hfilt[i, k])
 
-    # Object impedance (T5.1): accelerations of x_od.
-    if object_on:
+    # 3. Object impedance (T5.1): accelerations of x_od.
+    s_env, b_env = g_env * fp[FP_S_ENV], fp[FP_B_ENV]
+    wall, radius = fp[FP_WALL_Z], fp[FP_RADIUS]
+    pc, rc, vc, wc = _row(st.tp, SLOT_OC), _mat(st.tr[SLOT_OC]), _row(st.tv, SLOT_OC), _row(st.tw, SLOT_OC)
+    pen_c = pc[2] + radius - wall
+    f_c = s_env * pen_c + b_env * vc[2] if pen_c > 0.0 else 0.0
+    f_meas = ob[ip[IP_CONTACT] + 2]
+    form = ip[IP_FORM]
+    if ip[IP_OBJECT_ON] != 0:
+        od_p, od_r, od_v, od_w = _row(st.tp, SLOT_OD), _mat(st.tr[SLOT_OD]), _row(st.tv, SLOT_OD), _row(st.tw, SLOT_OD)
         lm = error_jacobian3(od_r, rc)
         ld = error_jacobian_dot3(od_r, rc, od_w, wc)
-        dx = np.empty(6)
-        dxd = np.empty(6)
-        dx[:3] = pc - od_p
-        dx[3:] = orientation_error3(od_r, rc)
-        dxd[:3] = vc - od_v
-        dxd[3:] = lm.T @ wc - lm @ od_w
-        # Contact forces (controller's wall model, T5.8): commanded at x_oc (T5.11), desired at
-        # x_od (T5.12) or measured by the load cell.
-        pen_c = pc[2] + radius - wall_z
-        f_c = s_env * pen_c + b_env * vc[2] if pen_c > 0.0 else 0.0
-        if first:
-            corr[0] = 0.0
+        dxp = sub3(pc, od_p)
+        dxr = orientation_error3(od_r, rc)
+        dvp = sub3(vc, od_v)
+        dvr = sub3(mtv3(lm, wc), mv3(lm, od_w))
         if form == FORM_MEASURED:
             f_d = f_meas
-        else:
-            pen_d = od_p[2] + radius - wall_z
+        else:  # wall model at x_od (T5.12), plus the bounded correction c for "corrected"
+            pen_d = od_p[2] + radius - wall
             f_d = s_env * pen_d + b_env * od_v[2] if pen_d > 0.0 else 0.0
             if form == FORM_CORRECTED:
-                f_d += corr[0]
-                if f_c > 0.0:  # integrate the measured error only while contact is commanded
-                    corr[0] = min(c_max, max(-c_max, corr[0] + dt * k_c * (f_c - f_meas)))
-        dxdd = d_o_inv * (sel * (f_c - f_d) - b_o * dxd - s_o * dx)
-        od_a[:] = ac - dxdd[:3]
+                f_d += st.sc[0]
+        df = f_c - f_d
+        dd = st.sv[1]
+        for k in range(3):
+            dd[k] = g6[G_DOINV, k] * (g6[G_SEL, k] * df - g_bo * g6[G_BO, k] * dvp[k] - g_so * g6[G_SO, k] * dxp[k])
+            dd[3 + k] = g6[G_DOINV, 3 + k] * (
+                g6[G_SEL, 3 + k] * df - g_bo * g6[G_BO, 3 + k] * dvr[k] - g_so * g6[G_SO, 3 + k] * dxr[k]
+            )
+        for k in range(3):
+            st.ta[SLOT_OD, k] = st.ta[SLOT_OC, k] - dd[k]
         # e = e(R_od, R_oc): e_dd = L_dot^T w_oc + L^T dw_oc - L_dot w_od - L dw_od, solved for dw_od.
-        od_dw[:] = np.linalg.solve(lm, ld.T @ wc + lm.T @ dwc - ld @ od_w - dxdd[3:])
+        rhs = sub3(sub3(add3(mtv3(ld, wc), mtv3(lm, _row(st.tdw, SLOT_OC))), mv3(ld, od_w)), (dd[3], dd[4], dd[5]))
+        _put(st.tdw, SLOT_OD, solve3(lm, rhs))
     else:
-        od_p[:], od_r[:], od_v[:], od_w[:], od_a[:], od_dw[:] = pc, rc, vc, wc, ac, dwc
+        _copy_slot(st, SLOT_OD, SLOT_OC)
 
-    desired_ee(obj_d, grasp_r, grasp_rot, ee_d)
-    d_p, d_r, d_v, d_w, d_a, d_dw = ee_d
+    # 4. Desired EE trajectories.
+    desired_ee(st, n)
 
+    # 5-6. Internal-force impedance (T3.33) and task-space inverse dynamics (T3.18/T3.19) per arm.
+    frame = ip[IP_FRAME]
     singular = 0
+    kp, kv = g6[G_KP], g6[G_KV]
+    e6, ed6, u6, t6 = st.sv[2], st.sv[3], st.sv[4], st.sv[5]
     for i in range(n):
-        # Internal-force impedance (T3.33): accelerations of x_ir.
-        if internal_on:
-            lm = error_jacobian3(d_r[i], er_r[i])
-            ld = error_jacobian_dot3(d_r[i], er_r[i], d_w[i], er_w[i])
-            e = np.empty(6)
-            ed = np.empty(6)
-            e[:3] = er_p[i] - d_p[i]
-            e[3:] = orientation_error3(d_r[i], er_r[i])
-            ed[:3] = er_v[i] - d_v[i]
-            ed[3:] = lm.T @ er_w[i] - lm @ d_w[i]
-            if hand_frame:
-                q_rel = rot[i] @ rot0[i].T
-                di, bi, si = rotate_impedance(d_inv[i], q_rel), rotate_impedance(b_imp[i], q_rel), \
-                    rotate_impedance(s_imp[i], q_rel)
-            else:
-                di, bi, si = d_inv[i], b_imp[i], s_imp[i]
-            edd = di @ (h_int_d[i] - h_filt[i] - bi @ ed - si @ e)
-            er_a[i] = d_a[i] + edd[:3]
+        sd, sr = slot_id(i), 2 + n + i
+        d_p, d_r, d_v, d_w = _row(st.tp, sd), _mat(st.tr[sd]), _row(st.tv, sd), _row(st.tw, sd)
+        if ip[IP_INTERNAL_ON] != 0:
+            er_p, er_r, er_v, er_w = _row(st.tp, sr), _mat(st.tr[sr]), _row(st.tv, sr), _row(st.tw, sr)
+            lm = error_jacobian3(d_r, er_r)
+            ld = error_jacobian_dot3(d_r, er_r, d_w, er_w)
+            ep, er = sub3(er_p, d_p), orientation_error3(d_r, er_r)
+            edp, edr = sub3(er_v, d_v), sub3(mtv3(lm, er_w), mv3(lm, d_w))
+            dh = st.sv[6]
+            tr_ = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+            for k in range(6):
+                dh[k] = mod[m_hint + 6 * i + k] + ob[ip[IP_REF_HINT] + 6 * i + k] + st.hoff[i, k] - st.hfilt[i, k]
+            if frame == FRAME_HAND:
+                # Gains constant in the EE frame: X = T X_0 T^T, T = blkdiag(R_i R_i0^T, R_i R_i0^T).
+                tr_ = mmt3(_mat(st.r[i]), _mat(st.r0[i]))
+                ep, er, edp, edr = mtv3(tr_, ep), mtv3(tr_, er), mtv3(tr_, edp), mtv3(tr_, edr)
+                a3, b3 = mtv3(tr_, (dh[0], dh[1], dh[2])), mtv3(tr_, (dh[3], dh[4], dh[5]))
+                dh[0], dh[1], dh[2], dh[3], dh[4], dh[5] = a3[0], a3[1], a3[2], b3[0], b3[1], b3[2]
+            for k in range(3):
+                e6[k], e6[3 + k], ed6[k], ed6[3 + k] = ep[k], er[k], edp[k], edr[k]
+            if frame == FRAME_RETUNE:  # T4.14-T4.17 at the current q (overwrites the q_i0 tuning)
+                _task_inertia_inverse(st, i, nj, st.sm[5])
+                _tune(st, g6, fp[FP_SCALE], st.sm[5], st.dinv[i], st.bimp[i], st.simp[i])
+            matvec6(st.bimp[i], ed6, u6, 1.0)
+            matvec6(st.simp[i], e6, t6, g_si)
+            for k in range(6):
+                u6[k] = dh[k] - u6[k] - t6[k]
+            matvec6(st.dinv[i], u6, t6, 1.0)  # e_dd
+            edd_p, edd_r = (t6[0], t6[1], t6[2]), (t6[3], t6[4], t6[5])
+            if frame == FRAME_HAND:
+                edd_p, edd_r = mv3(tr_, edd_p), mv3(tr_, edd_r)
+            _put(st.ta, sr, add3(_row(st.ta, sd), edd_p))
             # e = e(R_id, R_ir): L^T dw_ir = e_dd - L_dot^T w_ir + L_dot w_id + L dw_id.
-            er_dw[i] = np.linalg.solve(lm.T.copy(), edd[3:] - ld.T @ er_w[i] + ld @ d_w[i] + lm @ d_dw[i])
+            rhs = add3(add3(sub3(edd_r, mtv3(ld, er_w)), mv3(ld, d_w)), mv3(lm, _row(st.tdw, sd)))
+            _put(st.tdw, sr, solve3(transpose3(lm), rhs))
         else:
-            er_p[i], er_r[i], er_v[i], er_w[i], er_a[i], er_dw[i] = d_p[i], d_r[i], d_v[i], d_w[i], d_a[i], d_dw[i]
+            _copy_slot(st, sr, sd)
 
-        # Task-space inverse dynamics (T3.18, T3.19) up to the joint accelerations.
-        twist = jac[i] @ qd[i]
-        w = twist[3:].copy()
-        lm = error_jacobian3(rot[i], er_r[i])
-        ld = error_jacobian_dot3(rot[i], er_r[i], w, er_w[i])
-        xi = orientation_error3(rot[i], er_r[i])
-        xid = lm.T @ er_w[i] - lm @ w
-        u = np.empty(6)
-        u[:3] = er_a[i] + kv[:3] * (er_v[i] - twist[:3]) + kp[:3] * (er_p[i] - p[i])
-        u[3:] = np.linalg.solve(lm, lm.T @ er_dw[i] + ld.T @ er_w[i] - ld @ w + kv[3:] * xid + kp[3:] * xi)
-        rhs = u - jdq[i]
-        if abs(np.linalg.det(jac[i])) >= singular_det:
-            qdd[i] = np.linalg.solve(jac[i], rhs)
-        else:  # damped least squares near a singularity (no NaN, bounded joint accelerations)
-            singular = 1
-            qdd[i] = jac[i].T @ np.linalg.solve(jac[i] @ jac[i].T + lam2 * np.eye(6), rhs)
-        jth[i] = jac[i].T @ h[i]
+        # Task-space inverse dynamics up to the joint accelerations.
+        jac = st.jac[i]
+        qd = ob[oqd + i * nj : oqd + (i + 1) * nj]
+        tw6 = st.sv[7]
+        for r in range(6):
+            acc = 0.0
+            for a in range(nj):
+                acc += jac[r, a] * qd[a]
+            tw6[r] = acc
+        w = (tw6[3], tw6[4], tw6[5])
+        rr, er_r, er_w = _mat(st.r[i]), _mat(st.tr[sr]), _row(st.tw, sr)
+        lm = error_jacobian3(rr, er_r)
+        ld = error_jacobian_dot3(rr, er_r, w, er_w)
+        xi = orientation_error3(rr, er_r)
+        xid = sub3(mtv3(lm, er_w), mv3(lm, w))
+        rhs6 = st.sv[8]
+        for k in range(3):
+            rhs6[k] = (st.ta[sr, k] + kv[k] * (st.tv[sr, k] - tw6[k]) + kp[k] * (st.tp[sr, k] - st.p[i, k])
+                       - st.jdq[i, k])
+        b = add3(add3(mtv3(lm, _row(st.tdw, sr)), mtv3(ld, er_w)), scale3(-1.0, mv3(ld, w)))
+        b = (b[0] + kv[3] * xid[0] + kp[3] * xi[0], b[1] + kv[4] * xid[1] + kp[4] * xi[1],
+             b[2] + kv[5] * xid[2] + kp[5] * xi[2])
+        ua = solve3(lm, b)
+        for k in range(3):
+            rhs6[3 + k] = ua[k] - st.jdq[i, 3 + k]
+        qdd = st.qdd[i]
+        if nj == 6:
+            lu = st.sm[0]
+            for r in range(6):
+                for c in range(6):
+                    lu[r, c] = jac[r, c]
+            det = lu_factor(lu, st.piv, 6)
+            if abs(det) >= fp[FP_SING_DET]:
+                lu_solve(lu, st.piv, rhs6, qdd, 6)
+            else:
+                singular = 1
+                _damped(jac, rhs6, qdd, fp[FP_LAM2], st, nj)
+        else:
+            # Redundant arm: dynamically consistent inverse plus the null-space posture PD (Khatib,
+            # docs/nullspace.md): qdd = qdd_0 + M^-1 J^T (J M^-1 J^T)^-1 (rhs - J qdd_0).
+            work = (st.nsm, st.nsy, st.nsa, st.nsj, st.nsq0, st.nsz)
+            singular |= nullspace_qdd(jac, st.mm[i], rhs6, ob[oq + i * nj : oq + (i + 1) * nj], qd, st.qpost[i],
+                                      prm.nskp, prm.nskd, fp[FP_SING_DET], fp[FP_LAM2], work, qdd)
+        # RNEA and the measured-wrench feedforward J^T h; then the torque residual.
+        ch, wk = _chain(prm, i), _work(st, i)
+        tq = tau[i * nj : (i + 1) * nj]
+        chain_rnea(ch, wk, qd, qdd, tq)
+        for a in range(nj):
+            acc = 0.0
+            for r in range(6):
+                acc += jac[r, a] * ob[owr + 6 * i + r]
+            tq[a] += acc + mod[m_tau + i * nj + a]
 
-    # Advance the loop states to the next control instant.
-    if object_on:
-        _integrate(od_p, od_r, od_v, od_w, od_a, od_dw, dt)
-    if internal_on:
+    # 7. Advance the loop states and the adaptation to the next control instant.
+    dt = fp[FP_DT]
+    f_cmd = ob[ip[IP_REF_CONTACT] + 2]  # the commanded contact force (observation)
+    if ip[IP_OBJECT_ON] != 0:
+        _integrate(st, SLOT_OD, dt)
+        if form == FORM_CORRECTED and f_cmd > 0.0:
+            c = st.sc[0] + dt * fp[FP_KC] * (f_cmd - f_meas)
+            st.sc[0] = min(max(c, -fp[FP_CMAX]), fp[FP_CMAX])
+    if ip[IP_INTERNAL_ON] != 0:
         for i in range(n):
-            _integrate(er_p[i], er_r[i], er_v[i], er_w[i], er_a[i], er_dw[i], dt)
+            _integrate(st, 2 + n + i, dt)
+    ki = fp[FP_KI_INT]
+    if ki != 0.0:
+        err = st.hmeas
+        for i in range(n):
+            for k in range(6):
+                hd = mod[m_hint + 6 * i + k] + ob[ip[IP_REF_HINT] + 6 * i + k]
+                err[i, k] = st.hoff[i, k] + ki * dt * (hd - st.hfilt[i, k])
+        _project_internal(st, n, p_o, gram, err, st.hoff, st.sv[0])  # keep the offset in Ker G
+    if fp[FP_KI_FORCE] != 0.0 and f_cmd > 0.0:
+        z = st.sc[1] + fp[FP_KI_FORCE] * dt * (f_cmd - f_meas)
+        st.sc[1] = min(max(z, -fp[FP_ZBOUND]), fp[FP_ZBOUND])
+    st.ist[IS_SINGULAR] += singular
     return singular
+
+
+@njit(cache=True)
+def _damped(jac: Array, rhs: Array, qdd: Array, lam2: float, st: KernelState, nj: int) -> None:
+    """qdd = J^T (J J^T + lam2 I)^-1 rhs (damped least squares; lam2 = 0: minimum-norm inverse)."""
+    a, y = st.sm[1], st.sv[9]
+    for r in range(6):
+        for c in range(6):
+            acc = lam2 if r == c else 0.0
+            for k in range(nj):
+                acc += jac[r, k] * jac[c, k]
+            a[r, c] = acc
+    cholesky(a, 6)
+    cholesky_solve(a, rhs, y, 6)
+    for k in range(nj):
+        acc = 0.0
+        for r in range(6):
+            acc += jac[r, k] * y[r]
+        qdd[k] = acc
