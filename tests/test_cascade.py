@@ -370,7 +370,7 @@ def test_corrected_form_and_cascade_pi_remove_stiff_wall_force_error() -> None:
     pi = dataclasses.replace(cfg, adaptation=dataclasses.replace(cfg.adaptation, ki_force=5e-4, ki_internal=2.0))
     err_pi, ctrl_pi = _wall_force_error(pi, 2.0e4)
     assert err_model > 2.0 and err_corr < 0.5 and err_pi < 0.5, (err_model, err_corr, err_pi)
-    assert 0.0 < ctrl.views["sc"][0] < 0.05  # c > 0: x_od moved off the stiff wall, within the bound
+    assert -0.05 < ctrl.views["sc"][0] < 0.0  # c < 0 (force excess): x_od pulled off the stiff wall, within the bound
     # cascade_pi's internal-wrench offset stays in Ker G.
     g = grasp_matrix(ctrl_pi.views["p"])  # Ker G does not depend on the reference point once sum f = 0
     assert np.abs(g @ ctrl_pi.views["hoff"].ravel()).max() < 1e-9
