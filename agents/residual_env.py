@@ -42,10 +42,12 @@ import numpy as np
 from coop_envs.agents.mismatch import MismatchConfig, PlantMismatch, load_mismatch
 from coop_envs.baselines.cascade import CascadePolicy
 from coop_envs.baselines.config import CascadeConfig, load_controller_config
+from coop_envs.baselines.fused import RESIDUAL_TERMS, FusedLoop
 from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 from numpy.typing import NDArray
 
+from coop_envs import core
 from coop_envs.config import from_dict, load_yaml, non_negative, positive
 from coop_envs.env import DEFAULT_SCENARIO, CoopImpedanceEnv, ObservationLayout
 from coop_envs.errors import ConfigError, InvalidActionError
@@ -241,6 +243,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             )
         self.decisions_per_episode = round(self.scenario.duration * cfg.decision_hz)
         self._policy = CascadePolicy(self.controller_config, n) if cfg.base == "cascade" else None
+        self._loop = FusedLoop(self._policy, self.controller_config, n, self.steps_per_decision) if fast else None
         self._limit = self.inner.action_scale
         self._torque_scale = np.tile(np.asarray(cfg.torque_scale), n) if cfg.base == "cascade" else self._limit
         self._wrench_scale = np.tile([cfg.force_scale] * 3 + [cfg.moment_scale] * 3, n)
@@ -321,24 +324,56 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         if self.config.residual == "joint_torque":
             return self._residual * self._torque_scale / self._limit
         assert self._policy is not None
-        w = self._residual * self._wrench_scale
-        jac = self._policy.controller.jacobians  # the controller's model at the last step's q
-        tau = np.concatenate([jac[i].T @ w[6 * i : 6 * i + 6] for i in range(len(jac))])
-        return tau / self._limit
+        out = np.empty(6 * self.n_arms)
+        core.jt_wrench_into(self._policy.controller.jacobians, self._residual * self._wrench_scale, self._limit, out)
+        return out
 
     def step(
         self, action: NDArray[np.float32]
     ) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
-        """Hold ``action`` for one decision (``steps_per_decision`` physics steps)."""
+        """Hold ``action`` for one decision (``steps_per_decision`` physics steps).
+
+        With ``fast=True`` the decision is one compiled call
+        (:func:`coop_envs.baselines.fused.run_steps`); otherwise the Python loop of inner ``env.step``
+        calls. Both give the same results bit for bit.
+        """
         if self._needs_reset:
             raise ResetNeeded("Cannot call env.step() before calling env.reset()")
         a = np.asarray(action, dtype=float)
         if a.shape != self.action_space.shape or not np.all(np.isfinite(a)):
             raise InvalidActionError(f"action: expected finite values of shape {self.action_space.shape}, got {a!r}")
         self._residual[:] = np.clip(a, -1.0, 1.0)
-        weights = self.config.reward
-        sums = dict.fromkeys(("internal_wrench", "contact_force", "pose", "residual"), 0.0)
         trace: dict[str, list[Any]] = {}
+        if self._loop is not None and self._loop.available(self.inner):
+            sums, terminated, truncated, info = self._loop.decision(self, trace)
+        else:
+            sums, terminated, truncated, info = self._python_decision(trace)
+        self._decisions += 1
+        decision_terms = {k: v / self.steps_per_decision for k, v in sums.items()}
+        left = max(self.decisions_per_episode - self._decisions, 0)
+        decision_terms["termination"] = -self.config.termination_penalty * left if terminated else 0.0
+        reward = float(sum(decision_terms.values()))
+        if terminated or truncated:
+            self._needs_reset = True
+        out = {
+            "reward_terms": decision_terms,
+            "internal_wrench": info["internal_wrench"],
+            "contact_force": info["contact_force"],
+            "position_error": info["position_error"],
+            "rotation_error": info["rotation_error"],
+            "diverged": info["diverged"],
+            "time": info["time"],
+            "plant": self.plant,
+        }
+        if self.record:
+            out["trace"] = {k: np.asarray(v, dtype=float) for k, v in trace.items()}
+            out["trace"]["reward"][-1] += decision_terms["termination"]
+        return self._observe(integrate=True), reward, bool(terminated), bool(truncated), out
+
+    def _python_decision(self, trace: dict[str, list[Any]]) -> tuple[dict[str, float], bool, bool, dict[str, Any]]:
+        """The decision as a Python loop of inner env steps: reward-term sums, terminated, truncated, last info."""
+        weights = self.config.reward
+        sums = dict.fromkeys(RESIDUAL_TERMS, 0.0)
         terminated = truncated = False
         info: dict[str, Any] = {}
         for _ in range(self.steps_per_decision):
@@ -362,27 +397,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             if terminated or truncated:
                 break
             self._base = self._base_action(obs)
-        self._decisions += 1
-        decision_terms = {k: v / self.steps_per_decision for k, v in sums.items()}
-        left = max(self.decisions_per_episode - self._decisions, 0)
-        decision_terms["termination"] = -self.config.termination_penalty * left if terminated else 0.0
-        reward = float(sum(decision_terms.values()))
-        if terminated or truncated:
-            self._needs_reset = True
-        out = {
-            "reward_terms": decision_terms,
-            "internal_wrench": info["internal_wrench"],
-            "contact_force": info["contact_force"],
-            "position_error": info["position_error"],
-            "rotation_error": info["rotation_error"],
-            "diverged": info["diverged"],
-            "time": info["time"],
-            "plant": self.plant,
-        }
-        if self.record:
-            trace["reward"][-1] += decision_terms["termination"]
-            out["trace"] = {k: np.asarray(v, dtype=float) for k, v in trace.items()}
-        return self._observe(integrate=True), reward, bool(terminated), bool(truncated), out
+        return sums, terminated, truncated, info
 
     def _record(self, trace: dict[str, list[Any]], info: dict[str, Any], reward: float) -> None:
         """Append one physics step to ``trace`` (the fields of coop_envs.baselines.evaluate.Rollout)."""

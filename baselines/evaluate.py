@@ -26,6 +26,8 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
+from coop_envs.baselines.cascade import CascadePolicy
+from coop_envs.baselines.fused import DIVERGED, TERMINATED, FusedLoop, record_series, record_width, reward_weight_vector
 from numpy.typing import NDArray
 
 from coop_envs.env import CoopImpedanceEnv
@@ -67,7 +69,15 @@ class Rollout:
 
 
 def rollout(env: CoopImpedanceEnv, policy: Policy, seed: int | None) -> Rollout:
-    """Run one episode of ``policy`` on ``env`` (already configured) and record it."""
+    """Run one episode of ``policy`` on ``env`` (already configured) and record it.
+
+    A cascade on a fast env runs the whole episode in one compiled call (:mod:`coop_envs.baselines.fused`);
+    other policies, or ``fast=False``, step through the Gym API. Both give the same series.
+    """
+    if isinstance(policy, CascadePolicy):
+        loop = FusedLoop(policy, policy.config, env.n_arms, round(env.scenario.duration / env.dt) + 1)
+        if loop.available(env):
+            return _rollout_fused(env, policy, loop, seed)
     obs, _ = env.reset(seed=seed)
     policy.reset(seed)
     rec: dict[str, list[Any]] = {k: [] for k in Rollout.__dataclass_fields__ if k not in ("clipped", "terminated")}
@@ -91,6 +101,20 @@ def rollout(env: CoopImpedanceEnv, policy: Policy, seed: int | None) -> Rollout:
             break
     arrays = {k: np.asarray(v, dtype=float) for k, v in rec.items()}
     return Rollout(**arrays, clipped=clipped, terminated=bool(terminated))
+
+
+def _rollout_fused(env: CoopImpedanceEnv, policy: CascadePolicy, loop: FusedLoop, seed: int | None) -> Rollout:
+    """:func:`rollout` of the cascade as one compiled call of every physics step of the episode."""
+    obs, _ = env.reset(seed=seed)
+    policy.reset(seed)
+    base = policy.act(obs).astype(float)
+    n = env.n_arms
+    rec = np.zeros((env._max_steps, record_width(n)))
+    k, code, _ = loop.run(env, env._max_steps, base, None, None, reward_weight_vector(env.reward_weights), env._act,
+                          rec)
+    series = record_series(rec[:k], n)
+    clipped = int(series.pop("clipped").sum())
+    return Rollout(**series, clipped=clipped, terminated=code in (TERMINATED, DIVERGED))
 
 
 def _per_arm_norms(w: NDArray[np.float64], part: int) -> NDArray[np.float64]:

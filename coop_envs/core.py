@@ -61,7 +61,7 @@ K_REWARD, K_TERMINATED, K_CONTACT, K_TIME, K_CLIPPED, K_DIVERGED, K_DAMAGE = 8, 
 K_VECTORS = 16  # then h_I (6n), h_Id (6n), torque (6n), f_contact commanded (3), f_contact (3)
 
 # --- reference table columns (see coop_envs.scenarios.ScenarioReference.table) ------------------
-T_P, T_R, T_V, T_W, T_A, T_DW, T_H = 0, 3, 12, 15, 18, 21, 24  # then f_contact (3), disturbance (6)
+T_P, T_R, T_V, T_W, T_A, T_DW, T_H = 0, 3, 12, 15, 18, 21, 24  # then f_contact (3), disturbance (6), time (1)
 
 
 # --- primitives (shared with the reference path) -----------------------------------------------
@@ -494,3 +494,32 @@ def post_step(ii: np.ndarray, pp: np.ndarray, views: tuple, backup: tuple, table
         return 1
     f_ext = observe(ii, pp, views, table, row, time, noise, use_noise, h, obs)
     return 2 if step_info(ii, pp, views, table, row, h, f_ext, act, info, r_work) else 0
+
+
+@njit(cache=True)
+def accumulate_terms(weights: np.ndarray, info: np.ndarray, effort_action: np.ndarray, n: int, sums: np.ndarray,
+                     terms: np.ndarray) -> float:
+    """Reward terms of the step in ``info`` with ``weights`` (RewardWeights field order) and the effort on
+    ``effort_action``, into ``terms`` (4) and added to ``sums`` (4); returns their sum."""
+    v = K_VECTORS
+    reward_terms_into(weights[0], weights[1], weights[2], weights[3], weights[4], weights[5],
+                      info[v:v + 6 * n], info[v + 6 * n:v + 12 * n], info[v + 18 * n + 3:v + 18 * n + 6],
+                      info[v + 18 * n:v + 18 * n + 3], info[K_POS_ERR], info[K_ROT_ERR], effort_action, terms)
+    s = 0.0
+    for j in range(4):
+        sums[j] += terms[j]
+        s += terms[j]
+    return s
+
+
+@njit(cache=True)
+def jt_wrench_into(jac: np.ndarray, wrench: np.ndarray, limit: np.ndarray, out: np.ndarray) -> None:
+    """Normalised joint torques J_i^T w_i / limit of EE wrenches ``wrench`` (6n,) [N; N m], Jacobians
+    ``jac`` (n, 6, nj), into ``out`` (n nj,)."""
+    n, nj = jac.shape[0], jac.shape[2]
+    for i in range(n):
+        for j in range(nj):
+            s = 0.0
+            for r in range(6):
+                s += jac[i, r, j] * wrench[6 * i + r]
+            out[nj * i + j] = s / limit[nj * i + j]

@@ -233,7 +233,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._noise = np.zeros(6 * n)
         self._info_buf = np.zeros(core.K_VECTORS + 18 * n + 6)
         self._r_work = np.zeros((n, 3))
-        self._table = np.zeros((1, 33 + 6 * n))
+        self._table = np.zeros((1, 34 + 6 * n))
         self._row = 0
 
     # --- scenario ------------------------------------------------------------------------------

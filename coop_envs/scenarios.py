@@ -498,12 +498,13 @@ class ScenarioReference:
         if cached is not None:
             return cached
         refs = References.allocate(self.n_arms)
-        out = np.empty((n_rows, 33 + 6 * self.n_arms))
+        out = np.empty((n_rows, 34 + 6 * self.n_arms))
         t = float(t0)
         for k in range(n_rows):
             self.evaluate(t, refs)
             out[k] = np.concatenate(
-                [refs.p, refs.R.ravel(), refs.v, refs.w, refs.a, refs.dw, refs.h_int, refs.f_contact, refs.disturbance]
+                [refs.p, refs.R.ravel(), refs.v, refs.w, refs.a, refs.dw, refs.h_int, refs.f_contact, refs.disturbance,
+                 [t]]
             )
             t += dt
         out.setflags(write=False)
@@ -514,8 +515,8 @@ class ScenarioReference:
 
 
 TABLE_COLUMNS = ("p (3)", "R (9, row-major)", "v (3)", "w (3)", "a (3)", "dw (3)", "h_int (6n)", "f_contact (3)",
-                 "disturbance (6)")
-"""Columns of :meth:`ScenarioReference.table`, in order (the fields of :class:`References`)."""
+                 "disturbance (6)", "t (1)")
+"""Columns of :meth:`ScenarioReference.table`, in order (the fields of :class:`References`, then the time)."""
 _TABLES: dict[tuple[object, ...], Array] = {}
 _MAX_TABLES = 64
 

@@ -130,9 +130,9 @@ def test_reference_table_equals_evaluate() -> None:
         ref.evaluate(t, refs)
         flat = np.concatenate([refs.p, refs.R.ravel(), refs.v, refs.w, refs.a, refs.dw, refs.h_int, refs.f_contact,
                                refs.disturbance])
-        assert np.array_equal(table[k], flat)
+        assert np.array_equal(table[k, :-1], flat) and table[k, -1] == t
         t += env.dt
-    assert np.any(table[:, -6:] != 0.0)  # the disturbance is in the table
+    assert np.any(table[:, -7:-1] != 0.0)  # the disturbance is in the table
 
 
 def test_compiled_primitives_match_numpy_definitions() -> None:

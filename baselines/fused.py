@@ -1,0 +1,280 @@
+"""One compiled call for many physics steps: env core, ``mj_step`` and the cascade's controller_step.
+
+:func:`run_steps` runs up to ``n`` physics steps of a fast :class:`coop_envs.env.CoopImpedanceEnv` with
+the cascade (``coop_envs.baselines.kernel.controller_step``) computing the base action from each
+observation, plus a residual held over the call, entirely in compiled code: per step the env's
+pre-step work, ``mj_step`` (called through its address, see :mod:`coop_envs.mjcall`), the env's
+post-step work (observation, info, reward terms, termination), optional per-step records, and the
+controller for the next step. It is what the residual env's decision and the CLI's cascade rollouts
+use; the results equal the Python loop of ``env.step(policy.act(obs))`` bit for bit (tests/test_fused.py),
+because both call the same compiled functions in the same order.
+
+Where ``mj_step`` cannot be called from compiled code (:func:`coop_envs.mjcall.mj_step_address` is
+None) or the env draws motion-capture noise (not compiled), :class:`FusedLoop` falls back to the Python
+loop of the same steps.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from coop_envs.baselines import kernel
+from coop_envs.baselines.cascade import CascadeController, CascadePolicy
+from coop_envs.baselines.config import CascadeConfig
+from coop_envs.baselines.kernel import controller_step
+from numba import njit
+from numpy.typing import NDArray
+
+from coop_envs import chain, core, mjcall
+from coop_envs.env import CoopImpedanceEnv
+from coop_envs.mjcall import cache_depends_on, call_mj_step, mj_step_address
+from coop_envs.task import RewardWeights
+
+Array = NDArray[np.float64]
+
+# Return codes of run_steps (with the number of steps done).
+RUNNING, TERMINATED, TRUNCATED, DIVERGED = 0, 1, 2, 3
+# Columns of a record row (per physics step): see record_width.
+REC_TIME, REC_REWARD, REC_CLIPPED, REC_DRIFT = 0, 1, 2, 3  # drift: 2 columns; then the vectors
+
+
+def record_width(n_arms: int) -> int:
+    """Columns of a record row: time, reward, clipped, drift (2), pos error (3), rot error (3),
+    h_I (6n), h_Id (6n), f (3), f_c (3), torque (6n)."""
+    return 17 + 18 * n_arms
+
+
+def record_series(rec: Array, n_arms: int) -> dict[str, Array]:
+    """Record rows (steps, record_width) as the series of coop_envs.baselines.evaluate.Rollout (copies)."""
+    v, n6 = 11, 6 * n_arms
+    cols = {
+        "time": REC_TIME, "internal_wrench": slice(v, v + n6), "internal_wrench_desired": slice(v + n6, v + 2 * n6),
+        "contact_force": slice(v + 2 * n6, v + 2 * n6 + 3),
+        "contact_force_commanded": slice(v + 2 * n6 + 3, v + 2 * n6 + 6),
+        "object_position_error": slice(5, 8), "object_rotation_error": slice(8, 11),
+        "torque": slice(v + 2 * n6 + 6, v + 3 * n6 + 6), "grasp_drift": slice(REC_DRIFT, REC_DRIFT + 2),
+        "reward": REC_REWARD, "clipped": REC_CLIPPED,
+    }
+    return {k: rec[:, c].copy() for k, c in cols.items()}
+
+
+@njit(cache=True)
+def _record(rec: np.ndarray, k: int, info: np.ndarray, obs_refs: np.ndarray, qpos: np.ndarray, oq: int,
+            xmat: np.ndarray, ob: int, n: int, reward: float, clipped: int) -> None:
+    """Row k of ``rec`` from the step's info buffer and state (fields of baselines.evaluate.Rollout)."""
+    row = rec[k]
+    row[REC_TIME] = obs_refs[-1]
+    row[REC_REWARD] = reward
+    row[REC_CLIPPED] = clipped
+    row[REC_DRIFT] = info[core.K_DRIFT_POS]
+    row[REC_DRIFT + 1] = info[core.K_DRIFT_ROT]
+    for j in range(3):
+        row[5 + j] = obs_refs[core.T_P + j] - qpos[oq + j]
+    # e(R_o, R_c) = 1/2 vee(R_c R_o^T - R_o R_c^T), R_o = xmat[ob] (as physics.object_rotation())
+    ra = xmat[ob]
+    rb = obs_refs[core.T_R:core.T_R + 9]
+    m01 = rb[0] * ra[3] + rb[1] * ra[4] + rb[2] * ra[5]
+    m02 = rb[0] * ra[6] + rb[1] * ra[7] + rb[2] * ra[8]
+    m10 = rb[3] * ra[0] + rb[4] * ra[1] + rb[5] * ra[2]
+    m12 = rb[3] * ra[6] + rb[4] * ra[7] + rb[5] * ra[8]
+    m20 = rb[6] * ra[0] + rb[7] * ra[1] + rb[8] * ra[2]
+    m21 = rb[6] * ra[3] + rb[7] * ra[4] + rb[8] * ra[5]
+    row[8] = 0.5 * (m21 - m12)
+    row[9] = 0.5 * (m02 - m20)
+    row[10] = 0.5 * (m10 - m01)
+    v = core.K_VECTORS
+    for j in range(6 * n):
+        row[11 + j] = info[v + j]  # h_I
+        row[11 + 6 * n + j] = info[v + 6 * n + j]  # h_Id
+        row[17 + 12 * n + j] = info[v + 12 * n + j]  # torque
+    for j in range(3):
+        row[11 + 12 * n + j] = info[v + 18 * n + 3 + j]  # f
+        row[14 + 12 * n + j] = info[v + 18 * n + j]  # f_c
+
+
+@njit(cache=True)
+def run_steps(
+    step_addr: int, m_addr: int, d_addr: int,
+    ii: np.ndarray, pp: np.ndarray, views: tuple, backup: tuple, table: np.ndarray, row0: int,
+    noise: np.ndarray, use_noise: bool, h: np.ndarray, obs: np.ndarray, act: np.ndarray, info: np.ndarray,
+    r_work: np.ndarray,
+    use_controller: bool, st: tuple, prm: tuple, mod: np.ndarray, tau: np.ndarray, ctrl_scale: np.ndarray,
+    base: np.ndarray, residual: np.ndarray, res_mode: int, wrench: np.ndarray, limit: np.ndarray,
+    jac: np.ndarray, action: np.ndarray,
+    weights: np.ndarray, effort_action: np.ndarray, sums: np.ndarray,
+    n: int, steps_done: int, max_steps: int, rec: np.ndarray, record: bool, clipped_out: np.ndarray,
+) -> tuple[int, int]:
+    """Up to ``n`` physics steps; returns (steps taken, code RUNNING/TERMINATED/TRUNCATED/DIVERGED).
+
+    Per step: action = base + residual (normalised; ``res_mode`` 1: the residual is recomputed from
+    the EE wrenches ``wrench`` (6n,) through the controller's Jacobians ``jac`` (n, 6, nj) at its last
+    step, tau_i = J_i^T w_i, divided by ``limit``); env pre-step, mj_step, post-step at reference row
+    row0 + k + 1 with noise row k; reward terms with ``weights`` (RewardWeights order) on
+    ``effort_action`` added to ``sums`` (4); optional record row; then, unless the episode ended, the
+    controller on the new observation: base = float32(tau / ctrl_scale). On DIVERGED the step's post-
+    step work is left to the caller (state restore needs Python); ``sums`` and the record are not touched.
+    """
+    n_arms = ii[core.I_N]
+    time_col = core.T_H + 6 * n_arms + 9
+    oq, ob = ii[core.I_OBJ_QPOS], ii[core.I_OBJ_BODY]
+    qpos, xmat = views[0], views[9]
+    terms = np.empty(4)
+    row = row0
+    for k in range(n):
+        if res_mode == 1:
+            core.jt_wrench_into(jac, wrench, limit, residual)
+        for j in range(action.shape[0]):
+            action[j] = base[j] + residual[j]
+        clipped = core.pre_step(action, ii, pp, views, table, row, act, backup)
+        call_mj_step(step_addr, m_addr, d_addr)
+        code = core.post_step(ii, pp, views, backup, table, row + 1, table[row + 1, time_col], True, noise[k],
+                              use_noise, h, obs, act, info, r_work)
+        clipped_out[0] = clipped
+        if code == 1:
+            return k, DIVERGED
+        row += 1
+        reward = core.accumulate_terms(weights, info, effort_action, n_arms, sums, terms)
+        if record:
+            _record(rec, k, info, table[row], qpos, oq, xmat, ob, n_arms, reward, clipped)
+        if code == 2:
+            return k + 1, TERMINATED
+        if steps_done + k + 1 >= max_steps:
+            return k + 1, TRUNCATED
+        if use_controller:
+            controller_step(obs, st, prm, mod, tau)
+            for j in range(base.shape[0]):
+                base[j] = np.float64(np.float32(tau[j] / ctrl_scale[j]))
+    return n, RUNNING
+
+
+for _fn in (_record, run_steps):
+    cache_depends_on(_fn, core, mjcall, kernel, chain)
+
+RESIDUAL_TERMS = ("internal_wrench", "contact_force", "pose", "residual")
+"""Names of the residual env's reward terms summed over a decision (RewardWeights order, effort = residual)."""
+
+
+def reward_weight_vector(w: RewardWeights) -> Array:
+    """RewardWeights as the compiled loops take them: internal, contact, pose, effort, moment and rotation scales."""
+    return np.array([w.internal_wrench, w.contact_force, w.pose, w.effort, w.moment_scale, w.rotation_scale])
+
+
+class FusedLoop:
+    """Runs physics steps of a fast :class:`CoopImpedanceEnv` with the cascade in one compiled call.
+
+    Works on the env's compiled-core buffers (its ``_ii``, ``_pp``, ``_views``, ... : this class is the
+    env core's only other user) and on the controller's kernel state (``kernel_args()``).
+
+    Args:
+        policy: the cascade supplying the base action, or None (no base: zero base action; a
+            controller of ``config`` is still built, only to give the compiled loop its types).
+        config: the controller config (its torque limits normalise the base action, as CascadePolicy).
+        n_arms: number of arms.
+        max_steps: the most physics steps of one call (noise and record buffers).
+    """
+
+    def __init__(self, policy: CascadePolicy | None, config: CascadeConfig, n_arms: int, max_steps: int) -> None:
+        self.policy = policy
+        self.controller: CascadeController = policy.controller if policy is not None else CascadeController(
+            config, n_arms)
+        self.ctrl_scale = np.tile(np.asarray(config.arm.torque_limit, dtype=float), n_arms)
+        n6 = 6 * n_arms
+        self.n6 = n6
+        self._zero_noise = np.zeros((max_steps, n6))
+        self._action = np.zeros(n6)
+        self._residual = np.zeros(n6)
+        self._wrench = np.zeros(n6)
+        self._sums = np.zeros(4)
+        self._terms = np.zeros(4)
+        self._clipped = np.zeros(1, dtype=np.int64)
+        self._no_record = np.zeros((1, record_width(n_arms)))
+        self._decision_record = np.zeros((max_steps, record_width(n_arms)))
+
+    def available(self, env: CoopImpedanceEnv) -> bool:
+        """True when ``env`` can run compiled: fast path, no motion-capture noise, mj_step callable, and
+        the controller's compiled step is the cascade's ``controller_step`` (the one this loop calls)."""
+        return (env.fast and not env._mocap_noise and self.controller.kernel_args()[0] is controller_step
+                and mj_step_address() is not None)
+
+    def run(self, env: CoopImpedanceEnv, n: int, base: Array, residual: Array | None, wrench: Array | None,
+            weights: Array, effort_action: Array, record: Array | None) -> tuple[int, int, dict[str, Any]]:
+        """Up to ``n`` steps (see :func:`run_steps`); returns (steps, code, info of the last step).
+
+        ``base`` (6n,) is updated in place with the controller's next base action; ``residual`` (6n,,
+        normalised) or ``wrench`` (6n, EE wrenches through the controller's Jacobians) is held;
+        reward-term sums are in ``self.sums`` afterwards (zeroed first). The env's step counter,
+        reference row, random generator (the white noise is drawn for ``n`` steps up front and the
+        generator rewound to the steps taken) and episode flags are brought up to date.
+        """
+        ph = env.physics
+        rng = env.np_random
+        white = env._white_noise
+        if white:
+            state = rng.bit_generator.state
+            noise = rng.normal(0.0, 1.0, (n, self.n6))
+        else:
+            noise = self._zero_noise
+        mode = 0
+        if wrench is not None:
+            self._wrench[:] = wrench
+            mode = 1
+        else:
+            self._residual[:] = residual if residual is not None else 0.0
+        _fn, st, prm, mod, tau = self.controller.kernel_args()  # _fn is controller_step (see available)
+        self._sums[:] = 0.0
+        rec = record if record is not None else self._no_record
+        k, code = run_steps(
+            mj_step_address(), ph.model._address, ph.data._address,
+            env._ii, env._pp, env._views, env._backup, env._table, env._row,
+            noise, white, env._h, env._obs32, env._act, env._info_buf, env._r_work,
+            self.policy is not None, st, prm, mod, tau, self.ctrl_scale,
+            base, self._residual, mode, self._wrench, env.action_scale, self.controller.jacobians, self._action,
+            weights, effort_action, self._sums, n, env._steps, env._max_steps, rec, record is not None, self._clipped,
+        )
+        env._steps += k
+        env._row += k
+        diverged = code == DIVERGED
+        if diverged:  # finish the diverged step as env.step does: restore, observe at the old row
+            env._steps += 1
+            ph.restore(float(env._table[env._row, -1]))
+            env._noise[:] = noise[k]
+            env._post(False, env._row)
+            reward = core.accumulate_terms(weights, env._info_buf, effort_action, self.n6 // 6, self._sums,
+                                           self._terms)
+            if record is not None:
+                _record(rec, k, env._info_buf, env._table[env._row], ph.data.qpos, env._ii[core.I_OBJ_QPOS],
+                        ph.data.xmat, env._ii[core.I_OBJ_BODY], self.n6 // 6, reward, int(self._clipped[0]))
+            k += 1
+        if white and k < n:
+            rng.bit_generator.state = state
+            rng.normal(0.0, 1.0, (k, self.n6))
+        if code != RUNNING:
+            env._needs_reset = True
+        return k, code, env._info_fast(int(self._clipped[0]), diverged)
+
+    @property
+    def sums(self) -> Array:
+        """Reward-term sums of the last :meth:`run` (RewardWeights order)."""
+        return self._sums
+
+    def decision(self, renv: Any, trace: dict[str, Any]) -> tuple[dict[str, float], bool, bool, dict[str, Any]]:
+        """One decision of a :class:`coop_envs.agents.residual_env.CoopImpedanceResidualEnv` (its fields
+        ``inner``, ``config``, ``_base``, ``_residual`` and scales): reward-term sums, terminated,
+        truncated and the last inner info, exactly as its Python loop gives them; with ``renv.record``
+        the per-step series go into ``trace`` (arrays; the reward per step divided by the steps per decision)."""
+        env = renv.inner
+        if renv.config.residual == "joint_torque":
+            residual, wrench = renv._residual_action(), None
+        else:
+            residual, wrench = None, renv._residual * renv._wrench_scale
+        rec = self._decision_record if renv.record else None
+        k, code, info = self.run(env, renv.steps_per_decision, renv._base, residual, wrench,
+                                 reward_weight_vector(renv.config.reward), renv._residual, rec)
+        renv._inner_obs = env._obs32.copy()
+        sums = dict(zip(RESIDUAL_TERMS, self._sums.tolist(), strict=True))
+        if rec is not None:
+            series = record_series(rec[:k], env.n_arms)
+            series["reward"] /= renv.steps_per_decision
+            trace.update(series)
+        return sums, code in (TERMINATED, DIVERGED), code == TRUNCATED, info

@@ -1,0 +1,108 @@
+"""The fused per-decision loop (one compiled call: env core, mj_step, controller) against the Python loops."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+import pytest
+from coop_envs.agents.mismatch import list_mismatches
+from coop_envs.agents.residual_env import CoopImpedanceResidualEnv
+from coop_envs.baselines.cascade import CascadePolicy
+from coop_envs.baselines.config import load_controller_config
+from coop_envs.baselines.evaluate import rollout
+
+from coop_envs.env import CoopImpedanceEnv
+from coop_envs.mjcall import mj_step_address
+from coop_envs.scenarios import load_scenario
+
+
+def _decisions(fast: bool, n: int, seed: int, amplitude: float, **kwargs: Any) -> list[tuple[Any, ...]]:
+    """reset(seed) + up to n decisions of random residuals (amplitude 0: zero residual); then a second episode."""
+    env = CoopImpedanceResidualEnv(fast=fast, **kwargs)
+    rng = np.random.default_rng(seed)
+    out: list[tuple[Any, ...]] = []
+    for episode in range(2):
+        obs, info = env.reset(seed=seed + episode) if episode == 0 else env.reset()
+        out.append((obs, 0.0, False, False, {"plant": info["plant"]}))
+        for _ in range(n):
+            a = (amplitude * rng.uniform(-1.0, 1.0, env.action_space.shape)).astype(np.float32)
+            res = env.step(a)
+            out.append(res)
+            if res[2] or res[3]:
+                break
+    env.close()
+    return out
+
+
+def _assert_same(a: list[tuple[Any, ...]], b: list[tuple[Any, ...]]) -> None:
+    """Learner observations, rewards, flags bit-identical; info values to 1e-12 (reward terms exactly)."""
+    assert len(a) == len(b)
+    for (o1, r1, te1, tr1, i1), (o2, r2, te2, tr2, i2) in zip(a, b, strict=True):
+        assert np.array_equal(o1, o2)
+        assert r1 == r2 and te1 == te2 and tr1 == tr2
+        assert i1.keys() == i2.keys()
+        for key, v in i1.items():
+            if key == "reward_terms":
+                assert v == i2[key]
+            elif key == "plant":
+                assert v == i2[key]
+            elif key == "trace":
+                assert v.keys() == i2[key].keys()
+                for name, series in v.items():
+                    np.testing.assert_allclose(series, i2[key][name], rtol=0, atol=1e-12, err_msg=name)
+                np.testing.assert_array_equal(v["reward"], i2[key]["reward"])
+            else:
+                np.testing.assert_allclose(v, i2[key], rtol=0, atol=1e-12, err_msg=key)
+
+
+def test_mj_step_is_callable_from_compiled_code() -> None:
+    """The mujoco package's own shared library is found and matches the bindings' version."""
+    assert mj_step_address() is not None
+
+
+@pytest.mark.parametrize("mismatch", sorted(list_mismatches()))
+def test_residual_decisions_match_python_loop_every_mismatch(mismatch: str) -> None:
+    """Every mismatch (randomized: plants redrawn per episode), random joint-torque residuals: bit-identical."""
+    _assert_same(_decisions(True, 6, 11, 0.5, mismatch=mismatch), _decisions(False, 6, 11, 0.5, mismatch=mismatch))
+
+
+def test_residual_ee_wrench_and_zero_residual_match() -> None:
+    """The EE-wrench residual (J^T w with the controller's Jacobians) and a zero residual, noisy sensors."""
+    cfg = {"residual": "ee_wrench"}
+    kw = {"config": cfg, "mismatch": "sensor_noise_bias"}
+    _assert_same(_decisions(True, 6, 5, 1.0, **kw), _decisions(False, 6, 5, 1.0, **kw))
+    kw = {"mismatch": "randomized"}
+    _assert_same(_decisions(True, 6, 5, 0.0, **kw), _decisions(False, 6, 5, 0.0, **kw))
+
+
+def test_recorded_decisions_match() -> None:
+    """record=True (the agents' evaluation): the per-step traces of the compiled decision equal the Python loop's."""
+    kw = {"mismatch": "heavy_object", "record": True}
+    _assert_same(_decisions(True, 4, 8, 0.5, **kw), _decisions(False, 4, 8, 0.5, **kw))
+
+
+def test_from_scratch_learner_matches() -> None:
+    """base='none' (no cascade): the learner's action is the whole torque; large actions diverge or terminate."""
+    cfg = {"base": "none"}
+    _assert_same(_decisions(True, 8, 2, 1.0, config=cfg), _decisions(False, 8, 2, 1.0, config=cfg))
+
+
+def test_fused_rollout_matches_python_rollout() -> None:
+    """The CLI's cascade rollout (baselines.evaluate.rollout) through the fused loop equals the Python loop."""
+    runs = []
+    short = dataclasses.replace(load_scenario("wall_all_loops"), duration=0.4)
+    for fast in (True, False):
+        env = CoopImpedanceEnv(scenario=short, fast=fast,
+                               sensor_noise={"force_std": 0.05, "torque_std": 0.005, "random_bias_std": 0.02})
+        policy = CascadePolicy(load_controller_config(env.scenario.controller), env.n_arms)
+        runs.append(rollout(env, policy, 7))
+        env.close()
+    a, b = runs
+    assert a.clipped == b.clipped and a.terminated == b.terminated
+    for key, arr in a.arrays().items():
+        assert arr.shape == getattr(b, key).shape, key
+        np.testing.assert_allclose(arr, getattr(b, key), rtol=0, atol=1e-12, err_msg=key)
+    np.testing.assert_array_equal(a.reward, b.reward)
+    assert len(a.time) > 100
