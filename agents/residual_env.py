@@ -298,8 +298,11 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             raise ValueError(f"reset options: expected none, got {sorted(options)}")
         plant = self.mismatch.draw(self.np_random, self.nominal_scene)
         if plant != self.plant:
-            self.inner.close()
-            self.inner = self._make_inner(plant)
+            if self.fast:  # same MjModel, new parameters (no rebuild)
+                self.inner.set_plant(plant.scene(self.nominal_scene), plant.sensor_noise)
+            else:
+                self.inner.close()
+                self.inner = self._make_inner(plant)
             self.plant = plant
         inner_seed = seed if seed is not None else int(self.np_random.integers(2**31 - 1))
         obs, _ = self.inner.reset(seed=inner_seed)

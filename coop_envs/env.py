@@ -189,8 +189,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._set_scenario(scenario)
         p0 = np.array(self.scenario.initial_pose.position)
         self.physics = CoopPhysics(self.scene, p0, rotvec_to_matrix(np.array(self.scenario.initial_pose.rotvec)))
-        # The plant's true kinematics, used only to place the arms at their grasps at reset.
-        self._ik_arms = scene_arm_models(self.scene) if self.scene.arm_model != "ideal" else []
+        self._ik_arms = self._make_ik_arms(self.scene)
         self.obs_layout = observation_layout(n, self.scene.arm_model)
         self.action_scale = self.scene.action_scale()
         self.action_space = spaces.Box(-1.0, 1.0, self.action_scale.shape, np.float32)
@@ -214,6 +213,11 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._renderer: mujoco.Renderer | None = None
         self._viewer: Any = None
 
+    @staticmethod
+    def _make_ik_arms(scene: SceneParams) -> list[ArmModel]:
+        """The plant's true arm kinematics (Pinocchio), used only to place the arms at their grasps at reset."""
+        return scene_arm_models(scene) if scene.arm_model != "ideal" else []
+
     # --- the compiled core (fast path) ---------------------------------------------------------
     def _build_core(self) -> None:
         """Pack the physics, task and noise settings for :mod:`coop_envs.core` and allocate its buffers."""
@@ -235,6 +239,23 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._r_work = np.zeros((n, 3))
         self._table = np.zeros((1, 34 + 6 * n))
         self._row = 0
+
+    def set_plant(self, scene: SceneParams, sensor_noise: SensorNoise | None = None) -> None:
+        """Switch to another plant of the same structure without rebuilding the env (e.g. a mismatch drawn
+        per episode): ``scene``'s MuJoCo model is copied into the existing one
+        (:meth:`CoopPhysics.set_scene`), the sensor model replaced; takes effect at the next reset.
+        The result is the same env as one constructed with this scene and sensor noise.
+        """
+        p0 = np.array(self.scenario.initial_pose.position)
+        self.physics.set_scene(scene, p0, rotvec_to_matrix(np.array(self.scenario.initial_pose.rotvec)))
+        if scene.arm != self.scene.arm or scene.base_positions != self.scene.base_positions:
+            self._ik_arms = self._make_ik_arms(scene)
+        self.scene = scene
+        self.sensor_noise = _as_config(SensorNoise, sensor_noise, "sensor_noise")
+        self.action_scale = scene.action_scale()
+        self._grasp_o = scene.grasp_points_object()
+        self._build_core()
+        self._needs_reset = True
 
     # --- scenario ------------------------------------------------------------------------------
     def _set_scenario(self, scenario: str | Path | ScenarioConfig) -> None:

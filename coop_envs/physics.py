@@ -8,6 +8,8 @@ the object's twist is [linear m/s; angular rad/s], both in world axes.
 
 from __future__ import annotations
 
+import functools
+
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
@@ -26,6 +28,16 @@ _DIVERGENCE_WARNINGS = (
 )
 DIVERGENCE_WARNINGS = tuple(int(w) for w in _DIVERGENCE_WARNINGS)
 """Indices (into MjData.warning) of the warnings that mark a diverged step."""
+
+
+_STRUCTURE = ("nq", "nv", "nu", "nbody", "njnt", "ngeom", "nsite", "neq", "nsensor", "nsensordata", "nnames")
+
+
+@functools.cache
+def _array_fields() -> tuple[str, ...]:
+    """Names of MjModel's array fields (the same for every model of this MuJoCo version)."""
+    probe = mujoco.MjModel.from_xml_string("<mujoco/>")
+    return tuple(n for n in dir(probe) if not n.startswith("_") and isinstance(getattr(probe, n), np.ndarray))
 
 
 def wall_force(wall: WallParams, z: float, z_dot: float, radius: float) -> float:
@@ -79,6 +91,25 @@ class CoopPhysics:
         self._warn_backup = np.zeros(len(_DIVERGENCE_WARNINGS), dtype=np.int64)
         self._wall_force = 0.0
         self._wrenches = np.zeros((n, 6))
+
+    def set_scene(self, scene: SceneParams, object_position: Array, object_rotation: Array) -> None:
+        """Change the plant's parameters in place: the model of ``scene`` (same arms, joints, welds and
+        sensors; other masses, inertias, joint damping/friction, geometry, actuator gains, wall) is
+        compiled and its arrays copied into this MjModel, so MjData and every view of it stay valid.
+
+        Raises ValueError if the scene's model differs in structure (sizes).
+        """
+        new = mujoco.MjModel.from_xml_string(build_mjcf(scene, object_position, object_rotation))
+        m = self.model
+        for size in _STRUCTURE:
+            if getattr(new, size) != getattr(m, size):
+                expected, got = getattr(m, size), getattr(new, size)
+                raise ValueError(f"set_scene: expected a model with {size} = {expected}, got {got}")
+        for name in _array_fields():
+            getattr(m, name)[...] = getattr(new, name)
+        for name in ("meaninertia", "meanmass", "meansize", "extent", "center"):
+            setattr(m.stat, name, getattr(new.stat, name))
+        self.scene = scene
 
     # --- state -----------------------------------------------------------------------------------
     def reset(self) -> None:

@@ -156,3 +156,30 @@ def test_compiled_primitives_match_numpy_definitions() -> None:
     sensed = d.sensordata[ph.ft_index].reshape(-1, 2, 3)
     expected = np.einsum("nij,nkj->nki", rot, sensed).reshape(-1)
     np.testing.assert_allclose(ph.ee_wrenches().ravel(), expected, rtol=0, atol=1e-12)
+
+
+def test_set_plant_equals_a_rebuilt_env() -> None:
+    """set_plant (no rebuild) gives the MjModel and the rollout of an env constructed for that plant."""
+    from coop_envs.agents.mismatch import PlantMismatch
+
+    from coop_envs.params import load_scene
+    from coop_envs.physics import _array_fields
+
+    plant = PlantMismatch(object_mass=0.3, link_mass_factor=1.15, joint_damping=0.02, joint_frictionloss=0.003,
+                          wall_stiffness=7e3)
+    scene = plant.scene(load_scene())
+    noise = {"force_std": 0.05, "torque_std": 0.002, "random_bias_std": 0.01}
+    switched = CoopImpedanceEnv()
+    switched.reset(seed=1)
+    switched.set_plant(scene, switched.sensor_noise.__class__(**noise))
+    built = CoopImpedanceEnv(scene=scene, sensor_noise=noise)
+    for name in _array_fields():
+        assert np.array_equal(getattr(switched.physics.model, name), getattr(built.physics.model, name)), name
+    runs = []
+    for env in (switched, built):
+        obs, _ = env.reset(seed=4)
+        rows = [obs]
+        for _ in range(30):
+            rows.append(env.step(np.full(12, 0.02, np.float32))[0])
+        runs.append(np.array(rows))
+    assert np.array_equal(runs[0], runs[1])
