@@ -109,7 +109,7 @@ def _rollout_fused(env: CoopImpedanceEnv, policy: CascadePolicy, loop: FusedLoop
     policy.reset(seed)
     base = policy.act(obs).astype(float)
     n = env.n_arms
-    rec = np.zeros((env._max_steps, record_width(n)))
+    rec = np.zeros((env._max_steps, record_width(n, env.action_scale.size)))
     k, code, _ = loop.run(env, env._max_steps, base, None, None, reward_weight_vector(env.reward_weights), env._act,
                           rec)
     series = record_series(rec[:k], n)

@@ -39,10 +39,10 @@ RUNNING, TERMINATED, TRUNCATED, DIVERGED = 0, 1, 2, 3
 REC_TIME, REC_REWARD, REC_CLIPPED, REC_DRIFT = 0, 1, 2, 3  # drift: 2 columns; then the vectors
 
 
-def record_width(n_arms: int) -> int:
+def record_width(n_arms: int, nu: int) -> int:
     """Columns of a record row: time, reward, clipped, drift (2), pos error (3), rot error (3),
-    h_I (6n), h_Id (6n), f (3), f_c (3), torque (6n)."""
-    return 17 + 18 * n_arms
+    h_I (6n), h_Id (6n), f (3), f_c (3), torque (nu, the actuator commands)."""
+    return 17 + 12 * n_arms + nu
 
 
 def record_series(rec: Array, n_arms: int) -> dict[str, Array]:
@@ -53,7 +53,7 @@ def record_series(rec: Array, n_arms: int) -> dict[str, Array]:
         "contact_force": slice(v + 2 * n6, v + 2 * n6 + 3),
         "contact_force_commanded": slice(v + 2 * n6 + 3, v + 2 * n6 + 6),
         "object_position_error": slice(5, 8), "object_rotation_error": slice(8, 11),
-        "torque": slice(v + 2 * n6 + 6, v + 3 * n6 + 6), "grasp_drift": slice(REC_DRIFT, REC_DRIFT + 2),
+        "torque": slice(v + 2 * n6 + 6, None), "grasp_drift": slice(REC_DRIFT, REC_DRIFT + 2),
         "reward": REC_REWARD, "clipped": REC_CLIPPED,
     }
     return {k: rec[:, c].copy() for k, c in cols.items()}
@@ -87,10 +87,11 @@ def _record(rec: np.ndarray, k: int, info: np.ndarray, obs_refs: np.ndarray, qpo
     for j in range(6 * n):
         row[11 + j] = info[v + j]  # h_I
         row[11 + 6 * n + j] = info[v + 6 * n + j]  # h_Id
-        row[17 + 12 * n + j] = info[v + 12 * n + j]  # torque
     for j in range(3):
-        row[11 + 12 * n + j] = info[v + 18 * n + 3 + j]  # f
-        row[14 + 12 * n + j] = info[v + 18 * n + j]  # f_c
+        row[11 + 12 * n + j] = info[v + 12 * n + 3 + j]  # f
+        row[14 + 12 * n + j] = info[v + 12 * n + j]  # f_c
+    for j in range(row.shape[0] - 17 - 12 * n):
+        row[17 + 12 * n + j] = info[v + 12 * n + 6 + j]  # torque
 
 
 @njit(cache=True)
@@ -178,18 +179,21 @@ class FusedLoop:
         self.policy = policy
         self.controller: CascadeController = policy.controller if policy is not None else CascadeController(
             config, n_arms)
+        self.n_arms = n_arms
+        nu = self.controller.tau.size
         self.ctrl_scale = np.tile(np.asarray(config.arm.torque_limit, dtype=float), n_arms)
-        n6 = 6 * n_arms
-        self.n6 = n6
-        self._zero_noise = np.zeros((max_steps, n6))
-        self._action = np.zeros(n6)
-        self._residual = np.zeros(n6)
-        self._wrench = np.zeros(n6)
+        if policy is not None:
+            self.ctrl_scale = np.asarray(policy._scale, dtype=float)  # what CascadePolicy.act divides by
+        self.n6 = 6 * n_arms
+        self._zero_noise = np.zeros((max_steps, self.n6))
+        self._action = np.zeros(nu)
+        self._residual = np.zeros(nu)
+        self._wrench = np.zeros(self.n6)
         self._sums = np.zeros(4)
         self._terms = np.zeros(4)
         self._clipped = np.zeros(1, dtype=np.int64)
-        self._no_record = np.zeros((1, record_width(n_arms)))
-        self._decision_record = np.zeros((max_steps, record_width(n_arms)))
+        self._no_record = np.zeros((1, record_width(n_arms, nu)))
+        self._decision_record = np.zeros((max_steps, record_width(n_arms, nu)))
 
     def available(self, env: CoopImpedanceEnv) -> bool:
         """True when ``env`` can run compiled: fast path, no motion-capture noise, mj_step callable, and
@@ -240,11 +244,11 @@ class FusedLoop:
             ph.restore(float(env._table[env._row, -1]))
             env._noise[:] = noise[k]
             env._post(False, env._row)
-            reward = core.accumulate_terms(weights, env._info_buf, effort_action, self.n6 // 6, self._sums,
+            reward = core.accumulate_terms(weights, env._info_buf, effort_action, self.n_arms, self._sums,
                                            self._terms)
             if record is not None:
                 _record(rec, k, env._info_buf, env._table[env._row], ph.data.qpos, env._ii[core.I_OBJ_QPOS],
-                        ph.data.xmat, env._ii[core.I_OBJ_BODY], self.n6 // 6, reward, int(self._clipped[0]))
+                        ph.data.xmat, env._ii[core.I_OBJ_BODY], self.n_arms, reward, int(self._clipped[0]))
             k += 1
         if white and k < n:
             rng.bit_generator.state = state

@@ -15,11 +15,11 @@ Packed arguments (built by :class:`EnvCore`):
 
 - ``ii`` int64: header (``I_*`` constants) followed by index tables at the offsets the header gives;
 - ``pp`` float64: wall model, limits, reward weights (``P_*``), then action scale, sensor bias and
-  white-noise standard deviations (6n each) from ``P_ARRAYS`` on;
+  white-noise standard deviations (nu, 6n, 6n) from ``P_ARRAYS`` on;
 - ``views``: MjData arrays (qpos, qvel, xfrc_applied, ctrl, sensordata, site_xpos, site_xmat,
   xpos, xquat, xmat, warning counters);
 - ``table``: the scenario's references per step (:data:`coop_envs.scenarios.TABLE_COLUMNS`);
-- ``info`` float64: the step's scalars (``K_*``) and vectors (from ``K_VECTORS``: h_I, h_Id, torque).
+- ``info`` float64: the step's scalars (``K_*``) and vectors (from ``K_VECTORS``: h_I, h_Id, f_c, f, torque).
 """
 
 from __future__ import annotations
@@ -42,6 +42,7 @@ I_WARN = 7  # 3 entries: the divergence warnings' indices
 I_WALL_ON, I_WALL_LINEAR = 10, 11
 I_ARM_QPOS, I_ARM_DOF, I_FT, I_ARM_SITES, I_OBJ_SITES, I_EE_BODIES, I_EE_DOF = 12, 13, 14, 15, 16, 17, 18
 I_OBS = 19  # 16 entries: start of each observation part (see env.observation_layout), -1 if absent
+I_NU = 35  # actuator commands (action size): nj per arm (6 wrench components for an ideal EE)
 I_HEADER = 36
 # Observation parts, in the order of I_OBS's entries.
 OBS_PARTS = ("q", "qd", "ee_pos", "ee_quat", "ee_twist", "wrench", "object_pos", "object_quat", "object_vel",
@@ -52,13 +53,13 @@ OBS_PARTS = ("q", "qd", "ee_pos", "ee_quat", "ee_twist", "wrench", "object_pos",
 P_WALL_Z, P_WALL_S, P_WALL_B, P_WALL_EXP, P_WALL_LAMBDA, P_RADIUS = 0, 1, 2, 3, 4, 5
 P_MAX_F, P_MAX_M, P_MAX_POS, P_MAX_ROT = 6, 7, 8, 9
 P_W_INT, P_W_CONTACT, P_W_POSE, P_W_EFFORT, P_MOMENT_SCALE, P_ROT_SCALE = 10, 11, 12, 13, 14, 15
-P_ARRAYS = 16  # then action_scale (6n), bias (6n), white-noise std (6n)
+P_ARRAYS = 16  # then action_scale (nu), bias (6n), white-noise std (6n)
 
 # --- info scalars ------------------------------------------------------------------------------
 K_POS_ERR, K_ROT_ERR, K_DRIFT_POS, K_DRIFT_ROT = 0, 1, 2, 3
 K_TERMS = 4  # internal_wrench, contact_force, pose, effort
 K_REWARD, K_TERMINATED, K_CONTACT, K_TIME, K_CLIPPED, K_DIVERGED, K_DAMAGE = 8, 9, 10, 11, 12, 13, 14
-K_VECTORS = 16  # then h_I (6n), h_Id (6n), torque (6n), f_contact commanded (3), f_contact (3)
+K_VECTORS = 16  # then h_I (6n), h_Id (6n), f_contact commanded (3), f_contact (3), torque (nu)
 
 # --- reference table columns (see coop_envs.scenarios.ScenarioReference.table) ------------------
 T_P, T_R, T_V, T_W, T_A, T_DW, T_H = 0, 3, 12, 15, 18, 21, 24  # then f_contact (3), disturbance (6), time (1)
@@ -271,7 +272,7 @@ def pre_step(action: np.ndarray, ii: np.ndarray, pp: np.ndarray, views: tuple, t
             return -1
     n = ii[I_N]
     clipped = 0
-    scale = pp[P_ARRAYS:P_ARRAYS + 6 * n]
+    scale = pp[P_ARRAYS:P_ARRAYS + m]
     for k in range(m):
         a = action[k]
         if abs(a) > 1.0:
@@ -351,11 +352,12 @@ def observe(ii: np.ndarray, pp: np.ndarray, views: tuple, table: np.ndarray, row
                 obs[o[4] + 6 * i + 3 + k] = rm[3 * k] * w0 + rm[3 * k + 1] * w1 + rm[3 * k + 2] * w2
     else:
         aq, ad = ii[I_ARM_QPOS], ii[I_ARM_DOF]
-        for k in range(6 * n):
+        for k in range(ii[I_NU]):
             obs[o[0] + k] = qpos[ii[aq + k]]
             obs[o[1] + k] = qvel[ii[ad + k]]
-    bias = pp[P_ARRAYS + 6 * n:P_ARRAYS + 12 * n]
-    std = pp[P_ARRAYS + 12 * n:P_ARRAYS + 18 * n]
+    nu = ii[I_NU]
+    bias = pp[P_ARRAYS + nu:P_ARRAYS + nu + 6 * n]
+    std = pp[P_ARRAYS + nu + 6 * n:P_ARRAYS + nu + 12 * n]
     for k in range(6 * n):
         w = h[k] + bias[k]
         if use_noise:
@@ -399,7 +401,7 @@ def step_info(ii: np.ndarray, pp: np.ndarray, views: tuple, table: np.ndarray, r
     h_d = info[K_VECTORS + 6 * n:K_VECTORS + 12 * n]
     for k in range(6 * n):
         h_d[k] = table[row, T_H + k]
-    fc = info[K_VECTORS + 18 * n:K_VECTORS + 18 * n + 3]
+    fc = info[K_VECTORS + 12 * n:K_VECTORS + 12 * n + 3]
     for k in range(3):
         fc[k] = table[row, T_H + 6 * n + k]
     pos_err = norm3(table[row, T_P] - qpos[oq], table[row, T_P + 1] - qpos[oq + 1],
@@ -416,15 +418,16 @@ def step_info(ii: np.ndarray, pp: np.ndarray, views: tuple, table: np.ndarray, r
     dp, dr = grasp_drift_max(sxpos, sxmat, arm_sites, obj_sites)
     info[K_POS_ERR], info[K_ROT_ERR], info[K_DRIFT_POS], info[K_DRIFT_ROT] = pos_err, rot_err, dp, dr
     info[K_CONTACT] = f_ext
-    fv = info[K_VECTORS + 18 * n + 3:K_VECTORS + 18 * n + 6]
+    fv = info[K_VECTORS + 12 * n + 3:K_VECTORS + 12 * n + 6]
     fv[0] = 0.0
     fv[1] = 0.0
     fv[2] = f_ext
     dmg = damage_value(h_int, pp[P_MAX_F], pp[P_MAX_M])
     info[K_DAMAGE] = 1.0 if dmg else 0.0
-    scale = pp[P_ARRAYS:P_ARRAYS + 6 * n]
-    tq = info[K_VECTORS + 12 * n:K_VECTORS + 18 * n]
-    for k in range(6 * n):
+    nu = ii[I_NU]
+    scale = pp[P_ARRAYS:P_ARRAYS + nu]
+    tq = info[K_VECTORS + 12 * n + 6:K_VECTORS + 12 * n + 6 + nu]
+    for k in range(nu):
         tq[k] = act[k] * scale[k]
     return dmg or pos_err > pp[P_MAX_POS] or rot_err > pp[P_MAX_ROT]
 
@@ -443,6 +446,7 @@ def pack_ints(physics: CoopPhysics, obs_slices: Mapping[str, slice]) -> np.ndarr
     header[I_OBJ_BODY], header[I_NQ], header[I_NV] = ph.object_body, m.nq, m.nv
     header[I_WARN:I_WARN + 3] = DIVERGENCE_WARNINGS
     header[I_WALL_ON], header[I_WALL_LINEAR] = int(wall.enabled), int(wall.model == "linear")
+    header[I_NU] = 6 * n if ph.ideal else ph.arm_qpos.size
     for k, name in enumerate(OBS_PARTS):
         if name in obs_slices:
             header[I_OBS + k] = obs_slices[name].start
@@ -473,7 +477,7 @@ def pack_floats(wall: WallParams, radius: float, limits: TerminationLimits, weig
                 action_scale: np.ndarray,
                 bias: np.ndarray, noise_std: np.ndarray) -> np.ndarray:
     """The float64 array ``pp``: wall model (WallParams), sphere radius (m), TerminationLimits,
-    RewardWeights, then action scale, wrench bias and white-noise std (6n each)."""
+    RewardWeights, then action scale (nu), wrench bias and white-noise std (6n each)."""
     w, lim, rw = wall, limits, weights
     head = [w.position, w.stiffness, w.damping, w.hc_exponent, w.hc_lambda, radius,
             lim.max_internal_force, lim.max_internal_moment, lim.max_position_error,
@@ -503,8 +507,8 @@ def accumulate_terms(weights: np.ndarray, info: np.ndarray, effort_action: np.nd
     ``effort_action``, into ``terms`` (4) and added to ``sums`` (4); returns their sum."""
     v = K_VECTORS
     reward_terms_into(weights[0], weights[1], weights[2], weights[3], weights[4], weights[5],
-                      info[v:v + 6 * n], info[v + 6 * n:v + 12 * n], info[v + 18 * n + 3:v + 18 * n + 6],
-                      info[v + 18 * n:v + 18 * n + 3], info[K_POS_ERR], info[K_ROT_ERR], effort_action, terms)
+                      info[v:v + 6 * n], info[v + 6 * n:v + 12 * n], info[v + 12 * n + 3:v + 12 * n + 6],
+                      info[v + 12 * n:v + 12 * n + 3], info[K_POS_ERR], info[K_ROT_ERR], effort_action, terms)
     s = 0.0
     for j in range(4):
         sums[j] += terms[j]

@@ -27,7 +27,7 @@ from gymnasium.error import ResetNeeded
 from numpy.typing import NDArray
 
 from coop_envs import core
-from coop_envs.arm_model import scene_arm_models
+from coop_envs.arm_model import ArmModel, scene_arm_models
 from coop_envs.config import from_dict, load_yaml, replace_nested
 from coop_envs.errors import InvalidActionError
 from coop_envs.geometry import internal_wrench, matrix_to_quat, quat_to_matrix, rotvec_to_matrix
@@ -180,9 +180,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.limits: TerminationLimits = _as_config(TerminationLimits, limits, "limits")
         self.width, self.height = width, height
         self.all_internal_wrench_definitions = all_internal_wrench_definitions
-        # The compiled core (coop_envs.core) packs 6 actuators per arm; 7-joint arms (Panda) take the
-        # reference path until it is generalised.
-        self.fast = fast and (self.scene.arm_model in ("philips", "ideal") or joint_count(self.scene.arm_model) == 6)
+        self.fast = fast
 
         n = self.scene.n_arms
         self.n_arms = n
@@ -230,12 +228,13 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._mocap_noise = bool(noise.mocap_position_std > 0 or noise.mocap_rotation_std > 0)
         self._pp = core.pack_floats(self.scene.wall, self.scene.object.radius, self.limits, self.reward_weights,
                                     self.action_scale, self._bias, std)
-        self._bias_slot = slice(core.P_ARRAYS + 6 * n, core.P_ARRAYS + 12 * n)
+        nu = self.action_scale.size
+        self._bias_slot = slice(core.P_ARRAYS + nu, core.P_ARRAYS + nu + 6 * n)
         self._obs32 = np.zeros(self.obs_layout.size, np.float32)
-        self._act = np.zeros(6 * n)
+        self._act = np.zeros(nu)
         self._h = np.zeros(6 * n)
         self._noise = np.zeros(6 * n)
-        self._info_buf = np.zeros(core.K_VECTORS + 18 * n + 6)
+        self._info_buf = np.zeros(core.K_VECTORS + 12 * n + 6 + nu)
         self._r_work = np.zeros((n, 3))
         self._table = np.zeros((1, 34 + 6 * n))
         self._row = 0
@@ -457,13 +456,13 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             "reward_terms": dict(zip(REWARD_TERMS, v[core.K_TERMS:core.K_TERMS + 4], strict=True)),
             "internal_wrench": b[k:k + n6],
             "internal_wrench_desired": b[k + n6:k + 2 * n6],
-            "contact_force": b[k + 3 * n6 + 3:k + 3 * n6 + 6],
-            "contact_force_commanded": b[k + 3 * n6:k + 3 * n6 + 3],
+            "contact_force": b[k + 2 * n6 + 3:k + 2 * n6 + 6],
+            "contact_force_commanded": b[k + 2 * n6:k + 2 * n6 + 3],
             "position_error": v[core.K_POS_ERR],
             "rotation_error": v[core.K_ROT_ERR],
             "grasp_drift_position": v[core.K_DRIFT_POS],
             "grasp_drift_rotation": v[core.K_DRIFT_ROT],
-            "torque": b[k + 2 * n6:k + 3 * n6],
+            "torque": b[k + 2 * n6 + 6:],
             "action_clipped": clipped,
             "diverged": diverged,
             "time": self.physics.time,

@@ -248,11 +248,11 @@ def test_scenarios_cli_with_arm_model(capsys: pytest.CaptureFixture[str]) -> Non
 
 @pytest.mark.parametrize("arm_model", ROBOTS)
 def test_fast_env_matches_reference_path(arm_model: str) -> None:
-    """The UR5 (6 joints) runs the compiled env core bit-identically to fast=False; the Panda, the reference path."""
+    """Both URDF arms (UR5: 6 joints, Panda: 7) run the compiled env core bit-identically to fast=False."""
     runs = []
     for fast in (True, False):
         e = CoopImpedanceEnv(arm_model=arm_model, fast=fast)
-        assert e.fast == (fast and arm_model == "ur5")
+        assert e.fast == fast
         obs, _ = e.reset(seed=5)
         rng = np.random.default_rng(5)
         out = [obs]
