@@ -271,13 +271,17 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             limits=self.config.limits,
             fast=self.fast,
         )
-        gear = plant.motor_gear(self.n_arms)
-        if gear is not None:
-            env.physics.model.actuator_gear[:, 0] = gear
+        self._apply_gear(env, plant)
         env.reference = ScenarioReference(
             env.scenario, self.nominal_scene.grasp_points_object(), self.controller_config.environment.stiffness
         )
         return env
+
+    def _apply_gear(self, env: CoopImpedanceEnv, plant: PlantMismatch) -> None:
+        """The plant's motor gains into ``env``'s MuJoCo model (actuator_gear[:, 0])."""
+        gear = plant.motor_gear(self.n_arms)
+        if gear is not None:
+            env.physics.model.actuator_gear[:, 0] = gear
 
     @property
     def base_policy(self) -> CascadePolicy | None:
@@ -299,7 +303,8 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         plant = self.mismatch.draw(self.np_random, self.nominal_scene)
         if plant != self.plant:
             if self.fast:  # same MjModel, new parameters (no rebuild)
-                self.inner.set_plant(plant.scene(self.nominal_scene), plant.sensor_noise)
+                self.inner.set_plant(plant.scene(self.nominal_scene), plant.plant_sensor_noise())
+                self._apply_gear(self.inner, plant)
             else:
                 self.inner.close()
                 self.inner = self._make_inner(plant)

@@ -105,6 +105,7 @@ def run_steps(
     jac: np.ndarray, action: np.ndarray,
     weights: np.ndarray, effort_action: np.ndarray, sums: np.ndarray,
     n: int, steps_done: int, max_steps: int, rec: np.ndarray, record: bool, clipped_out: np.ndarray,
+    measured: np.ndarray, delay_buf: np.ndarray, delay_pos: np.ndarray,
 ) -> tuple[int, int]:
     """Up to ``n`` physics steps; returns (steps taken, code RUNNING/TERMINATED/TRUNCATED/DIVERGED).
 
@@ -113,7 +114,8 @@ def run_steps(
     step, tau_i = J_i^T w_i, divided by ``limit``); env pre-step, mj_step, post-step at reference row
     row0 + k + 1 with noise row k; reward terms with ``weights`` (RewardWeights order) on
     ``effort_action`` added to ``sums`` (4); optional record row; then, unless the episode ended, the
-    controller on the new observation: base = float32(tau / ctrl_scale). On DIVERGED the step's post-
+    controller on the new observation: base = float32(tau / ctrl_scale). A sensor delay (``delay_buf``
+    rows > 0) shifts the observation's ``measured`` entries through the ring buffer first. On DIVERGED the step's post-
     step work is left to the caller (state restore needs Python); ``sums`` and the record are not touched.
     """
     n_arms = ii[core.I_N]
@@ -135,6 +137,8 @@ def run_steps(
         if code == 1:
             return k, DIVERGED
         row += 1
+        if delay_buf.shape[0] > 0:
+            delay_pos[0] = core.delay_measured(obs, measured, delay_buf, delay_pos[0])
         reward = core.accumulate_terms(weights, info, effort_action, n_arms, sums, terms)
         if record:
             _record(rec, k, info, table[row], qpos, oq, xmat, ob, n_arms, reward, clipped)
@@ -192,6 +196,7 @@ class FusedLoop:
         self._sums = np.zeros(4)
         self._terms = np.zeros(4)
         self._clipped = np.zeros(1, dtype=np.int64)
+        self._delay_pos = np.zeros(1, dtype=np.int64)
         self._no_record = np.zeros((1, record_width(n_arms, nu)))
         self._decision_record = np.zeros((max_steps, record_width(n_arms, nu)))
 
@@ -219,6 +224,7 @@ class FusedLoop:
             noise = rng.normal(0.0, 1.0, (n, self.n6))
         else:
             noise = self._zero_noise
+        self._delay_pos[0] = env._delay_pos
         mode = 0
         if wrench is not None:
             self._wrench[:] = wrench
@@ -235,7 +241,9 @@ class FusedLoop:
             self.policy is not None, st, prm, mod, tau, self.ctrl_scale,
             base, self._residual, mode, self._wrench, env.action_scale, self.controller.jacobians, self._action,
             weights, effort_action, self._sums, n, env._steps, env._max_steps, rec, record is not None, self._clipped,
+            env._measured, env._delay_buffer, self._delay_pos,
         )
+        env._delay_pos = int(self._delay_pos[0])
         env._steps += k
         env._row += k
         diverged = code == DIVERGED
@@ -244,6 +252,8 @@ class FusedLoop:
             ph.restore(float(env._table[env._row, -1]))
             env._noise[:] = noise[k]
             env._post(False, env._row)
+            if env.sensor_noise.delay_steps:
+                env._delay_measured(env._obs32)
             reward = core.accumulate_terms(weights, env._info_buf, effort_action, self.n_arms, self._sums,
                                            self._terms)
             if record is not None:

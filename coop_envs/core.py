@@ -527,3 +527,17 @@ def jt_wrench_into(jac: np.ndarray, wrench: np.ndarray, limit: np.ndarray, out: 
             for r in range(6):
                 s += jac[i, r, j] * wrench[6 * i + r]
             out[nj * i + j] = s / limit[nj * i + j]
+
+
+@njit(cache=True)
+def delay_measured(obs: np.ndarray, measured: np.ndarray, buf: np.ndarray, pos: int) -> int:
+    """The measured parts of ``obs`` (indices ``measured``) replaced by the ring buffer's oldest entry,
+    which takes the current ones (sensor delay of ``buf.shape[0]`` steps); returns the next position.
+
+    The compiled twin of ``CoopImpedanceEnv._delay_measured`` after the first step (the buffer is
+    filled at reset in Python)."""
+    for j in range(measured.shape[0]):
+        current = np.float64(obs[measured[j]])
+        obs[measured[j]] = buf[pos, j]
+        buf[pos, j] = current
+    return (pos + 1) % buf.shape[0]

@@ -251,6 +251,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             self._ik_arms = self._make_ik_arms(scene)
         self.scene = scene
         self.sensor_noise = _as_config(SensorNoise, sensor_noise, "sensor_noise")
+        self._delay_buffer = np.zeros((self.sensor_noise.delay_steps, self._measured.size))
         self.action_scale = scene.action_scale()
         self._grasp_o = scene.grasp_points_object()
         self._build_core()
