@@ -22,7 +22,11 @@ import numpy as np
 from coop_envs.baselines import kernel
 from coop_envs.baselines.cascade import CascadeController, CascadePolicy
 from coop_envs.baselines.config import CascadeConfig
-from coop_envs.baselines.kernel import controller_step
+
+try:  # the cascade's compiled step (ctrl's kernel); until it exists FusedLoop.available() is False
+    from coop_envs.baselines.kernel import controller_step
+except ImportError:  # pragma: no cover - transitional
+    controller_step = None
 from numba import njit
 from numpy.typing import NDArray
 
@@ -184,10 +188,10 @@ class FusedLoop:
         self.controller: CascadeController = policy.controller if policy is not None else CascadeController(
             config, n_arms)
         self.n_arms = n_arms
-        nu = self.controller.tau.size
         self.ctrl_scale = np.tile(np.asarray(config.arm.torque_limit, dtype=float), n_arms)
         if policy is not None:
             self.ctrl_scale = np.asarray(policy._scale, dtype=float)  # what CascadePolicy.act divides by
+        nu = self.ctrl_scale.size
         self.n6 = 6 * n_arms
         self._zero_noise = np.zeros((max_steps, self.n6))
         self._action = np.zeros(nu)
@@ -203,6 +207,8 @@ class FusedLoop:
     def available(self, env: CoopImpedanceEnv) -> bool:
         """True when ``env`` can run compiled: fast path, no motion-capture noise, mj_step callable, and
         the controller's compiled step is the cascade's ``controller_step`` (the one this loop calls)."""
+        if controller_step is None or not hasattr(self.controller, "kernel_args"):
+            return False
         return (env.fast and not env._mocap_noise and self.controller.kernel_args()[0] is controller_step
                 and mj_step_address() is not None)
 
