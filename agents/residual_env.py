@@ -333,9 +333,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             return self._residual * self._torque_scale / self._limit
         assert self._policy is not None
         out = np.empty(6 * self.n_arms)
-        ctrl = self._policy.controller
-        jac = ctrl.jacobians if hasattr(ctrl, "jacobians") else np.array([arm.J for arm in ctrl.arms])  # transitional
-        core.jt_wrench_into(jac, self._residual * self._wrench_scale, self._limit, out)
+        core.jt_wrench_into(self._policy.controller.jacobians, self._residual * self._wrench_scale, self._limit, out)
         return out
 
     def step(

@@ -22,11 +22,7 @@ import numpy as np
 from coop_envs.baselines import kernel
 from coop_envs.baselines.cascade import CascadeController, CascadePolicy
 from coop_envs.baselines.config import CascadeConfig
-
-try:  # the cascade's compiled step (ctrl's kernel); until it exists FusedLoop.available() is False
-    from coop_envs.baselines.kernel import controller_step
-except ImportError:  # pragma: no cover - transitional
-    controller_step = None
+from coop_envs.baselines.kernel import controller_step
 from numba import njit
 from numpy.typing import NDArray
 
@@ -207,8 +203,6 @@ class FusedLoop:
     def available(self, env: CoopImpedanceEnv) -> bool:
         """True when ``env`` can run compiled: fast path, no motion-capture noise, mj_step callable, and
         the controller's compiled step is the cascade's ``controller_step`` (the one this loop calls)."""
-        if controller_step is None or not hasattr(self.controller, "kernel_args"):
-            return False
         return (env.fast and not env._mocap_noise and self.controller.kernel_args()[0] is controller_step
                 and mj_step_address() is not None)
 
