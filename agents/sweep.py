@@ -102,7 +102,7 @@ class Distribution:
             return tune.loguniform(*self.loguniform)
         if self.randint is not None:
             return tune.randint(*self.randint)
-        return tune.choice(list(_plain(v) for v in self.choice or ()))
+        return tune.choice(list(to_dict(v) for v in self.choice or ()))
 
 
 @dataclass(frozen=True)
@@ -187,11 +187,6 @@ def load_sweep_config(name_or_path: str | Path) -> SweepConfig:
     return load_named(SweepConfig, SWEEP_DIR, name_or_path, "sweep config")
 
 
-def _plain(value: Any) -> Any:
-    """YAML-plain form of a value (tuples as lists)."""
-    return to_dict(value)
-
-
 def _nested(flat: dict[str, Any]) -> dict[str, Any]:
     """{"env.mismatch": x, "seed": 1} -> {"env": {"mismatch": x}, "seed": 1} (nested mappings merge)."""
     out: dict[str, Any] = {}
@@ -211,7 +206,7 @@ def _nested(flat: dict[str, Any]) -> dict[str, Any]:
         put(sub, rest, value)
 
     for key, value in flat.items():
-        put(out, key.split("."), _plain(value))
+        put(out, key.split("."), to_dict(value))
     return out
 
 
@@ -243,12 +238,9 @@ def validate(config: SweepConfig) -> TrainConfig:
     base = base_train_config(config)
     training_mismatches = set()
     for params in _validation_points(config):
-        trial = trial_train_config(base, params)
-        load_mismatch(trial.env.mismatch)
-        training_mismatches.add(Path(trial.env.mismatch).stem)
+        training_mismatches.add(load_mismatch(trial_train_config(base, params).env.mismatch).name)
     for name in config.evaluation.mismatches:
-        evaluated = load_mismatch(name)
-        if evaluated.name in training_mismatches or Path(name).stem in training_mismatches:
+        if load_mismatch(name).name in training_mismatches:
             raise ConfigError(
                 f"evaluation.mismatches: {name!r} is also a training mismatch of this sweep; "
                 "held-out evaluation needs mismatch configs the agents are not trained on"
@@ -298,9 +290,14 @@ def _report_callback(every: int, checkpoint_dir: Path, save_replay_buffer: bool,
     return TuneReport()
 
 
+def _steps(checkpoint: Path) -> int:
+    """The decisions of an SB3 checkpoint file named model_N_steps.zip."""
+    return int(checkpoint.stem.split("_")[-2])
+
+
 def _resume_point(checkpoint_dir: Path) -> Path | None:
     """The SB3 model file of a Tune checkpoint directory (None if it holds none)."""
-    models = sorted(checkpoint_dir.glob("model_*_steps.zip"), key=lambda p: int(p.stem.split("_")[-2]))
+    models = sorted(checkpoint_dir.glob("model_*_steps.zip"), key=_steps)
     return models[-1] if models else None
 
 
@@ -374,7 +371,7 @@ def run_trial(params: dict[str, Any], sweep: SweepConfig, base: TrainConfig, exp
     run = json.loads((run_dir / "run.json").read_text())
     metrics: dict[str, Any] = {
         **trial_metrics(docs),
-        "decisions": int(run["env_decisions"]) + (int(resume.stem.split("_")[-2]) if resume else 0),
+        "decisions": int(run["env_decisions"]) + (_steps(resume) if resume else 0),
         "train_wall_s": train_s,
         "eval_wall_s": time.perf_counter() - t0 - train_s,
         "cpu_s": time.process_time() - cpu0,  # this process's CPU time for training + evaluation
@@ -395,7 +392,7 @@ def run_trial(params: dict[str, Any], sweep: SweepConfig, base: TrainConfig, exp
 def _param_space(config: SweepConfig) -> dict[str, Any]:
     from ray import tune
 
-    space: dict[str, Any] = {k: tune.grid_search([_plain(v) for v in vs]) for k, vs in config.grid.items()}
+    space: dict[str, Any] = {k: tune.grid_search([to_dict(v) for v in vs]) for k, vs in config.grid.items()}
     space.update({k: d.tune_domain() for k, d in config.space.items()})
     return space
 

@@ -1,5 +1,6 @@
 """Tests of ``coop-envs sweep`` (agents/sweep.py): strict sweep configs, no Ray in the core, the
-smoke sweep on embedded Ray, retries of a killed trial, and interrupt + --resume."""
+smoke sweep on embedded Ray, retries of a killed trial, and interrupt + --resume. The two Ray sweeps
+(minutes each) are marked ``sweep`` and deselected by default: ``python -m pytest -q -m sweep``."""
 
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ import yaml
 from coop_envs.agents.sweep import (
     SWEEP_DIR,
     SweepConfig,
+    _resume_point,
     aggregate,
     configuration_key,
     load_sweep_config,
@@ -67,6 +69,15 @@ def test_bad_sweep_configs_are_rejected_naming_the_field(changes: dict[str, obje
     with pytest.raises(CoopEnvsError) as info:
         validate(_sweep(**changes))
     assert message in str(info.value)
+
+
+def test_resume_point_is_the_latest_checkpoint(tmp_path: Path) -> None:
+    """A Tune checkpoint directory resumes from its highest model_N_steps.zip (numeric, not lexical)."""
+    assert _resume_point(tmp_path) is None
+    for n in (900, 10000, 64):
+        (tmp_path / f"model_{n}_steps.zip").write_bytes(b"")
+    (tmp_path / "model_replay_buffer_20000_steps.pkl").write_bytes(b"")
+    assert _resume_point(tmp_path) == tmp_path / "model_10000_steps.zip"
 
 
 def test_trial_metrics_follow_the_evaluation_means() -> None:
@@ -168,6 +179,7 @@ def _check_finished(doc: dict[str, object], n: int) -> None:
         assert t["decisions"] > 0 and t["wall_time_s"] > 0
 
 
+@pytest.mark.sweep
 def test_smoke_sweep_runs_four_trials_on_embedded_ray(tmp_path: Path) -> None:
     """`coop-envs sweep --config smoke` on embedded Ray: 4 finished trials with finite metrics, a
     checkpoint and a model each, learning curves, and sweep.md aggregating 2 configurations x 2 seeds."""
@@ -209,6 +221,7 @@ def _finished_in_tune(trial: Path) -> bool:
     return result.exists() and any(json.loads(line).get("finished") for line in result.read_text().splitlines())
 
 
+@pytest.mark.sweep
 def test_killed_trial_is_retried_and_interrupted_sweep_resumes(tmp_path: Path) -> None:
     """A trial whose worker is SIGKILLed restarts from its Tune checkpoint; SIGINT stops the sweep
     with one trial finished and one not; --resume finishes the other without re-running the first."""
