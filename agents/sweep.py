@@ -471,11 +471,11 @@ def collect(results: Any, config: SweepConfig, base: TrainConfig) -> list[dict[s
             rows = df[df["finished"] != True] if "finished" in df else df  # noqa: E712 - pandas mask
             curve = [[int(d), float(r), float(w)] for d, r, w in
                      zip(rows["decisions"], rows["ep_return_mean"], rows["train_wall_s"], strict=True)]
-        attempts_log = Path(result.path) / "attempts.log"
-        attempts = len(attempts_log.read_text().splitlines()) if attempts_log.exists() else 0
+        attempts_log = Path(result.path or ".") / "attempts.log"
+        attempts = len(attempts_log.read_text().splitlines()) if result.path and attempts_log.exists() else 0
         evaluated = {k: v for k, v in metrics.items() if "/" in k or k == "score"} if finished else {}
         trials.append({
-            "trial_id": metrics.get("trial_id", Path(result.path).name.removeprefix("trial_")),
+            "trial_id": metrics.get("trial_id", Path(result.path or "").name.removeprefix("trial_")),
             "status": "finished" if finished else ("errored" if result.error is not None else "unfinished"),
             "params": params,
             "config": to_dict(trial_train_config(base, params)),
@@ -490,7 +490,7 @@ def collect(results: Any, config: SweepConfig, base: TrainConfig) -> list[dict[s
             "checkpoint": result.checkpoint.path if result.checkpoint is not None else None,
             "model": metrics.get("model"),
             "path": result.path,
-            "error": None if result.error is None else str(result.error).splitlines()[0][:500],
+            "error": None if result.error is None else (str(result.error).splitlines() or [repr(result.error)])[0],
             "curve": curve,
         })
     return sorted(trials, key=lambda t: json.dumps(t["params"], sort_keys=True))
