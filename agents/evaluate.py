@@ -10,15 +10,14 @@ of ``configs/controllers/cascade_pi.yaml``, :func:`with_adaptation`). The env co
 agent was trained with (``config.yaml`` of its run directory); ``--scenario`` / ``--controller``
 replace its scenario / base controller for agent and baselines alike.
 
-Metrics per episode (N, m, rad; RMS over the episode after ``STARTUP_WINDOW``):
+Metrics per episode (N, m, rad; RMS over the whole episode, which starts in static equilibrium):
 ``contact_force_error_rms`` ||f_ext - f_ext,c||; ``internal_wrench_error_rms`` the reward's
 ||f_I - f_Id|| + 10 ||mu_I - mu_Id|| (N-equivalent, moments weighted 10 N/(N m));
 ``internal_force_error_rms`` ||f_I - f_Id|| alone (stacked arms); ``position_error_rms`` and
 ``rotation_error_rms`` of the object; the same two wrench RMS over the contact phase only
 (``*_rms_contact``: from the contact command's start, scenarios with contact) and over the phase
 before it (``*_rms_free``); ``episode_return`` (the env's reward); ``duration`` (s, simulated time
-until the episode ended); ``terminated``. An episode that ends within the start-up window is
-measured over all its steps; a phase the episode never reached is NaN and left out of its mean.
+until the episode ended); ``terminated``. A phase the episode never reached is NaN and left out of its mean.
 Reported: mean and 95% bootstrap CI over episodes per policy, and the relative improvement of the
 agent over each baseline, 1 - mean(agent) / mean(baseline) (for the return: (R_agent - R_base) /
 |R_base|), with a paired bootstrap CI; ``improvement`` is the one over ``cascade``.
@@ -39,7 +38,7 @@ from coop_envs.agents.mismatch import MismatchConfig, load_mismatch
 from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
 from coop_envs.agents.train import HELD_OUT_SEED_BASE, TrainConfig, algorithm_class
 from coop_envs.baselines.config import CascadeConfig, load_controller_config
-from coop_envs.baselines.evaluate import STARTUP_WINDOW, Rollout, plot_rollouts
+from coop_envs.baselines.evaluate import Rollout, plot_rollouts
 from numpy.typing import NDArray
 
 from coop_envs.config import from_dict
@@ -83,9 +82,7 @@ def episode(env: CoopImpedanceResidualEnv, act: Act, seed: int) -> Rollout:
 def tracking_metrics(r: Rollout, contact_start: float | None = None) -> dict[str, float]:
     """The module's metrics of one rollout (see the module docstring); ``contact_start`` [s] of the
     scenario's contact command (None: no contact phase, the ``*_contact`` / ``*_free`` metrics are NaN)."""
-    run = r.time >= STARTUP_WINDOW
-    if not run.any():  # ended within the start-up window: the whole episode
-        run[:] = True
+    run = np.ones(len(r.time), bool)
 
     def rms(x: NDArray[np.float64], mask: NDArray[np.bool_] = run) -> float:
         return float(np.sqrt(np.mean(x[mask] ** 2))) if mask.any() else float("nan")

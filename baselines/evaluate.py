@@ -1,9 +1,9 @@
 """Rollouts of a policy on a scenario, the metrics of spec scenarios.md, and thesis-style figures.
 
 Metric names (part of the interface; N, N m, m, rad, s; "settled" = the last ``SETTLED_WINDOW``
-seconds of the episode). Internal-wrench peaks and RMS skip the first ``STARTUP_WINDOW`` seconds:
-the first observation after reset holds the wrenches of the still unactuated arms, and the jump
-to the controller's torques is a start-up transient that is not part of the thesis's figures.
+seconds of the episode). Nothing is skipped at the start: the env resets into static equilibrium
+(``CoopPhysics.hold_static``), so the first observation is the state the episode starts from.
+Every sample pairs quantities of one instant (``info`` and the physics' qpos-based pose).
 
 - ``internal_force_peak`` / ``_rms`` / ``_peak_settled`` / ``_rms_settled``: max over arms of ||f_I,i||
 - ``internal_moment_peak`` / ``_rms`` / ``_peak_settled`` / ``_rms_settled``: same for ||mu_I,i||
@@ -34,7 +34,6 @@ from coop_envs.env import CoopImpedanceEnv
 from coop_envs.geometry import orientation_error
 
 SETTLED_WINDOW = 0.5  # [s]
-STARTUP_WINDOW = 0.05  # [s]
 DRIFT_LIMITS = (1e-4, 1e-3)  # [m], [rad]
 
 
@@ -126,10 +125,9 @@ def metrics(r: Rollout, contact_start: float | None) -> dict[str, float | bool |
     """The scenario metrics of one rollout (see the module docstring)."""
     t = r.time
     settled = t >= t[-1] - SETTLED_WINDOW
-    running = t >= STARTUP_WINDOW
     out: dict[str, float | bool | int] = {}
     for name, part in (("force", 0), ("moment", 1)):
-        n = _per_arm_norms(r.internal_wrench[running], part)
+        n = _per_arm_norms(r.internal_wrench, part)
         settled_n = _per_arm_norms(r.internal_wrench[settled], part)
         out[f"internal_{name}_peak"] = float(n.max())
         out[f"internal_{name}_rms"] = float(np.sqrt(np.mean(n**2)))

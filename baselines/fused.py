@@ -71,8 +71,9 @@ def _record(rec: np.ndarray, k: int, info: np.ndarray, obs_refs: np.ndarray, qpo
     row[REC_DRIFT + 1] = info[core.K_DRIFT_ROT]
     for j in range(3):
         row[5 + j] = obs_refs[core.T_P + j] - qpos[oq + j]
-    # e(R_o, R_c) = 1/2 vee(R_c R_o^T - R_o R_c^T), R_o = xmat[ob] (as physics.object_rotation())
-    ra = xmat[ob]
+    # e(R_o, R_c) = 1/2 vee(R_c R_o^T - R_o R_c^T), R_o from qpos's quaternion (as physics.object_rotation())
+    ra = np.empty(9)
+    core.quat_to_matrix_into(qpos[oq + 3:oq + 7], ra)
     rb = obs_refs[core.T_R:core.T_R + 9]
     m01 = rb[0] * ra[3] + rb[1] * ra[4] + rb[2] * ra[5]
     m02 = rb[0] * ra[6] + rb[1] * ra[7] + rb[2] * ra[8]
@@ -131,8 +132,8 @@ def run_steps(
             action[j] = base[j] + residual[j]
         clipped = core.pre_step(action, ii, pp, views, table, row, act, backup)
         call_mj_step(step_addr, m_addr, d_addr)
-        code = core.post_step(ii, pp, views, backup, table, row + 1, table[row + 1, time_col], True, noise[k],
-                              use_noise, h, obs, act, info, r_work)
+        code = core.post_step(ii, pp, views, backup, table, row + 1, row, table[row + 1, time_col], True,
+                              noise[k], use_noise, h, obs, act, info, r_work)
         clipped_out[0] = clipped
         if code == 1:
             return k, DIVERGED

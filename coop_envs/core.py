@@ -99,6 +99,21 @@ def orientation_error_norm(ra: np.ndarray, rb: np.ndarray) -> float:
 
 
 @njit(cache=True)
+def quat_to_matrix_into(q: np.ndarray, out: np.ndarray) -> None:
+    """Rotation matrix (row-major 9-vector ``out``) of the unit quaternion q = [w, x, y, z]."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    out[0] = w * w + x * x - y * y - z * z
+    out[4] = w * w - x * x + y * y - z * z
+    out[8] = w * w - x * x - y * y + z * z
+    out[1] = 2.0 * (x * y - w * z)
+    out[2] = 2.0 * (x * z + w * y)
+    out[3] = 2.0 * (x * y + w * z)
+    out[5] = 2.0 * (y * z - w * x)
+    out[6] = 2.0 * (x * z - w * y)
+    out[7] = 2.0 * (y * z + w * x)
+
+
+@njit(cache=True)
 def norm3(x: float, y: float, z: float) -> float:
     """Euclidean norm of (x, y, z)."""
     return math.sqrt(x * x + y * y + z * z)
@@ -367,7 +382,8 @@ def observe(ii: np.ndarray, pp: np.ndarray, views: tuple, table: np.ndarray, row
         obs[o[6] + k] = qpos[oq + k]
     for k in range(4):
         obs[o[7] + k] = qpos[oq + 3 + k]
-    rm = xmat[ob]
+    rm = np.empty(9)
+    quat_to_matrix_into(qpos[oq + 3:oq + 7], rm)  # qpos/qvel's instant (xmat is one step older)
     w0, w1, w2 = qvel[od + 3], qvel[od + 4], qvel[od + 5]
     for k in range(3):
         obs[o[8] + k] = qvel[od + k]
@@ -384,29 +400,35 @@ def observe(ii: np.ndarray, pp: np.ndarray, views: tuple, table: np.ndarray, row
 
 
 @njit(cache=True)
-def step_info(ii: np.ndarray, pp: np.ndarray, views: tuple, table: np.ndarray, row: int, h: np.ndarray,
-              f_ext: float, act: np.ndarray, info: np.ndarray, r_work: np.ndarray) -> bool:
+def step_info(ii: np.ndarray, pp: np.ndarray, views: tuple, table: np.ndarray, row: int, row_d: int,
+              h: np.ndarray, f_ext: float, act: np.ndarray, info: np.ndarray, r_work: np.ndarray) -> bool:
     """The step's info scalars/vectors into ``info`` (see the ``K_*`` constants); returns terminated
-    (without the divergence flag, which the caller adds)."""
-    qpos, _qv, _xf, _ct, _sd, sxpos, sxmat, _xp, _xq, xmat, _w = views
+    (without the divergence flag, which the caller adds).
+
+    Same-instant pairing: the internal wrench is that of the sensor instant (after mj_step: t_k,
+    sensors, site and body positions), paired with the desired one of reference row ``row_d`` (the
+    sensor instant's); pose errors and contact force are those of qpos's instant, row ``row``."""
+    qpos, _qv, _xf, _ct, _sd, sxpos, sxmat, xpos, _xq, _xm, _w = views
     n = ii[I_N]
     oq, ob = ii[I_OBJ_QPOS], ii[I_OBJ_BODY]
     arm_sites = ii[ii[I_ARM_SITES]:ii[I_ARM_SITES] + n]
     obj_sites = ii[ii[I_OBJ_SITES]:ii[I_OBJ_SITES] + n]
     for i in range(n):
         for k in range(3):
-            r_work[i, k] = sxpos[arm_sites[i], k] - qpos[oq + k]
+            r_work[i, k] = sxpos[arm_sites[i], k] - xpos[ob, k]
     h_int = info[K_VECTORS:K_VECTORS + 6 * n]
     internal_wrench_into(h, r_work, h_int)
     h_d = info[K_VECTORS + 6 * n:K_VECTORS + 12 * n]
     for k in range(6 * n):
-        h_d[k] = table[row, T_H + k]
+        h_d[k] = table[row_d, T_H + k]
     fc = info[K_VECTORS + 12 * n:K_VECTORS + 12 * n + 3]
     for k in range(3):
         fc[k] = table[row, T_H + 6 * n + k]
     pos_err = norm3(table[row, T_P] - qpos[oq], table[row, T_P + 1] - qpos[oq + 1],
                     table[row, T_P + 2] - qpos[oq + 2])
-    rot_err = orientation_error_norm(xmat[ob], table[row, T_R:T_R + 9])
+    rm = np.empty(9)
+    quat_to_matrix_into(qpos[oq + 3:oq + 7], rm)
+    rot_err = orientation_error_norm(rm, table[row, T_R:T_R + 9])
     f_vec = np.zeros(3)
     f_vec[2] = f_ext
     reward_terms_into(pp[P_W_INT], pp[P_W_CONTACT], pp[P_W_POSE], pp[P_W_EFFORT], pp[P_MOMENT_SCALE],
@@ -489,15 +511,16 @@ def pack_floats(wall: WallParams, radius: float, limits: TerminationLimits, weig
 
 @njit(cache=True)
 def post_step(ii: np.ndarray, pp: np.ndarray, views: tuple, backup: tuple, table: np.ndarray, row: int,
-              time: float, check: bool, noise: np.ndarray, use_noise: bool, h: np.ndarray, obs: np.ndarray,
+              row_d: int, time: float, check: bool, noise: np.ndarray, use_noise: bool, h: np.ndarray, obs: np.ndarray,
               act: np.ndarray, info: np.ndarray, r_work: np.ndarray) -> int:
     """After mj_step: if ``check`` and the step diverged, return 1 and compute nothing (the caller
     restores the state and calls again with ``check=False``); else the observation (:func:`observe`)
-    and info (:func:`step_info`) at reference row ``row``; returns 2 if terminated (damage, pose error), else 0."""
+    and info (:func:`step_info`) at reference rows ``row`` (qpos's instant) and ``row_d`` (the
+    sensors' instant); returns 2 if terminated (damage, pose error), else 0."""
     if check and diverged(ii, views, backup):
         return 1
     f_ext = observe(ii, pp, views, table, row, time, noise, use_noise, h, obs)
-    return 2 if step_info(ii, pp, views, table, row, h, f_ext, act, info, r_work) else 0
+    return 2 if step_info(ii, pp, views, table, row, row_d, h, f_ext, act, info, r_work) else 0
 
 
 @njit(cache=True)

@@ -30,7 +30,14 @@ from coop_envs import core
 from coop_envs.arm_model import ArmModel, scene_arm_models
 from coop_envs.config import from_dict, load_yaml, replace_nested
 from coop_envs.errors import InvalidActionError
-from coop_envs.geometry import internal_wrench, matrix_to_quat, quat_to_matrix, rotvec_to_matrix
+from coop_envs.geometry import (
+    grasp_matrix,
+    grasp_pinv,
+    internal_wrench,
+    matrix_to_quat,
+    quat_to_matrix,
+    rotvec_to_matrix,
+)
 from coop_envs.kinematics import grasp_frames, seed_for, solve_ik
 from coop_envs.params import URDF_ARMS, SceneParams, load_scene
 from coop_envs.physics import CoopPhysics
@@ -196,6 +203,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.observation_space = spaces.Box(-big, big, (self.obs_layout.size,), np.float32)
         self.dt = self.scene.timestep
         self._refs = References.allocate(n)
+        self._h_int_sensors = np.zeros(6 * n)  # desired internal wrench at the sensors' instant
         self._obs = np.zeros(self.obs_layout.size)
         self._measured = np.concatenate(
             [np.arange(sl.start, sl.stop) for name, sl in self.obs_layout.slices.items() if name in MEASURED_PARTS]
@@ -290,7 +298,8 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
         ``options={"scenario": NAME}`` switches scenario. The actual object pose is the commanded
         one plus the scenario's initial offset (fixed part plus seeded random part); the arms are
-        put on their grasps by IK (elbow-down), velocities zero, welds unstrained.
+        put on their grasps by IK (elbow-down), velocities zero, welds unstrained, and held in static
+        equilibrium (:meth:`CoopPhysics.hold_static`: the object's weight shared through G^+).
         """
         super().reset(seed=seed)
         options = dict(options or {})
@@ -317,6 +326,11 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         else:
             ph.set_state(None, p_o, matrix_to_quat(r_o))
             ph.set_ideal_ee_poses(np.array([f[0] for f in frames]), np.array([matrix_to_quat(f[1]) for f in frames]))
+        # Static equilibrium: the object's weight shared through G^+ (no internal wrench), so the
+        # first observation is the state the episode starts from, not one of unactuated arms.
+        weight = np.zeros(6)
+        weight[:3] = self.scene.object.mass * np.asarray(self.scene.gravity)
+        ph.hold_static(-(grasp_pinv(grasp_matrix(ph.grasp_points() - p_o)) @ weight).reshape(self.n_arms, 6))
         noise = self.sensor_noise
         self._bias[:] = np.tile(np.concatenate([noise.force_bias, noise.torque_bias]), self.n_arms)
         if noise.random_bias_std > 0:
@@ -330,7 +344,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             self._row = 0
             self._act[:] = 0.0
             self._draw_noise()
-            self._post(False, 0)
+            self._post(False, 0, 0)
             self._mocap()
             if noise.delay_steps:
                 self._delay_measured(self._obs32)
@@ -338,6 +352,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         h = self.physics.ee_wrenches().ravel().copy()
         f_ext = self.physics.wall_force()
         obs = self._observe(h, f_ext)
+        self._h_int_sensors[:] = self._refs.h_int
         info = self._info(np.zeros(self.action_space.shape), 0, False, h, f_ext)
         return obs, info
 
@@ -366,7 +381,10 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         a = self._validate_action(action)
         clipped = int(np.count_nonzero(np.abs(a) > 1.0))
         a = np.clip(a, -1.0, 1.0)
-        # self._refs holds the references at the current time (filled by the last _observe).
+        # self._refs holds the references at the current time (filled by the last _observe). After the
+        # step the sensors are still of this instant: keep its desired internal wrench to pair with them
+        # (a diverged step is restored with mj_forward, and the refs are then re-evaluated at this instant).
+        self._h_int_sensors[:] = self._refs.h_int
         diverged = self.physics.step(a * self.action_scale, self._refs.disturbance)
         self._steps += 1
         h = self.physics.ee_wrenches().ravel().copy()  # simulated (noise-free) h_i, stacked
@@ -406,11 +424,11 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         mujoco.mj_step(ph.model, ph.data)
         self._steps += 1
         self._draw_noise()
-        code = self._post(True, self._row + 1)
+        code = self._post(True, self._row + 1, self._row)  # sensors still at the previous instant
         diverged = code == 1
         if diverged:
-            ph.restore(t)
-            code = self._post(False, self._row)
+            ph.restore(t)  # mj_forward: everything at the restored instant
+            code = self._post(False, self._row, self._row)
         else:
             self._row += 1
         self._mocap()
@@ -430,9 +448,10 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         if self._white_noise:
             self._noise[:] = self.np_random.normal(0.0, 1.0, self._noise.shape)
 
-    def _post(self, check: bool, row: int) -> int:
-        """:func:`coop_envs.core.post_step` on this env's buffers at reference row ``row``."""
-        return int(core.post_step(self._ii, self._pp, self._views, self._backup, self._table, row,
+    def _post(self, check: bool, row: int, row_d: int) -> int:
+        """:func:`coop_envs.core.post_step` on this env's buffers at reference rows ``row`` (state) and
+        ``row_d`` (sensors)."""
+        return int(core.post_step(self._ii, self._pp, self._views, self._backup, self._table, row, row_d,
                                   self.physics.data.time, check, self._noise, self._white_noise, self._h,
                                   self._obs32, self._act, self._info_buf, self._r_work))
 
@@ -537,11 +556,12 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     def true_internal_wrench(self, h: Array | None = None) -> Array:
         """h_I = (I - G^+ G) h (T3.43) on the simulated (noise-free) wrenches h (default: read now)
-        and the true grasp geometry."""
+        and the true grasp geometry of the same instant (site and body positions, not qpos)."""
         ph = self.physics
         h = ph.ee_wrenches().ravel() if h is None else h
         out = np.empty(6 * self.n_arms)
-        core.internal_wrench_into(np.asarray(h, dtype=float), ph.grasp_points() - ph.object_position(), out)
+        r = ph.grasp_points() - ph.object_position_at_sensors()  # the sensors' instant (t_k after a step)
+        core.internal_wrench_into(np.asarray(h, dtype=float), r, out)
         return out
 
     def internal_wrench_definitions(self, command: Array) -> dict[str, Array]:
@@ -556,7 +576,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         from coop_envs.allocator import internal_wrench_gauss, internal_wrench_reduced
 
         ph, n, sc = self.physics, self.n_arms, self.scene
-        p, p_o = ph.grasp_points().copy(), ph.object_position().copy()
+        p, p_o = ph.grasp_points().copy(), ph.object_position_at_sensors().copy()
         w_o = ph.object_twist()[3:]
         m_blocks = np.zeros((n, 6, 6))
         h_sum = np.zeros((n, 6))
@@ -588,13 +608,13 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         h_i = self.true_internal_wrench(h)
         pos_err, rot_err = pose_errors(ph.object_position(), ph.object_rotation(), refs.p, refs.R)
         terms = reward_terms(
-            self.reward_weights, h_i, refs.h_int, f_ext, refs.f_contact, pos_err, rot_err, action
+            self.reward_weights, h_i, self._h_int_sensors, f_ext, refs.f_contact, pos_err, rot_err, action
         )
         drift = ph.grasp_drift()
         return {
             "reward_terms": terms,
             "internal_wrench": h_i,
-            "internal_wrench_desired": refs.h_int.copy(),
+            "internal_wrench_desired": self._h_int_sensors.copy(),
             "contact_force": f_ext,
             "contact_force_commanded": refs.f_contact.copy(),
             "position_error": pos_err,

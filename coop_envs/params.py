@@ -216,6 +216,10 @@ class SceneParams:
             positive(name, getattr(self, name))
         if self.integrator not in ("Euler", "implicitfast", "implicit", "RK4"):
             raise ConfigError(f"integrator: expected a MuJoCo integrator name, got {self.integrator!r}")
+        if 0 < self.weld.solref[0] < 2 * self.timestep:  # MuJoCo would clamp it silently (refsafe)
+            raise ConfigError(
+                f"weld.solref: expected a time constant >= 2 timestep = {2 * self.timestep} s, got {self.weld.solref[0]}"
+            )
 
     def action_scale(self) -> np.ndarray:
         """Physical value of action 1.0 per actuator: joint torque limits (N m) of every arm, or for

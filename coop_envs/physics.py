@@ -91,6 +91,7 @@ class CoopPhysics:
         self._warn_backup = np.zeros(len(_DIVERGENCE_WARNINGS), dtype=np.int64)
         self._wall_force = 0.0
         self._wrenches = np.zeros((n, 6))
+        self._rot9 = np.zeros(9)
 
     def set_scene(self, scene: SceneParams, object_position: Array, object_rotation: Array) -> None:
         """Change the plant's parameters in place: the model of ``scene`` (same arms, joints, welds and
@@ -124,6 +125,30 @@ class CoopPhysics:
             d.qpos[self.arm_qpos] = q_arms
         d.qpos[self.object_qpos] = np.concatenate([object_position, object_quat])
         mujoco.mj_forward(self.model, d)
+
+    def hold_static(self, wrenches: Array) -> None:
+        """Hold the current resting state in static equilibrium: actuator commands such that every EE
+        exerts ``wrenches`` (n, 6) [N; N m, world, at the grasp] on the object, then mj_forward so
+        that the sensors read that state.
+
+        Philips arms: tau_i = g_i(q) + J_i^T h_i (MuJoCo's bias forces at zero velocity and grasp-site
+        Jacobian, i.e. the plant's own model), divided by the actuator gear. Ideal EEs: the applied
+        wrench h_i - m_i g. Velocities must be zero (call after set_state).
+        """
+        m, d = self.model, self.data
+        mujoco.mj_forward(m, d)  # qfrc_bias = gravity at zero velocity; site Jacobians at q
+        if self.ideal:
+            d.xfrc_applied[self.ee_bodies] = wrenches
+            d.xfrc_applied[self.ee_bodies, :3] -= m.body_subtreemass[self.ee_bodies, None] * m.opt.gravity
+        else:
+            jac = np.zeros((6, m.nv))
+            tau = np.zeros(m.nu)
+            for i, site in enumerate(self.arm_sites):
+                mujoco.mj_jacSite(m, d, jac[:3], jac[3:], site)
+                dof = self.arm_dof[i]
+                tau[6 * i : 6 * i + 6] = d.qfrc_bias[dof] + jac[:, dof].T @ wrenches[i]
+            d.ctrl[:] = tau / m.actuator_gear[:, 0]
+        mujoco.mj_forward(m, d)
 
     def set_ideal_ee_poses(self, positions: Array, quats: Array) -> None:
         """Place the ideal end-effector bodies (free joints) at given world poses."""
@@ -242,8 +267,16 @@ class CoopPhysics:
         return self.data.qpos[self.object_qpos.start + 3 : self.object_qpos.stop]
 
     def object_rotation(self) -> Array:
-        """Object rotation matrix (body to world)."""
-        return self.data.xmat[self.object_body].reshape(3, 3)
+        """Object rotation matrix (body to world), from qpos: the same instant as object_position().
+
+        (After mj_step, qpos is at t_k+1 while xmat, xpos and the sensors are still at t_k.)
+        """
+        core.quat_to_matrix_into(self.object_quat(), self._rot9)
+        return self._rot9.reshape(3, 3)
+
+    def object_position_at_sensors(self) -> Array:
+        """Object centre (m, world) at the instant of the sensor readings and site positions (xpos)."""
+        return self.data.xpos[self.object_body]
 
     def object_twist(self) -> Array:
         """Object twist [v (m/s); w (rad/s)], both world axes."""

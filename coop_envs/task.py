@@ -44,7 +44,9 @@ class TerminationLimits:
     """Episode ends (terminated) when the object is "damaged" or the pose error is too large."""
 
     max_internal_force: float = 50.0  # [N], max over arms of ||f_I,i||
-    max_internal_moment: float = 5.0  # [N m], max over arms of ||mu_I,i||
+    # [N m], max over arms of ||mu_I,i||. 2 N m keeps the welds within their 1 mrad bound (0.88 mrad
+    # there; 1.2 mrad at 5 N m), tests/test_fidelity.py::test_weld_rotational_margin.
+    max_internal_moment: float = 2.0
     max_position_error: float = 0.1  # [m], ||p_o - p_c||
     max_rotation_error: float = 0.5  # [rad], ||e(R_o, R_c)|| (sin of the angle)
 

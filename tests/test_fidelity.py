@@ -111,3 +111,136 @@ def test_corrected_form_settles_exactly() -> None:
     assert not np.isnan(mc["contact_force_settling_time"])
     assert mc["contact_force_steady_state_error"] < 0.25 * mm["contact_force_steady_state_error"]
     assert rc.contact_force[rc.time > 1.0, 2].min() > 4.0  # never loses contact
+
+
+# --- a consistent first step (item 2), same-instant quantities (item 6), episodes that differ (item 8) ---
+@pytest.mark.parametrize(("fast", "kind"), [(False, "philips"), (True, "philips"), (False, "ideal"), (True, "ideal")])
+def test_reset_is_static_equilibrium(fast: bool, kind: str) -> None:
+    """The first observation is a held object: the sensors carry its weight (within the welds' 2%
+    softness), with no internal wrench to speak of (was 0.32 N / 0.032 N m with unactuated arms)."""
+    kw = {"arm_model": "ideal", "scenario": "report_translation"} if kind == "ideal" else {}
+    env = CoopImpedanceEnv(fast=fast, **kw)
+    _, info = env.reset(seed=0)
+    h = env.physics.ee_wrenches()
+    weight = env.scene.object.mass * 9.81
+    assert h[:, 0].sum() == pytest.approx(weight, rel=0.02)
+    assert np.abs(h[:, 1:3].sum(axis=0)).max() < 1e-3
+    h_int = info["internal_wrench"].reshape(-1, 6)
+    assert np.linalg.norm(h_int[:, :3], axis=1).max() < 5e-3
+    assert np.linalg.norm(h_int[:, 3:], axis=1).max() < 2e-3
+
+
+@pytest.mark.parametrize("fast", [False, True])
+def test_reported_quantities_share_one_instant(fast: bool) -> None:
+    """info pairs h_I with h_Id of the sensors' instant, and the rotation error uses the attitude of
+    the same instant as the position error and the references (qpos, not the one-step-old xmat)."""
+    from coop_envs.baselines import CascadePolicy
+
+    from coop_envs.geometry import orientation_error, quat_to_matrix
+
+    env = CoopImpedanceEnv(scenario="compression_2n", fast=fast)  # h_Id ramps over 0.2-0.7 s
+    obs, _ = env.reset(seed=0)
+    policy = CascadePolicy(load_controller_config("motion_internal"))
+    for _ in range(300):
+        h_d_before = env.references.h_int.copy()
+        obs, _, _, _, info = env.step(policy.act(obs))
+        np.testing.assert_array_equal(info["internal_wrench_desired"], h_d_before)
+        ph, refs = env.physics, env.references
+        expected = np.linalg.norm(orientation_error(quat_to_matrix(ph.object_quat()), refs.R))
+        assert info["rotation_error"] == pytest.approx(expected, rel=1e-9, abs=1e-15)
+    assert np.abs(h_d_before).max() > 0.1  # the ramp is under way, so the pairing mattered
+
+
+def test_episode_seed_draws_initial_offset() -> None:
+    """Every thesis scenario draws the random part of its initial offset from the reset seed."""
+    for name in THESIS_SCENARIOS:
+        env = CoopImpedanceEnv(scenario=name)
+        a, b, c = (env.obs_layout.get(env.reset(seed=s)[0], "object_pos").copy() for s in (0, 1, 0))
+        assert np.abs(a - b).max() > 1e-5 and np.array_equal(a, c), name
+
+
+# --- physics (item 7) ------------------------------------------------------------------------------
+def test_dynamic_wall_from_sphere_motion() -> None:
+    """Welds off, g = 0: the sphere bounces off the wall; the force inferred from its own motion,
+    -m dv/dt, is S d + B d_dot with S = 1e4 N/m and B = 1 N s/m and never pulls."""
+    env = CoopImpedanceEnv(scenario="wall_motion_only", fast=False, scene_overrides={"gravity": (0.0, 0.0, 0.0)})
+    env.reset(seed=0)
+    ph, sc = env.physics, env.scene
+    d = ph.data
+    d.eq_active[:] = 0
+    touch = sc.wall.position - sc.object.radius
+    d.qpos[ph.object_qpos.start + 2] = touch - 1e-4
+    d.qvel[ph.object_dof] = 0.0
+    d.qvel[ph.object_dof.start + 2] = 0.05  # m/s towards the wall
+    d.ctrl[:] = 0.0
+    pen, vel, force = [], [], []
+    for _ in range(200):
+        z, v = float(ph.object_position()[2]), float(d.qvel[ph.object_dof.start + 2])
+        assert not ph.step(np.zeros(6 * sc.n_arms))
+        pen.append(z - touch)
+        vel.append(v)
+        force.append(-sc.object.mass * (d.qvel[ph.object_dof.start + 2] - v) / sc.timestep)
+    pen, vel, force = np.array(pen), np.array(vel), np.array(force)
+    assert vel[-1] < 0  # it came back
+    assert force.min() > -1e-9  # never pulls
+    np.testing.assert_allclose(force[pen <= 0], 0.0, atol=1e-9)
+    inside = (pen > 0) & (1e4 * pen + vel > 0)
+    (s, b), *_ = np.linalg.lstsq(np.c_[pen[inside], vel[inside]], force[inside], rcond=None)
+    assert s == pytest.approx(1e4, rel=1e-6) and b == pytest.approx(1.0, rel=1e-4)
+
+
+def test_newton_euler_on_sensor_wrenches() -> None:
+    """The object's Newton-Euler balance closes on the F/T sensor wrenches to 1e-6 N and 1e-6 N m
+    along a cascade run with motion, rotation and wall contact."""
+    from coop_envs.baselines import CascadePolicy
+
+    env = CoopImpedanceEnv(scenario="wall_all_loops", fast=False)
+    obs, _ = env.reset(seed=0)
+    ph = env.physics
+    m, d = ph.model, ph.data
+    mass = m.body_mass[ph.object_body]
+    inertia = m.body_inertia[ph.object_body]
+    policy = CascadePolicy(load_controller_config("all_loops"))
+    worst = np.zeros(2)
+    for _ in range(700):
+        v0 = d.qvel[ph.object_dof].copy()
+        obs, *_ = env.step(policy.act(obs))
+        h_new = ph.ee_wrenches()  # sensors at the step's start instant (t_k)
+        r = ph.grasp_points() - ph.object_position_at_sensors()
+        rot = d.xmat[ph.object_body].reshape(3, 3)
+        acc = (d.qvel[ph.object_dof] - v0) / env.dt
+        xfrc = d.xfrc_applied[ph.object_body]
+        f = h_new[:, :3].sum(axis=0) + mass * m.opt.gravity + xfrc[:3]
+        mu = (h_new[:, 3:] + np.cross(r, h_new[:, :3])).sum(axis=0) + xfrc[3:]
+        w = v0[3:]
+        euler = inertia * acc[3:] + np.cross(w, inertia * w)  # body frame
+        worst = np.maximum(worst, [np.abs(mass * acc[:3] - f).max(), np.abs(euler - rot.T @ mu).max()])
+    assert worst[0] < 1e-6 and worst[1] < 1e-6, worst
+
+
+def test_weld_solref_at_least_two_steps() -> None:
+    """The welds' time constant is >= 2 dt (MuJoCo clamps it silently otherwise), and smaller is rejected."""
+    env = CoopImpedanceEnv()
+    m = env.physics.model
+    assert np.all(m.eq_solref[:, 0] >= 2 * m.opt.timestep)
+    with pytest.raises(ConfigError, match="solref"):
+        CoopImpedanceEnv(scene_overrides={"timestep": 0.002})
+
+
+def test_weld_rotational_margin() -> None:
+    """At the termination bound on the internal moment the welds twist by less than their 1 mrad bound
+    (an internal torsion held by the arms' J^T; compliance about 6.4e-4 rad/(N m) at 0.5 N m)."""
+    from coop_envs.arm_model import ArmModel
+
+    env = CoopImpedanceEnv(scenario="free_motion_motion_only", fast=False)
+    env.reset(seed=0)
+    ph, sc = env.physics, env.scene
+    arms = [ArmModel(sc.arm, np.array(b), np.array(sc.gravity)) for b in sc.base_positions]
+    mu = env.limits.max_internal_moment
+    extra = np.array([[0, 0, 0, 0, mu, 0], [0, 0, 0, 0, -mu, 0]], dtype=float)  # torsion about the grasp axis
+    h0 = ph.ee_wrenches().copy()
+    for _ in range(300):
+        q = ph.arm_q()
+        ph.step(np.concatenate([a.gravity(q[i]) + a.jacobian(q[i]).T @ (h0[i] + extra[i]) for i, a in enumerate(arms)]))
+    assert np.linalg.norm(env.true_internal_wrench()[3:6]) == pytest.approx(mu, rel=1e-3)
+    assert ph.grasp_drift()[:, 1].max() < 1e-3

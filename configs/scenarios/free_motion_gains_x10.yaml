@@ -7,7 +7,8 @@ thesis_figure: "4.7"
 duration: 1.5
 controller: motion_internal_gains_x10
 initial_pose: {position: [-0.4, 0.0, 0.2], rotvec: [0.0, 0.0, 0.0]}
-initial_offset: {position: [0.005, 0.005, 0.005], rotvec: [0.02, 0.02, 0.02]}
+# Random part (item 8 of issue 10): drawn per episode from the reset seed, so episodes differ.
+initial_offset: {position: [0.005, 0.005, 0.005], rotvec: [0.02, 0.02, 0.02], random_position_std: 0.001, random_rotvec_std: 0.005}
 translation:
   - {kind: min_jerk, start: 0.1, duration: 0.5, amplitude: [0.05, 0.0, 0.05]}
 rotation:
