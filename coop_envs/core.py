@@ -344,7 +344,7 @@ def observe(ii: np.ndarray, pp: np.ndarray, views: tuple, table: np.ndarray, row
     """
     qpos, qvel, _xf, _ct, sd, _sxpos, sxmat, xpos, xquat, xmat, _w = views
     n = ii[I_N]
-    oq, od, ob = ii[I_OBJ_QPOS], ii[I_OBJ_DOF], ii[I_OBJ_BODY]
+    oq, od = ii[I_OBJ_QPOS], ii[I_OBJ_DOF]
     o = ii[I_OBS:I_OBS + 16]
     ee_wrenches_into(sd, sxmat, ii[ii[I_FT]:ii[I_FT] + 6 * n].reshape(n, 6), ii[ii[I_ARM_SITES]:ii[I_ARM_SITES] + n],
                      h)

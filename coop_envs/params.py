@@ -218,7 +218,8 @@ class SceneParams:
             raise ConfigError(f"integrator: expected a MuJoCo integrator name, got {self.integrator!r}")
         if 0 < self.weld.solref[0] < 2 * self.timestep:  # MuJoCo would clamp it silently (refsafe)
             raise ConfigError(
-                f"weld.solref: expected a time constant >= 2 timestep = {2 * self.timestep} s, got {self.weld.solref[0]}"
+                f"weld.solref: expected a time constant >= 2 timestep = {2 * self.timestep} s, "
+                f"got {self.weld.solref[0]}"
             )
 
     def action_scale(self) -> np.ndarray:
