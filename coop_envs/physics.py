@@ -143,10 +143,11 @@ class CoopPhysics:
         else:
             jac = np.zeros((6, m.nv))
             tau = np.zeros(m.nu)
+            nj = self.arm_dof.shape[1]
             for i, site in enumerate(self.arm_sites):
                 mujoco.mj_jacSite(m, d, jac[:3], jac[3:], site)
                 dof = self.arm_dof[i]
-                tau[6 * i : 6 * i + 6] = d.qfrc_bias[dof] + jac[:, dof].T @ wrenches[i]
+                tau[nj * i : nj * i + nj] = d.qfrc_bias[dof] + jac[:, dof].T @ wrenches[i]
             d.ctrl[:] = tau / m.actuator_gear[:, 0]
         mujoco.mj_forward(m, d)
 

@@ -246,7 +246,8 @@ def test_disturbance_frequencies() -> None:
 def test_initial_offset_seeded() -> None:
     """The initial offset is the fixed part plus a Gaussian part reproducible from the seed."""
     cfg = load_scenario("free_motion_internal")
-    ref = ScenarioReference(cfg, TWO_ARMS, S_ENV)
+    fixed = dataclasses.replace(cfg.initial_offset, random_position_std=0.0, random_rotvec_std=0.0)
+    ref = ScenarioReference(dataclasses.replace(cfg, initial_offset=fixed), TWO_ARMS, S_ENV)
     dp, drv = ref.initial_offset(np.random.default_rng(0))
     np.testing.assert_allclose(dp, 0.005)
     np.testing.assert_allclose(drv, 0.02)
