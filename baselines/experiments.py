@@ -8,6 +8,12 @@ Each experiment varies the suspected cause and prints a Markdown table; run one 
   with the filter, with a smaller dt, a softer weld and D_i scaled: the period-2 (Nyquist)
   oscillation of the world-frozen form, and the band of eig(Lambda_i(q) D_i^-1) along the run.
 - ``eigen-band``: that band along every thesis scenario's closed loop, for each frame law.
+- ``motion-only``: the motion-only internal force against dt, weld stiffness and initial rotation offset.
+- ``orderings``: the wall scenarios' contact-force metrics with each contact ramp (linear 5 ms,
+  min-jerk 5 and 50 ms), the lag of x_od behind x_oc, and which thesis orderings (figs. 5.5, D.2,
+  D.3) hold.
+- ``measured-form``: the object impedance's measured-force form (positive feedback of gain
+  S_env/S_o, varied through S_o - S_env) against the model and corrected forms.
 
 Conventions: SI units; the internal force is max over arms of ||f_I,i|| (N); eigenvalues are those
 of Lambda_i(q) D_i^-1 with Lambda_i = (J M^-1 J^T)^-1 (T4.14) of the nominal arm model.
@@ -17,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import math
 from collections.abc import Sequence
@@ -230,14 +237,184 @@ def eigen_band_table(scenarios: Sequence[str] = THESIS_SCENARIOS) -> str:
     return "\n".join(lines)
 
 
+def _offset(rot: float, random: bool = False) -> Any:
+    """Scenario edit: fixed rotation offset ``rot`` (rad per axis); random parts off unless ``random``."""
+
+    def edit(sc: ScenarioConfig) -> ScenarioConfig:
+        off = dataclasses.replace(sc.initial_offset, rotvec=(rot, rot, rot))
+        if not random:
+            off = dataclasses.replace(off, random_position_std=0.0, random_rotvec_std=0.0)
+        return dataclasses.replace(sc, initial_offset=off)
+
+    return edit
+
+
+def motion_only_cases() -> list[tuple[str, Case]]:
+    """free_motion_motion_only varying dt, the weld's time constant and the initial rotation offset
+    (random offset parts off; position offset 5 mm per axis)."""
+    base = "free_motion_motion_only"
+    cases = [
+        ("dt 2 ms (weld solref 4 ms = 2 dt)", Case(base, dt=0.002, weld_solref=0.004, scenario_edit=_offset(0.02))),
+        ("dt 1 ms (default)", Case(base, scenario_edit=_offset(0.02))),
+        ("dt 0.5 ms", Case(base, dt=0.0005, scenario_edit=_offset(0.02))),
+        ("weld solref 4 ms", Case(base, weld_solref=0.004, scenario_edit=_offset(0.02))),
+        ("weld solref 8 ms", Case(base, weld_solref=0.008, scenario_edit=_offset(0.02))),
+    ]
+    cases += [(f"rotation offset {r:g} rad", Case(base, scenario_edit=_offset(r))) for r in (0.0, 0.005, 0.01)]
+    return cases
+
+
+def motion_only_table() -> str:
+    """The motion-only internal force's sensitivity to dt, weld stiffness and initial rotation offset."""
+    lines = ["| case | f_I peak [N] | f_I RMS, last 0.5 s [N] | share of f_I,y at the peak | μ_I peak [N m] |",
+             "|---|---|---|---|---|"]
+    for label, case in motion_only_cases():
+        m, r, _ = run(case)
+        f = r.internal_wrench.reshape(len(r.time), -1, 6)[:, 0, :3]
+        k = int(np.argmax(np.linalg.norm(f, axis=1)))
+        share = abs(f[k, 1]) / float(np.linalg.norm(f[k]))
+        lines.append(f"| {label} | {_fmt(m['internal_force_peak'])} | {_fmt(m['internal_force_rms_settled'])} | "
+                     f"{share:.3f} | {_fmt(m['internal_moment_peak'])} |")
+    return "\n".join(lines)
+
+
+def contact_ramp(shape: str, duration: float) -> Any:
+    """Scenario edit: the contact-force ramp's shape ("linear" or "min_jerk") and duration [s]."""
+
+    def edit(sc: ScenarioConfig) -> ScenarioConfig:
+        c = sc.contact
+        assert c is not None
+        ramp = dataclasses.replace(c.ramp, shape=shape, duration=duration)
+        return dataclasses.replace(sc, contact=dataclasses.replace(c, ramp=ramp))
+
+    return edit
+
+
+RAMPS = (("linear", 0.005), ("min_jerk", 0.005), ("min_jerk", 0.05))
+
+
+# Thesis claims about the wall scenarios' contact force (figs. 5.3-5.5, D.1-D.3), as (label,
+# predicate over {controller: metrics}); "settles" = 2% settling time (NaN = never).
+def _settle(m: dict[str, Any]) -> float:
+    t = float(m["contact_force_settling_time"])
+    return math.inf if math.isnan(t) else t
+
+
+ORDERING_CONTROLLERS = ("motion_only", "motion_internal", "motion_object", "all_loops", "all_loops_underdamped")
+ORDERINGS: tuple[tuple[str, Any], ...] = (
+    ("5.5: all loops settle faster than motion only", lambda m: _settle(m["all_loops"]) < _settle(m["motion_only"])),
+    ("5.5: all loops settle faster than motion + internal",
+     lambda m: _settle(m["all_loops"]) < _settle(m["motion_internal"])),
+    ("5.5: all loops overshoot less than motion only",
+     lambda m: m["all_loops"]["contact_force_overshoot_pct"] < m["motion_only"]["contact_force_overshoot_pct"]),
+    ("5.5: all loops overshoot less than motion + internal",
+     lambda m: m["all_loops"]["contact_force_overshoot_pct"] < m["motion_internal"]["contact_force_overshoot_pct"]),
+    ("5.3/D.1: motion + internal overshoots less than motion only",
+     lambda m: m["motion_internal"]["contact_force_overshoot_pct"] < m["motion_only"]["contact_force_overshoot_pct"]),
+    ("D.2: motion + object settles faster than motion only",
+     lambda m: _settle(m["motion_object"]) < _settle(m["motion_only"])),
+    ("D.2: motion + object settles faster than motion + internal",
+     lambda m: _settle(m["motion_object"]) < _settle(m["motion_internal"])),
+    ("D.3: underdamped object impedance settles later than critically damped",
+     lambda m: _settle(m["all_loops_underdamped"]) > _settle(m["all_loops"])),
+)
+
+
+def desired_object_lag(case: Case, window: tuple[float, float] = (0.5, 0.8)) -> float:
+    """max |z_oc - z_od| [m] over ``window`` (s): how far the object impedance's x_od lags its command."""
+    env, cfg = build(case)
+    policy = CascadePolicy(cfg, env.n_arms)
+    obs, _ = env.reset(seed=0)
+    policy.reset(0)
+    lag = 0.0
+    while True:
+        action = policy.act(obs)
+        t = float(env.physics.time)
+        if window[0] <= t <= window[1]:
+            lag = max(lag, abs(float(env.references.p[2] - policy.controller.obj_d.p[0, 2])))
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            return lag
+
+
+def orderings_table() -> tuple[str, str]:
+    """The wall scenarios' contact-force metrics for each ramp shape, and which thesis orderings hold."""
+    metrics_rows = ["| ramp | controller | overshoot [%] | 2% settling [s] | steady-state error [N] | "
+                    "max z_oc − z_od, 0.5–0.8 s [mm] | peak τ [N m] |", "|---|---|---|---|---|---|---|"]
+    holds: dict[str, list[bool]] = {label: [] for label, _ in ORDERINGS}
+    for shape, duration in RAMPS:
+        m: dict[str, dict[str, Any]] = {}
+        for ctrl in ORDERING_CONTROLLERS:
+            case = Case("wall_all_loops", ctrl, scenario_edit=contact_ramp(shape, duration))
+            m[ctrl], _, _ = run(case)
+            lag = desired_object_lag(case) if load_controller_config(ctrl).object.enabled else 0.0
+            metrics_rows.append(
+                f"| {shape} {1e3 * duration:g} ms | `{ctrl}` | {_fmt(m[ctrl]['contact_force_overshoot_pct'])} | "
+                f"{_fmt(m[ctrl]['contact_force_settling_time'])} | "
+                f"{_fmt(m[ctrl]['contact_force_steady_state_error'])} | {1e3 * lag:.3g} | "
+                f"{_fmt(m[ctrl]['peak_torque'])} |"
+            )
+        for label, pred in ORDERINGS:
+            holds[label].append(bool(pred(m)))
+    ramps = " | ".join(f"ours, {s.replace('_', '-')} {1e3 * d:g} ms ramp" for s, d in RAMPS)
+    order_rows = [f"| thesis ordering | thesis | {ramps} |", "|---|---|" + "---|" * len(RAMPS)]
+    for label, flags in holds.items():
+        order_rows.append(f"| {label} | holds | " + " | ".join("holds" if f else "fails" for f in flags) + " |")
+    return "\n".join(metrics_rows), "\n".join(order_rows)
+
+
+def measured_form_table(duration: float = 4.0) -> str:
+    """The object impedance's contact-force forms on wall_all_loops (``duration`` s): the measured form's
+    positive-feedback loop gain S_env/S_o varied through S_o - S_env, against the model and corrected forms."""
+    longer = functools.partial(_with_duration, duration=duration)
+    nominal = CascadeConfig().object.stiffness_net
+    cases = [
+        ("model", (("form", "model"),)),
+        ("corrected (k_c 0.02 1/s, c_max 0.01 N)", (("form", "corrected"),)),
+        ("measured", (("form", "measured"),)),
+        ("measured, S_o − S_env ×10", (("form", "measured"), ("stiffness_net", tuple(10 * s for s in nominal)))),
+        ("measured, S_o − S_env ×100", (("form", "measured"), ("stiffness_net", tuple(100 * s for s in nominal)))),
+    ]
+    lines = ["| form | force feedback (gain S_env/S_o) | error amplification 1/(1 − gain) | "
+             "f_ext after 1 s: min / mean / max [N] | dominant freq. [Hz] | contact lost [% of time after 1 s] | "
+             "2% settling [s] | steady-state error [N] |",
+             "|---|---|---|---|---|---|---|---|"]
+    s_env = CascadeConfig().environment.stiffness
+    for label, obj in cases:
+        case = Case("wall_all_loops", "all_loops", object=obj, scenario_edit=longer)
+        m, r, _ = run(case)
+        s_net = dict(obj).get("stiffness_net", nominal)[2]
+        form = dict(obj)["form"]
+        if form == "measured":
+            gain = s_env / (s_env + s_net)
+            loop = f"+{gain:.3g} (positive) | {1 / (1 - gain):.3g}"
+        elif form == "corrected":
+            pole = CascadeConfig().object.correction_gain * s_env / s_net
+            loop = f"integral, negative: pole −{pole:.3g} 1/s | 1"
+        else:
+            loop = "none | 1"
+        f = r.contact_force[r.time > 1.0, 2]
+        lines.append(
+            f"| {label} | {loop} | {f.min():.3g} / {f.mean():.3g} / {f.max():.3g} | "
+            f"{dominant_frequency(f, float(r.time[1] - r.time[0])):.3g} | {100 * float(np.mean(f == 0.0)):.3g} | "
+            f"{_fmt(m['contact_force_settling_time'])} | {_fmt(m['contact_force_steady_state_error'])} |"
+        )
+    return "\n".join(lines)
+
+
+def _with_duration(sc: ScenarioConfig, duration: float) -> ScenarioConfig:
+    return dataclasses.replace(sc, duration=duration)
+
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Print one experiment's table."""
     p = argparse.ArgumentParser(prog="python -m coop_envs.baselines.experiments", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="name", required=True)
     sub.add_parser("results").add_argument("dir", type=Path)
-    sub.add_parser("internal-frame")
-    sub.add_parser("eigen-band")
+    for name in ("internal-frame", "eigen-band", "motion-only", "orderings", "measured-form"):
+        sub.add_parser(name)
     args = p.parse_args(argv)
     if args.name == "results":
         print(results_table(args.dir))
@@ -245,6 +422,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(internal_frame_table())
     elif args.name == "eigen-band":
         print(eigen_band_table())
+    elif args.name == "motion-only":
+        print(motion_only_table())
+    elif args.name == "orderings":
+        print("\n\n".join(orderings_table()))
+    else:
+        print(measured_form_table())
     return 0
 
 

@@ -15,6 +15,8 @@ from coop_envs.baselines.evaluate import Rollout
 from coop_envs.baselines.experiments import (
     THESIS_SCENARIOS,
     Case,
+    contact_ramp,
+    desired_object_lag,
     dominant_frequency,
     eigen_band,
     nyquist_amplitude,
@@ -117,7 +119,7 @@ def test_corrected_form_settles_exactly() -> None:
 @pytest.mark.parametrize(("fast", "kind"), [(False, "philips"), (True, "philips"), (False, "ideal"), (True, "ideal")])
 def test_reset_is_static_equilibrium(fast: bool, kind: str) -> None:
     """The first observation is a held object: the sensors carry its weight (within the welds' 2%
-    softness), with no internal wrench to speak of (was 0.32 N / 0.032 N m with unactuated arms)."""
+    softness), with no internal wrench to speak of (was 0.32 N / 0.037 N m with unactuated arms)."""
     kw = {"arm_model": "ideal", "scenario": "report_translation"} if kind == "ideal" else {}
     env = CoopImpedanceEnv(fast=fast, **kw)
     _, info = env.reset(seed=0)
@@ -244,3 +246,28 @@ def test_weld_rotational_margin() -> None:
         ph.step(np.concatenate([a.gravity(q[i]) + a.jacobian(q[i]).T @ (h0[i] + extra[i]) for i, a in enumerate(arms)]))
     assert np.linalg.norm(env.true_internal_wrench()[3:6]) == pytest.approx(mu, rel=1e-3)
     assert ph.grasp_drift()[:, 1].max() < 1e-3
+
+
+# --- mechanisms (items 3-5) ------------------------------------------------------------------------
+def test_motion_only_internal_force_bounded_as_dt_changes() -> None:
+    """Motion only: the internal force is a per-step integrator, so it depends on dt (about dt^-0.9),
+    but it stays bounded (< 3 N, no growth over the last 0.5 s) at dt = 0.5, 1 and 2 ms."""
+    for dt, solref in ((0.0005, None), (0.001, None), (0.002, 0.004)):
+        m, r, _ = _run(Case("free_motion_motion_only", dt=dt, weld_solref=solref))
+        f = np.linalg.norm(r.internal_wrench.reshape(len(r.time), -1, 6)[:, 0, :3], axis=1)
+        assert not m["terminated"] and m["internal_force_peak"] < 3.0, (dt, m["internal_force_peak"])
+        late = f[r.time > r.time[-1] - 0.5]
+        assert late.max() <= 1.05 * late[0] + 1e-3, dt  # not growing once the motion is over
+
+
+def test_c2_contact_ramp_makes_the_object_impedance_consistent() -> None:
+    """With a C^2 (min-jerk, 50 ms) contact ramp x_od follows x_oc (lag < 0.05 mm, against 0.38 mm for
+    the linear ramp's velocity kinks), so motion + object equals motion only, without the torque peak."""
+    ramp = contact_ramp("min_jerk", 0.05)
+    lag_c2 = desired_object_lag(Case("wall_all_loops", "motion_object", scenario_edit=ramp))
+    lag_lin = desired_object_lag(Case("wall_all_loops", "motion_object"))
+    assert lag_c2 < 5e-5 < 3e-4 < lag_lin
+    mo, _, _ = _run(Case("wall_all_loops", "motion_object", scenario_edit=ramp))
+    mm, _, _ = _run(Case("wall_all_loops", "motion_only", scenario_edit=ramp))
+    assert mo["contact_force_steady_state_error"] == pytest.approx(mm["contact_force_steady_state_error"], rel=0.05)
+    assert mo["peak_torque"] < 4.0
