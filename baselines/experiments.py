@@ -35,6 +35,7 @@ import numpy as np
 from coop_envs.baselines.cascade import CascadePolicy
 from coop_envs.baselines.config import CascadeConfig, load_controller_config
 from coop_envs.baselines.evaluate import Rollout, metrics, rollout
+from coop_envs.baselines.kernel import SLOT_OD
 
 from coop_envs.arm_model import ArmModel
 from coop_envs.env import CoopImpedanceEnv
@@ -331,7 +332,7 @@ def desired_object_lag(case: Case, window: tuple[float, float] = (0.5, 0.8)) -> 
         action = policy.act(obs)
         t = float(env.physics.time)
         if window[0] <= t <= window[1]:
-            lag = max(lag, abs(float(env.references.p[2] - policy.controller.obj_d.p[0, 2])))
+            lag = max(lag, abs(float(env.references.p[2] - policy.controller.views["tp"][SLOT_OD, 2])))
         obs, _, terminated, truncated, _ = env.step(action)
         if terminated or truncated:
             return lag
