@@ -226,15 +226,3 @@ def cmd_bench(args: argparse.Namespace) -> int:
         Path(args.json).write_text(json.dumps(doc | {"steps": args.steps, "raw": results}, indent=2))
         print(f"wrote {args.json}")
     return 0
-
-
-def add_parser(sub: Any) -> None:
-    """Register ``bench`` on an argparse subparsers object."""
-    p = sub.add_parser("bench", help="time mj_step, env.step, the cascade and the residual env (ratios to mj_step)")
-    p.add_argument("--steps", type=int, default=2000, help="physics steps per row and repeat (default 2000)")
-    p.add_argument("--repeats", type=int, default=3, help="separate processes per path (default 3)")
-    p.add_argument("--arm-model", default=None, choices=("philips", "panda", "ur5"),
-                   help="time this arm pair (default: the default scene's); no residual-env row for panda/ur5")
-    p.add_argument("--path", choices=("both", *PATHS), default="both", help="which env path(s) to time")
-    p.add_argument("--json", default=None, metavar="PATH", help="write the flat JSON here")
-    p.set_defaults(func=cmd_bench)

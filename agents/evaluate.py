@@ -27,6 +27,7 @@ agent over each baseline, 1 - mean(agent) / mean(baseline) (for the return: (R_a
 from __future__ import annotations
 
 import dataclasses
+import importlib.resources
 import json
 import re
 from collections.abc import Callable
@@ -37,13 +38,13 @@ import numpy as np
 import yaml
 from coop_envs.agents.mismatch import MismatchConfig, load_mismatch
 from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
-from coop_envs.agents.train import HELD_OUT_SEED_BASE, TrainConfig, algorithm_class
+from coop_envs.agents.train import HELD_OUT_SEED_BASE, TrainConfig, model_algorithm, model_class
 from coop_envs.baselines.config import CascadeConfig, load_controller_config
 from coop_envs.baselines.evaluate import STARTUP_WINDOW, Rollout, plot_rollouts
 from numpy.typing import NDArray
 
 from coop_envs.config import from_dict
-from coop_envs.errors import ConfigError
+from coop_envs.errors import ConfigError, UnknownNameError
 from coop_envs.task import wrench_error
 
 Act = Callable[[NDArray[np.float32]], NDArray[np.float32]]
@@ -165,18 +166,66 @@ def summarize(runs: dict[str, list[dict[str, float]]]) -> dict[str, dict[str, An
     return out
 
 
+def trained_agents() -> dict[str, Path]:
+    """The agents shipped with the package (``agents/trained/NAME/model.zip``): name -> model path."""
+    root = Path(str(importlib.resources.files("coop_envs.agents") / "trained"))
+    return {p.parent.name: p for p in sorted(root.glob("*/model.zip"))}
+
+
+def resolve_model(name_or_path: str) -> Path:
+    """The model.zip of a shipped agent's name, or an existing model file; checked to be an SB3 model
+    of the algorithm its run's config.yaml names.
+
+    Raises ConfigError (file not found, not a model, algorithm differs from the config) or
+    UnknownNameError (neither a file nor a shipped agent's name).
+    """
+    path = Path(name_or_path)
+    shipped = trained_agents()
+    if not path.exists():
+        if name_or_path in shipped:
+            path = shipped[name_or_path]
+        elif path.suffix == ".zip" or len(path.parts) > 1:
+            raise ConfigError(f"--model: file not found: {name_or_path}")
+        else:
+            raise UnknownNameError(
+                f"--model: unknown agent {name_or_path!r} (not a file either); shipped agents: {sorted(shipped)}"
+            )
+    if path.is_dir():
+        raise ConfigError(f"--model: expected a model .zip file, got the directory {name_or_path!r}")
+    config = run_config(path)
+    algorithm = model_algorithm(path)
+    if algorithm != config.algorithm:
+        raise ConfigError(
+            f"--model: {path} holds a {algorithm} model, but its run's config.yaml says {config.algorithm}"
+        )
+    return path
+
+
+def check_mismatches(sources: list[str]) -> list[MismatchConfig]:
+    """The mismatch configs of ``--mismatch`` (names or YAML paths), all loaded before any episode runs;
+    raises (UnknownNameError / ConfigError) on an unknown or malformed one or a repeated config name."""
+    configs = [load_mismatch(source) for source in sources]
+    names = [mm.name for mm in configs]
+    for name in names:
+        if names.count(name) > 1:
+            raise ConfigError(f"--mismatch: expected distinct config names, got {name!r} twice")
+    return configs
+
+
 def run_config(model_path: str | Path) -> TrainConfig:
     """The TrainConfig of the run a model (run_dir/model.zip or run_dir/checkpoints/*.zip) belongs to."""
     path = Path(model_path).resolve()
     for d in (path.parent, path.parent.parent):
         if (d / "config.yaml").exists():
             return from_dict(TrainConfig, yaml.safe_load((d / "config.yaml").read_text()), str(d / "config.yaml"))
-    raise ConfigError(f"{model_path}: no config.yaml in its run directory")
+    raise ConfigError(
+        f"{model_path}: no config.yaml in its run directory (the model's directory or the one above it)"
+    )
 
 
 def load_model(model_path: str | Path, config: TrainConfig) -> Any:
     """The SB3 model at ``model_path`` (CPU)."""
-    return algorithm_class(config.algorithm).load(model_path, device="cpu")
+    return model_class(config).load(model_path, device="cpu")
 
 
 def load_policy(model_path: str | Path) -> tuple[TrainConfig, Act]:
@@ -247,14 +296,19 @@ def evaluate_agent(
         env_config = dataclasses.replace(env_config, controller=controller)
     agent_env = CoopImpedanceResidualEnv(env_config, mismatch=mm, record=True)
     seeds = [HELD_OUT_SEED_BASE + seed + k for k in range(episodes)]
-    rollouts = {"agent": [episode(agent_env, act, s) for s in seeds]}
+    from tqdm import tqdm
+
+    label = mm.name
+    rollouts = {"agent": [episode(agent_env, act, s) for s in tqdm(seeds, desc=f"{label} / agent", unit="ep")]}
     base_config = dataclasses.replace(env_config, base="cascade")
     for name in baselines:
         probe = CoopImpedanceResidualEnv(base_config, mismatch=mm)
         ctrl = baseline_controller(name, probe.controller_config)
         env = CoopImpedanceResidualEnv(base_config, mismatch=mm, record=True, controller=ctrl)
         zero = np.zeros(env.action_space.shape, np.float32)
-        rollouts[name] = [episode(env, lambda obs, z=zero: z, s) for s in seeds]
+        rollouts[name] = [
+            episode(env, lambda obs, z=zero: z, s) for s in tqdm(seeds, desc=f"{label} / {name}", unit="ep")
+        ]
     contact = agent_env.scenario.contact
     start = contact.ramp.start if contact is not None else None
     per_ep = {k: [tracking_metrics(r, start) for r in v] for k, v in rollouts.items()}
@@ -305,15 +359,10 @@ def cmd_evaluate_agent(args: Any) -> int:
     import torch
 
     torch.set_num_threads(1)
-    if args.model is None:
-        raise ConfigError("--policy residual needs --model PATH (a model.zip of coop-envs train)")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     docs: dict[str, Any] = {}
-    for source in args.mismatch:
-        mm = load_mismatch(source)
-        if mm.name in docs:
-            raise ConfigError(f"--mismatch: expected distinct config names, got {mm.name!r} twice")
+    for mm in check_mismatches(args.mismatch):
         doc, first = evaluate_agent(
             args.model, mm, args.episodes, args.seed, scenario=args.scenario, controller=args.controller
         )

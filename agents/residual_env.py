@@ -206,9 +206,11 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         record: when True, ``info["trace"]`` holds the decision's per-physics-step series (for
             :mod:`coop_envs.agents.evaluate`).
         controller: overrides the base controller config (``config.controller``, else the scenario's).
+        render_mode: None, ``"rgb_array"`` or ``"human"``: the plant env's, one frame per decision.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    # render_fps: one frame per decision; each instance sets it from its decision rate.
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": CoopImpedanceEnv.metadata["render_modes"], "render_fps": 50}
 
     def __init__(
         self,
@@ -217,7 +219,12 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         record: bool = False,
         fast: bool = True,
         controller: CascadeConfig | None = None,
+        render_mode: str | None = None,
     ) -> None:
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            modes = self.metadata["render_modes"]
+            raise ConfigError(f"render_mode: expected one of {modes} or None, got {render_mode!r}")
+        self.render_mode = render_mode
         self.config = as_env_config(config)
         cfg = self.config
         source = cfg.mismatch if mismatch is None else mismatch
@@ -240,6 +247,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
                 f"decision_hz: expected a divisor of the physics rate {1 / self.dt:g} Hz, got {cfg.decision_hz}"
             )
         self.decisions_per_episode = round(self.scenario.duration * cfg.decision_hz)
+        self.metadata = {**self.metadata, "render_fps": cfg.decision_hz}
         self._policy = CascadePolicy(self.controller_config, n) if cfg.base == "cascade" else None
         self._limit = self.inner.action_scale
         self._torque_scale = np.tile(np.asarray(cfg.torque_scale), n) if cfg.base == "cascade" else self._limit
@@ -267,6 +275,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             sensor_noise=plant.plant_sensor_noise(),
             limits=self.config.limits,
             fast=self.fast,
+            render_mode=self.render_mode,
         )
         gear = plant.motor_gear(self.n_arms)
         if gear is not None:
@@ -341,8 +350,10 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         trace: dict[str, list[Any]] = {}
         terminated = truncated = False
         info: dict[str, Any] = {}
+        mujoco_warnings: list[str] = []
         for _ in range(self.steps_per_decision):
             obs, _, terminated, truncated, info = self.inner.step(self._base + self._residual_action())
+            mujoco_warnings.extend(info["mujoco_warnings"])
             terms = reward_terms(
                 weights,
                 info["internal_wrench"],
@@ -376,6 +387,8 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             "position_error": info["position_error"],
             "rotation_error": info["rotation_error"],
             "diverged": info["diverged"],
+            "termination_reason": info["termination_reason"],
+            "mujoco_warnings": tuple(mujoco_warnings),
             "time": info["time"],
             "plant": self.plant,
         }
@@ -442,6 +455,10 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         out[s["base_action"]] = self._base
         out[s["previous_residual"]] = self._residual
         return np.clip(out / self._obs_scale, -OBS_CLIP, OBS_CLIP).astype(np.float32)
+
+    def render(self) -> NDArray[np.uint8] | None:
+        """The plant env's frame (see :meth:`CoopImpedanceEnv.render`), rendered once per decision."""
+        return self.inner.render()
 
     def close(self) -> None:
         """Close the plant env."""

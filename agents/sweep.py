@@ -666,30 +666,11 @@ def cmd_sweep(args: Any) -> int:
     return 0
 
 
-def add_parser(sub: Any) -> None:
-    """Register ``sweep`` on an argparse subparsers object."""
-    p = sub.add_parser(
-        "sweep",
-        help="train + evaluate a grid/search of agents on Ray Tune",
-        description=(
-            "Run a sweep of training runs with their held-out evaluation on Ray Tune, embedded on this "
-            "machine or on a cluster (--address auto / ray://host:port). Needs the [sweep] extra."
-        ),
-    )
-    p.add_argument("--config", required=True, help="sweep config: NAME of configs/sweep/NAME.yaml or a YAML path")
-    p.add_argument("--address", default=None, help="Ray cluster to attach to: auto or ray://host:port "
-                   "(default: start Ray embedded on this machine)")
-    p.add_argument("--out", default=None, help="output directory (default out/sweep/NAME)")
-    p.add_argument("--resume", action="store_true", help="continue the interrupted sweep in --out")
-    p.set_defaults(func=cmd_sweep)
-
-
 __all__ = [
     "Distribution",
     "Evaluation",
     "Resources",
     "SweepConfig",
-    "add_parser",
     "aggregate",
     "load_sweep_config",
     "run_sweep",

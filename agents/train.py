@@ -19,13 +19,20 @@ generator; training seeds must stay below :data:`HELD_OUT_SEED_BASE`, where eval
 
 from __future__ import annotations
 
+import contextlib
 import importlib.metadata
 import json
 import math
+import pickle
 import platform
+import random
 import shlex
+import shutil
+import signal
 import sys
 import time
+import zipfile
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -33,12 +40,17 @@ from typing import Any, Literal
 import yaml
 from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
 
-from coop_envs.config import load_yaml, non_negative, positive, to_dict
+from coop_envs.config import CONFIG_ROOT, load_named, non_negative, positive, to_dict
 from coop_envs.errors import ConfigError
+from coop_envs.paths import atomic_path, atomic_write_text, output_dir
 
 HELD_OUT_SEED_BASE = 100_000  # evaluation seeds are >= this; training seeds + n_envs stay below it
 ALGORITHMS = ("SAC", "TD3", "PPO")
 PACKAGES = ("coop-envs", "stable-baselines3", "torch", "gymnasium", "mujoco", "pin", "numpy")
+TRAIN_CONFIG_DIR = CONFIG_ROOT / "train"
+RUN_ENTRIES = ("config.yaml", "run.json", "model.zip", "checkpoints", "tb")  # what a run directory holds
+# Fields a resumed run may change; every other field must equal the run's config.yaml.
+RESUMABLE_CHANGES = frozenset({"total_timesteps", "time_limit_s", "progress_bar", "description"})
 
 
 @dataclass(frozen=True)
@@ -105,9 +117,9 @@ class TrainConfig:
             raise ConfigError("net_arch: expected at least one hidden layer")
 
 
-def load_train_config(path: str | Path) -> TrainConfig:
-    """A :class:`TrainConfig` from a YAML file."""
-    return load_yaml(TrainConfig, path)
+def load_train_config(name_or_path: str | Path) -> TrainConfig:
+    """A :class:`TrainConfig` by name (configs/train/NAME.yaml) or from a YAML file."""
+    return load_named(TrainConfig, TRAIN_CONFIG_DIR, name_or_path, "training config")
 
 
 def package_versions() -> dict[str, str]:
@@ -121,6 +133,26 @@ def package_versions() -> dict[str, str]:
     return out
 
 
+def _worker_env(config: ResidualEnvConfig) -> CoopImpedanceResidualEnv:
+    """A SubprocVecEnv worker's env; the worker ignores SIGINT (a terminal's Ctrl-C reaches the whole
+    process group), so that the main process can stop training and save while its workers still run."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return CoopImpedanceResidualEnv(config)
+
+
+def check_env_names(config: TrainConfig) -> None:
+    """Raise (UnknownNameError / ConfigError) unless the config's scenario, mismatch and controller load."""
+    from coop_envs.agents.mismatch import load_mismatch
+    from coop_envs.baselines.config import load_controller_config
+
+    from coop_envs.scenarios import load_scenario
+
+    load_scenario(config.env.scenario)
+    load_mismatch(config.env.mismatch)
+    if config.env.controller is not None:
+        load_controller_config(config.env.controller)
+
+
 def make_vec_env(config: TrainConfig) -> Any:
     """The training vector env: ``n_envs`` workers of CoopImpedanceResidual-v0, seeded seed + k."""
     from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
@@ -128,7 +160,7 @@ def make_vec_env(config: TrainConfig) -> Any:
 
     cls = SubprocVecEnv if config.vec_env == "subproc" and config.n_envs > 1 else DummyVecEnv
     return sb3_make_vec_env(
-        CoopImpedanceResidualEnv,
+        _worker_env if cls is SubprocVecEnv else CoopImpedanceResidualEnv,
         n_envs=config.n_envs,
         seed=config.seed,
         vec_env_cls=cls,
@@ -141,6 +173,30 @@ def algorithm_class(name: str) -> Any:
     from stable_baselines3 import PPO, SAC, TD3
 
     return {"SAC": SAC, "TD3": TD3, "PPO": PPO}[name]
+
+
+def model_class(config: TrainConfig) -> Any:
+    """The exact class a run of ``config`` trains (and resumes): PPO, or the warm-up subclass of SAC/TD3."""
+    cls = algorithm_class(config.algorithm)
+    return cls if config.algorithm == "PPO" else _with_warmup(cls, config.critic_warmup, config.actor_lr_factor)
+
+
+def model_algorithm(path: str | Path) -> str:
+    """The algorithm (SAC, TD3, PPO) of a stable-baselines3 model file, read from its ``data`` entry.
+
+    Raises ConfigError if the file is not a readable stable-baselines3 zip.
+    """
+    try:
+        with zipfile.ZipFile(path) as archive:
+            if "policy.pth" not in archive.namelist():
+                raise KeyError("policy.pth")
+            data = json.loads(archive.read("data"))
+    except (zipfile.BadZipFile, KeyError, ValueError, OSError) as exc:
+        raise ConfigError(f"{path}: not a stable-baselines3 model file ({type(exc).__name__}: {exc})") from exc
+    for key, algorithm in (("clip_range", "PPO"), ("policy_delay", "TD3"), ("target_entropy", "SAC")):
+        if key in data:
+            return algorithm
+    raise ConfigError(f"{path}: a stable-baselines3 model of an algorithm other than SAC, TD3 and PPO")
 
 
 def _with_warmup(cls: Any, critic_warmup: int, actor_lr_factor: float) -> Any:
@@ -206,8 +262,7 @@ def build_model(config: TrainConfig, env: Any, tensorboard_log: str | None) -> A
         else:
             n = env.action_space.shape[0]
             off["action_noise"] = NormalActionNoise(np.zeros(n), config.action_noise_std * np.ones(n))
-        cls = _with_warmup(algorithm_class(config.algorithm), config.critic_warmup, config.actor_lr_factor)
-        model = cls("MlpPolicy", env, **off, **common)
+        model = model_class(config)("MlpPolicy", env, **off, **common)
     with torch.no_grad():
         if config.algorithm == "SAC":
             for layer in (model.actor.mu, model.actor.log_std):
@@ -246,100 +301,236 @@ def _gradient_steps(model: Any, config: TrainConfig) -> int:
     return model._n_updates
 
 
+def _rng_states() -> dict[str, Any]:
+    """The states of the generators training draws from (torch, NumPy's global, Python's)."""
+    import numpy as np
+    import torch
+
+    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "random": random.getstate()}
+
+
+def _set_rng_states(states: dict[str, Any]) -> None:
+    import numpy as np
+    import torch
+
+    torch.set_rng_state(states["torch"])
+    np.random.set_state(states["numpy"])
+    random.setstate(states["random"])
+
+
+def _rng_file(checkpoint: Path) -> Path:
+    """The generator states saved with ``checkpoint`` (``model_N_steps.zip`` -> ``model_N_steps.rng.pkl``)."""
+    return checkpoint.with_suffix(".rng.pkl")
+
+
 def _replay_buffer_of(checkpoint: Path) -> Path:
-    """The replay buffer CheckpointCallback saved with ``checkpoint`` (PREFIX_N_steps.zip)."""
-    prefix, steps = checkpoint.stem.rsplit("_", 2)[0], checkpoint.stem.rsplit("_", 2)[1]
-    return checkpoint.with_name(f"{prefix}_replay_buffer_{steps}_steps.pkl")
+    """The replay buffer saved with ``checkpoint`` (``model_N_steps.zip`` -> ``replay_buffer_N_steps.pkl``)."""
+    return checkpoint.with_name(checkpoint.stem.replace("model_", "replay_buffer_", 1) + ".pkl")
+
+
+def save_checkpoint(model: Any, directory: Path, save_replay_buffer: bool) -> Path:
+    """Write ``model_N_steps.zip`` (N = decisions so far), its generator states and, if asked and
+    off-policy, its replay buffer (older buffers are deleted: only the latest is kept). Each file is
+    written atomically, the model last, so a checkpoint zip always has complete companions."""
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / f"model_{model.num_timesteps}_steps.zip"
+    if save_replay_buffer and hasattr(model, "replay_buffer"):
+        buffer = _replay_buffer_of(path)
+        with atomic_path(buffer) as tmp:
+            model.save_replay_buffer(tmp)
+        for old in directory.glob("replay_buffer_*_steps.pkl"):
+            if old != buffer:
+                old.unlink()
+    with atomic_path(_rng_file(path)) as tmp:
+        tmp.write_bytes(pickle.dumps(_rng_states()))
+    with atomic_path(path) as tmp:
+        model.save(tmp)
+    return path
+
+
+def _checkpoint_callback(directory: Path, every: int, save_replay_buffer: bool, stop: dict[str, Any]) -> Any:
+    """An SB3 callback that checkpoints every ``every`` decisions and stops training once ``stop["signal"]``
+    is set. Checkpoints are taken at the start of a rollout, i.e. after the previous update, so the
+    weights, optimiser, step counters and replay buffer of a checkpoint belong to the same instant."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Checkpoint(BaseCallback):
+        def _init_callback(self) -> None:
+            self.next_save = (self.model.num_timesteps // every + 1) * every
+            self.last: Path | None = None
+
+        def _on_rollout_start(self) -> None:
+            if self.model.num_timesteps >= self.next_save:
+                self.last = save_checkpoint(self.model, directory, save_replay_buffer)
+                self.next_save = (self.model.num_timesteps // every + 1) * every
+
+        def _on_step(self) -> bool:
+            return stop["signal"] is None
+
+    return Checkpoint()
+
+
+@contextlib.contextmanager
+def _stop_on_signals() -> Iterator[dict[str, Any]]:
+    """Turn SIGINT / SIGTERM into a request to stop (``state["signal"]`` = its name) so that training
+    ends at the next env step and saves; a second signal aborts at once (KeyboardInterrupt). Only in
+    the main thread (elsewhere, e.g. in a Ray trial, signals stay as they are)."""
+    import threading
+
+    state: dict[str, Any] = {"signal": None}
+    if threading.current_thread() is not threading.main_thread():
+        yield state
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        if state["signal"] is not None:
+            raise KeyboardInterrupt
+        state["signal"] = signal.Signals(signum).name
+        print(f"\n{state['signal']}: stopping and saving (send it again to abort)", file=sys.stderr, flush=True)
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield state
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+def _differing_fields(a: Any, b: Any, prefix: str = "") -> list[str]:
+    """Dotted names of the (nested) fields where the plain-data forms of two configs differ."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return [f for k in sorted(set(a) | set(b)) for f in _differing_fields(a.get(k), b.get(k), f"{prefix}{k}.")]
+    return [] if a == b else [prefix.rstrip(".")]
+
+
+def check_resume(config: TrainConfig, out_dir: Path, checkpoint: Path) -> None:
+    """Raise ConfigError unless ``checkpoint`` is a model of ``config``'s algorithm and ``config`` equals
+    the run's config.yaml (if any) up to :data:`RESUMABLE_CHANGES`."""
+    if not checkpoint.is_file():
+        raise ConfigError(f"--resume: file not found: {checkpoint}")
+    algorithm = model_algorithm(checkpoint)
+    if algorithm != config.algorithm:
+        raise ConfigError(f"--resume: {checkpoint} holds a {algorithm} model, but the config says {config.algorithm}")
+    saved = out_dir / "config.yaml"
+    if saved.exists():
+        differ = [
+            f for f in _differing_fields(yaml.safe_load(saved.read_text()), to_dict(config))
+            if f.split(".")[0] not in RESUMABLE_CHANGES
+        ]
+        if differ:
+            raise ConfigError(
+                f"--resume: the config differs from the run's {saved} in {', '.join(differ)} "
+                f"(a resumed run may only change {', '.join(sorted(RESUMABLE_CHANGES))})"
+            )
+
+
+def prepare_run_dir(out_dir: Path, resume: Path | None, overwrite: bool) -> Path:
+    """Check ``out_dir`` before any work: writable; an existing run in it is refused unless ``resume``
+    (continue it) or ``overwrite`` (its run files are deleted) is given."""
+    if resume is not None and overwrite:
+        raise ConfigError("--resume and --overwrite exclude each other")
+    output_dir(out_dir)
+    existing = [name for name in RUN_ENTRIES if (out_dir / name).exists()]
+    if existing and resume is None:
+        if not overwrite:
+            raise ConfigError(
+                f"--out: {out_dir} already holds a run ({', '.join(existing)}); pass --resume CHECKPOINT to "
+                "continue it or --overwrite to replace it"
+            )
+        for name in existing:
+            entry = out_dir / name
+            shutil.rmtree(entry) if entry.is_dir() else entry.unlink()
+    return out_dir
 
 
 def train(config: TrainConfig, out_dir: Path, resume: Path | None = None, callbacks: list | None = None) -> Path:
     """Train ``config`` into ``out_dir`` (or continue from checkpoint ``resume``); returns model.zip's path.
 
     ``callbacks``: further SB3 callbacks, run after the built-in ones (e.g. the sweep's Tune reporter).
+    SIGINT / SIGTERM end training early: model.zip, run.json (``interrupted``: the signal's name) and
+    a final checkpoint are still written. ``resume`` restores the run's exact class (the SAC/TD3
+    warm-up subclass), step and update counters, schedules, replay buffer and generator states.
     """
     import torch
-    from stable_baselines3.common.callbacks import CheckpointCallback
 
     torch.set_num_threads(config.torch_threads)
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "config.yaml").write_text(yaml.safe_dump(to_dict(config), sort_keys=False))
+    atomic_write_text(out_dir / "config.yaml", yaml.safe_dump(to_dict(config), sort_keys=False))
     env = make_vec_env(config)
     tb = str(out_dir / "tb")
     if resume is None:
         model = build_model(config, env, tb)
     else:
-        model = algorithm_class(config.algorithm).load(resume, env=env, device="cpu", tensorboard_log=tb)
+        model = model_class(config).load(resume, env=env, device="cpu", tensorboard_log=tb)
         buffer = _replay_buffer_of(resume)
         if config.algorithm != "PPO" and buffer.exists():
             model.load_replay_buffer(buffer)
+        if _rng_file(resume).exists():
+            _set_rng_states(pickle.loads(_rng_file(resume).read_bytes()))
     start_steps = model.num_timesteps
     start_updates = _gradient_steps(model, config)
-    checkpoint = CheckpointCallback(
-        save_freq=max(config.checkpoint_every // config.n_envs, 1),
-        save_path=str(out_dir / "checkpoints"),
-        name_prefix="model",
-        save_replay_buffer=config.save_replay_buffer,
-    )
-    builtin = [checkpoint] if config.time_limit_s is None else [checkpoint, _time_limit_callback(config.time_limit_s)]
+    checkpoints = out_dir / "checkpoints"
     t0 = time.perf_counter()
-    model.learn(
-        total_timesteps=config.total_timesteps - start_steps,
-        callback=[*builtin, *(callbacks or [])],
-        progress_bar=config.progress_bar,
-        reset_num_timesteps=resume is None,
-        tb_log_name=config.algorithm,
-    )
-    wall = time.perf_counter() - t0
-    path = out_dir / "model.zip"
-    model.save(path)
-    env.close()
-    decisions = model.num_timesteps - start_steps
-    updates = _gradient_steps(model, config) - start_updates
-    run = {
-        "name": config.name,
-        "algorithm": config.algorithm,
-        "seed": config.seed,
-        "command": shlex.join(sys.argv),
-        "resumed_from": str(resume) if resume is not None else None,
-        "versions": package_versions(),
-        "wall_time_s": wall,
-        "env_decisions": decisions,
-        "gradient_steps": updates,
-        "env_decisions_per_s": decisions / wall,
-        "gradient_steps_per_s": updates / wall,
-        "torch_threads": config.torch_threads,
-    }
-    (out_dir / "run.json").write_text(json.dumps(run, indent=2))
+    with _stop_on_signals() as stop:
+        checkpoint = _checkpoint_callback(checkpoints, config.checkpoint_every, config.save_replay_buffer, stop)
+        builtin = [checkpoint]
+        if config.time_limit_s is not None:
+            builtin.append(_time_limit_callback(config.time_limit_s))
+        model.learn(
+            total_timesteps=config.total_timesteps - start_steps,
+            callback=[*builtin, *(callbacks or [])],
+            progress_bar=config.progress_bar,
+            reset_num_timesteps=resume is None,
+            tb_log_name=config.algorithm,
+        )
+        wall = time.perf_counter() - t0
+        last = save_checkpoint(model, checkpoints, config.save_replay_buffer)
+        path = out_dir / "model.zip"
+        with atomic_path(path) as tmp:
+            model.save(tmp)
+        env.close()
+        decisions = model.num_timesteps - start_steps
+        updates = _gradient_steps(model, config) - start_updates
+        run = {
+            "name": config.name,
+            "algorithm": config.algorithm,
+            "seed": config.seed,
+            "command": shlex.join(sys.argv),
+            "resumed_from": str(resume) if resume is not None else None,
+            "interrupted": stop["signal"],
+            "last_checkpoint": str(last),
+            "versions": package_versions(),
+            "wall_time_s": wall,
+            "env_decisions": decisions,
+            "gradient_steps": updates,
+            "env_decisions_per_s": decisions / wall,
+            "gradient_steps_per_s": updates / wall,
+            "torch_threads": config.torch_threads,
+        }
+        atomic_write_text(out_dir / "run.json", json.dumps(run, indent=2))
     return path
 
 
 def cmd_train(args: Any) -> int:
-    """``coop-envs train --config YAML [--seed S] [--out DIR] [--resume CHECKPOINT]``."""
+    """``coop-envs train --config NAME|YAML [--seed S] [--out DIR] [--resume CHECKPOINT | --overwrite]``;
+    every input is checked before the first env is built."""
     config = load_train_config(args.config)
     if args.seed is not None:
         config = replace(config, seed=args.seed)
     if args.total_timesteps is not None:
         config = replace(config, total_timesteps=args.total_timesteps)
     out = Path(args.out) if args.out else Path("out") / "train" / config.name / f"seed_{config.seed}"
-    path = train(config, out, Path(args.resume) if args.resume else None)
+    resume = Path(args.resume) if args.resume else None
+    check_env_names(config)
+    prepare_run_dir(out, resume, args.overwrite)
+    if resume is not None:
+        check_resume(config, out, resume)
+    path = train(config, out, resume)
     run = json.loads((out / "run.json").read_text())
+    stopped = f" (stopped by {run['interrupted']})" if run["interrupted"] else ""
     print(
-        f"wrote {path}: {run['env_decisions']} decisions in {run['wall_time_s']:.0f} s "
-        f"({run['env_decisions_per_s']:.1f} decisions/s, {run['gradient_steps_per_s']:.1f} gradient steps/s)"
+        f"wrote {path}{stopped}: {run['env_decisions']} decisions in {run['wall_time_s']:.0f} s "
+        f"({run['env_decisions_per_s']:.1f} decisions/s, {run['gradient_steps_per_s']:.1f} gradient steps/s); "
+        f"checkpoint {run['last_checkpoint']}"
     )
     return 0
-
-
-def add_parser(sub: Any) -> None:
-    """Register ``train`` on an argparse subparsers object."""
-    p = sub.add_parser(
-        "train",
-        help="train a residual (or from-scratch) agent with stable-baselines3",
-        description="Train an agent on CoopImpedanceResidual-v0 from a configs/train/NAME.yaml.",
-    )
-    p.add_argument("--config", required=True, help="training config YAML (configs/train/NAME.yaml)")
-    p.add_argument("--seed", type=int, default=None, help="overrides the config's seed")
-    p.add_argument("--out", default=None, help="run directory (default out/train/NAME/seed_S)")
-    p.add_argument("--resume", default=None, metavar="CHECKPOINT", help="continue from a checkpoint .zip")
-    p.add_argument("--total-timesteps", type=int, default=None, help="overrides the config's budget (decisions)")
-    p.set_defaults(func=cmd_train)

@@ -21,6 +21,7 @@ call it through :meth:`CascadeController.kernel_args`, so both give bit-identica
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -284,4 +285,4 @@ class CascadePolicy(ControllerPolicy[CascadeController]):
         self.config = config
         self.n_arms = n_arms
         scale = np.tile(config.torque_limits(), n_arms)
-        super().__init__(lambda: CascadeController(config, n_arms), scale)
+        super().__init__(functools.partial(CascadeController, config, n_arms), scale)  # picklable

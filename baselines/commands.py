@@ -1,20 +1,41 @@
-"""The baseline's CLI subcommands ``evaluate`` and ``compare`` (wired in coop_envs.cli)."""
+"""The baseline's CLI subcommands ``evaluate`` and ``compare`` (parsed and dispatched by coop_envs.cli,
+which checks every input before calling them)."""
 
 from __future__ import annotations
 
 import argparse
 import json
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from coop_envs.baselines.cascade import CascadePolicy
-from coop_envs.baselines.config import load_controller_config
-from coop_envs.baselines.evaluate import Rollout, mean_metrics, metrics, plot_rollouts, rollout
+from coop_envs.baselines.config import CascadeConfig, load_controller_config
+from coop_envs.baselines.evaluate import Policy, Rollout, mean_metrics, metrics, plot_rollouts, rollout
+from coop_envs.baselines.ideal import IdealImpedanceConfig, IdealImpedancePolicy, load_ideal_config
 
 from coop_envs.env import DEFAULT_SCENARIO, CoopImpedanceEnv
-from coop_envs.errors import CoopEnvsError
-from coop_envs.scenarios import ScenarioConfig
+from coop_envs.errors import ConfigError
+from coop_envs.params import SceneParams
+from coop_envs.scenarios import ScenarioConfig, load_scenario
+
+
+def _is_ideal(name_or_path: str) -> bool:
+    """Controller configs ``ideal_*`` (name or file stem) drive ideal end-effectors, not the cascade."""
+    return Path(name_or_path).stem.startswith("ideal")
+
+
+def load_any_controller(name_or_path: str) -> CascadeConfig | IdealImpedanceConfig:
+    """A cascade config, or an ideal-arm impedance config for ``ideal_*`` names."""
+    return load_ideal_config(name_or_path) if _is_ideal(name_or_path) else load_controller_config(name_or_path)
+
+
+def make_policy(name_or_path: str, scene: SceneParams) -> Policy:
+    """The baseline policy of a controller config for ``scene``'s arms: the cascade (modelling those arms,
+    nominally), or the ideal-arm impedance controller."""
+    config = load_any_controller(name_or_path)
+    if isinstance(config, IdealImpedanceConfig):
+        return IdealImpedancePolicy(config, scene.n_arms)
+    return CascadePolicy(config.for_scene(scene), scene.n_arms)
 
 
 def _contact_start(cfg: ScenarioConfig) -> float | None:
@@ -24,13 +45,22 @@ def _contact_start(cfg: ScenarioConfig) -> float | None:
 def _run(
     scenario: str, controller: str | None, episodes: int, seed: int, arm_model: str | None = None
 ) -> tuple[ScenarioConfig, str, list[Rollout]]:
-    """Episodes of the cascade with ``controller`` (default: the scenario's own) on ``scenario``, on the
-    default scene's arms or on ``arm_model``'s (the controller then models those arms, nominally)."""
+    """Episodes of the baseline ``controller`` (default: the scenario's own) on ``scenario``; ``ideal_*``
+    controllers run on ideal end-effectors (the report's scenarios), the others on the default scene's
+    arms or on ``arm_model``'s (the controller then models those arms, nominally)."""
     from tqdm import tqdm
 
-    env = CoopImpedanceEnv(scenario=scenario, arm_model=arm_model)
-    name = controller or env.scenario.controller
-    policy = CascadePolicy(load_controller_config(name).for_scene(env.scene), env.n_arms)
+    own = load_scenario(scenario).controller
+    name = controller or own
+    if _is_ideal(name) != _is_ideal(own):
+        raise ConfigError(
+            f"controller {name!r} does not fit scenario {scenario!r} (made for {own!r}): "
+            "ideal_* controllers drive ideal end-effectors, the others arms with joints"
+        )
+    if _is_ideal(name) and arm_model not in (None, "ideal"):
+        raise ConfigError(f"--arm-model: scenario {scenario!r} runs on ideal end-effectors, got {arm_model!r}")
+    env = CoopImpedanceEnv(scenario=scenario, arm_model="ideal" if _is_ideal(name) else arm_model)
+    policy = make_policy(name, env.scene)
     runs = [rollout(env, policy, seed + k) for k in tqdm(range(episodes), desc=f"{scenario} / {name}", unit="ep")]
     env.close()
     return env.scenario, name, runs
@@ -47,12 +77,6 @@ def _print_table(rows: dict[str, dict[str, float]]) -> None:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Evaluate the cascade on a scenario: metrics table, metrics.json, timeseries.npz, figure.png."""
-    if args.policy == "residual":
-        from coop_envs.agents.evaluate import cmd_evaluate_agent
-
-        if args.arm_model not in (None, "philips"):
-            raise CoopEnvsError(f"--arm-model: the residual agents expect 'philips', got {args.arm_model!r}")
-        return cmd_evaluate_agent(args)
     cfg, name, runs = _run(args.scenario or DEFAULT_SCENARIO, args.controller, args.episodes, args.seed, args.arm_model)
     per_ep = [metrics(r, _contact_start(cfg)) for r in runs]
     summary = mean_metrics(per_ep)
@@ -88,30 +112,3 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_parsers(sub: Any) -> None:
-    """Register evaluate and compare on an argparse subparsers object."""
-    p = sub.add_parser("evaluate", help="run the cascade baseline on a scenario, print and save metrics")
-    p.add_argument("--scenario", default=None,
-                   help=f"scenario name or YAML (default: {DEFAULT_SCENARIO}; residual: the agent's training scenario)")
-    p.add_argument("--policy", default="cascade", choices=["cascade", "residual"],
-                   help="cascade (default), or residual: a trained agent (--model) against the cascade")
-    p.add_argument("--model", default=None,
-                   help="residual: the agent's model.zip (from coop-envs train); its run's config.yaml sets the env")
-    p.add_argument("--mismatch", nargs="+", default=["randomized_heldout"],
-                   help="residual: mismatch config name(s) (configs/mismatch/) or YAML path(s); held-out episodes")
-    p.add_argument("--controller", default=None,
-                   help="controller config name or YAML (default: the scenario's; residual: the agent's base)")
-    p.add_argument("--episodes", type=int, default=1)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="out/evaluate")
-    p.add_argument("--arm-model", default=None, choices=["philips", "panda", "ur5"],
-                   help="the arms (default: the scene's, Philips); panda and ur5 need the [robots] extra")
-    p.set_defaults(func=cmd_evaluate)
-    p = sub.add_parser("compare", help="overlay controller configs on one scenario")
-    p.add_argument("--scenario", default=DEFAULT_SCENARIO)
-    p.add_argument("--configs", nargs="+", required=True)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="out/compare")
-    p.add_argument("--arm-model", default=None, choices=["philips", "panda", "ur5"],
-                   help="the arms (default: the scene's, Philips)")
-    p.set_defaults(func=cmd_compare)

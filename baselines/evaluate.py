@@ -67,15 +67,17 @@ class Rollout:
 
 
 def rollout(env: CoopImpedanceEnv, policy: Policy, seed: int | None) -> Rollout:
-    """Run one episode of ``policy`` on ``env`` (already configured) and record it."""
+    """Run one episode of ``policy`` on ``env`` (a CoopImpedanceEnv, or one from ``gym.make``: it is stepped
+    through its wrappers, its physics and references read from ``env.unwrapped``) and record it."""
     obs, _ = env.reset(seed=seed)
     policy.reset(seed)
     rec: dict[str, list[Any]] = {k: [] for k in Rollout.__dataclass_fields__ if k not in ("clipped", "terminated")}
     clipped = 0
-    ph = env.physics
+    base: CoopImpedanceEnv = env.unwrapped  # type: ignore[assignment]
+    ph = base.physics
     while True:
         obs, reward, terminated, truncated, info = env.step(policy.act(obs))
-        refs = env.references
+        refs = base.references
         rec["time"].append(info["time"])
         rec["internal_wrench"].append(info["internal_wrench"])
         rec["internal_wrench_desired"].append(info["internal_wrench_desired"])

@@ -31,6 +31,7 @@ float32 rounding of the observation). Units: SI, world axes; gravity along -x.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -205,4 +206,4 @@ class IdealImpedancePolicy(ControllerPolicy[IdealImpedanceController]):
     def __init__(self, config: IdealImpedanceConfig, n_arms: int = 2) -> None:
         self.config = config
         self.n_arms = n_arms
-        super().__init__(lambda: IdealImpedanceController(config, n_arms), config.action_scale(n_arms))
+        super().__init__(functools.partial(IdealImpedanceController, config, n_arms), config.action_scale(n_arms))

@@ -1,25 +1,29 @@
-"""The ``coop-envs`` command line.
+"""The ``coop-envs`` command line: the composition root above coop_envs, coop_envs.baselines and
+coop_envs.agents (the only module that imports all three).
 
-Every subcommand is a function ``_cmd_<name>(args) -> int`` registered in :func:`_build_parser`;
-heavy modules (MuJoCo, Pinocchio) are imported inside the commands, after :func:`main` has chosen
-a headless OpenGL backend, so ``coop-envs --help`` stays fast.
+Every subcommand is a function ``_cmd_<name>(args) -> int`` registered in :func:`build_parser`.
+The parser itself imports nothing heavy: MuJoCo, Pinocchio, Numba, torch and stable-baselines3 are
+imported inside the commands, after :func:`main` has chosen a headless OpenGL backend, so
+``coop-envs --help`` stays fast. Bad input ends in one line ``coop-envs CMD: error: ...`` and exit
+status 2, checked before any rollout or training starts.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
+import math
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, NoReturn
 
-import numpy as np
-
+from coop_envs import __version__
 from coop_envs.errors import CoopEnvsError
+from coop_envs.paths import output_dir, output_file
 
 if TYPE_CHECKING:
     from collections.abc import Callable
 
+    import numpy as np
     from numpy.typing import NDArray
 
     from coop_envs.env import CoopImpedanceEnv
@@ -28,6 +32,7 @@ if TYPE_CHECKING:
 
 ARM_MODELS_WITH_JOINTS = ("philips", "panda", "ur5")  # coop_envs.params.ARM_MODELS minus "ideal"
 
+DEFAULT_SCENARIO = "wall_all_loops"  # the env's default (coop_envs.env.DEFAULT_SCENARIO), checked by a test
 _PEAK_TORQUE_HELP = (
     "also print, for each scenario run on Philips arms (or --arm-model), the peak joint torque (N m) and the minimum "
     "manipulability over its commanded motion: reference IK on a 10 ms grid, joint velocities and "
@@ -38,6 +43,48 @@ _PEAK_TORQUE_HELP = (
 )
 
 
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are one line, ``PROG: error: MESSAGE``, exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+# --- argument types: argparse turns their ArgumentTypeError into "argument --x: MESSAGE" -----------
+def positive_int(text: str) -> int:
+    """An integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def non_negative_int(text: str) -> int:
+    """An integer >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive finite number, got {text!r}")
+    return value
+
+
+# --- commands -------------------------------------------------------------------------------------
 def _uses_ideal_arms(controller: str) -> bool:
     """The report's scenarios (controller configs ``ideal_*``) are meant for ideal end-effectors."""
     return controller.startswith("ideal")
@@ -48,6 +95,8 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
     from coop_envs.scenarios import list_scenarios, load_scenario
 
     scenarios = list_scenarios()
+    if not scenarios:
+        raise CoopEnvsError("no scenario configs found (is the package installed with its data?)")
     width = max(map(len, scenarios))
     if not args.peak_torque and args.arm_model is None:
         for name, description in scenarios.items():
@@ -78,17 +127,16 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def _policy(name: str, env: CoopImpedanceEnv) -> Policy:
-    """The action function of policy ``name`` for ``env``: ``zero``, or ``cascade`` (the baseline with
-    the scenario's own controller config)."""
+    """The action function of policy ``name`` for ``env``: ``zero``, or ``cascade`` (the scenario's own
+    controller config: the cascade, or the ideal-arm impedance controller for ``ideal_*`` configs)."""
+    import numpy as np
+
     if name == "zero":
         zero = np.zeros(env.action_space.shape, dtype=np.float32)
         return lambda obs: zero
-    try:
-        from coop_envs.baselines.cascade import CascadePolicy
-        from coop_envs.baselines.config import load_controller_config
-    except ImportError as exc:
-        raise CoopEnvsError(f"policy 'cascade' needs the baselines package: {exc}") from exc
-    policy = CascadePolicy(load_controller_config(env.scenario.controller).for_scene(env.scene), env.n_arms)
+    from coop_envs.baselines.commands import make_policy
+
+    policy = make_policy(env.scenario.controller, env.scene)
     policy.reset()
     return policy.act
 
@@ -125,18 +173,21 @@ def _frame_writer(suffix: str) -> Callable[[Path, list[NDArray[np.uint8]], float
 
 def _cmd_render(args: argparse.Namespace) -> int:
     """Roll out a policy on a scenario and write the last frame (PNG) or a video (GIF, MP4)."""
-    out = Path(args.out)
+    out = output_file(args.out)
     suffix = out.suffix.lower()
     if suffix not in (".png", ".mp4", ".gif"):
         raise CoopEnvsError(f"--out: expected a .png, .mp4 or .gif file, got {out.name!r}")
-    if args.fps <= 0:
-        raise CoopEnvsError(f"--fps: expected a positive number, got {args.fps}")
     write = _frame_writer(suffix)
     video = suffix != ".png"
 
     from coop_envs.env import CoopImpedanceEnv
 
-    env = CoopImpedanceEnv(scenario=args.scenario, render_mode="rgb_array", arm_model=args.arm_model)
+    _check_scenario(args.scenario)
+    ideal = _uses_ideal_arms(_scenario_controller(args.scenario))
+    if ideal and args.arm_model is not None:
+        raise CoopEnvsError(f"--arm-model: scenario {args.scenario!r} runs on ideal end-effectors")
+    env = CoopImpedanceEnv(scenario=args.scenario, render_mode="rgb_array", width=args.width, height=args.height,
+                           arm_model="ideal" if ideal else args.arm_model)
     try:
         act = _policy(args.policy, env)
         duration = env.scenario.duration if args.duration is None else args.duration
@@ -150,12 +201,10 @@ def _cmd_render(args: argparse.Namespace) -> int:
             if video and (k % every == 0 or done):
                 frames.append(env.render())
             if done:
-                reason = "diverged" if info["diverged"] else ("ended" if truncated else "terminated")
-                print(f"episode {reason} at t = {info['time']:.3f} s")
+                print(f"episode ended at t = {info['time']:.3f} s: {info['termination_reason']}")
                 break
         if not video:
             frames = [env.render()]
-        out.parent.mkdir(parents=True, exist_ok=True)
         write(out, frames, args.fps)
     finally:
         env.close()
@@ -163,9 +212,107 @@ def _cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
-def _build_parser() -> argparse.ArgumentParser:
-    """The argument parser with every subcommand registered."""
-    parser = argparse.ArgumentParser(prog="coop-envs", description="Cooperative-manipulation environments.")
+def _check_scenario(name: str) -> None:
+    """Raise (UnknownNameError / ConfigError) unless ``name`` is a stored scenario or a valid YAML file."""
+    from coop_envs.scenarios import load_scenario
+
+    load_scenario(name)
+
+
+def _scenario_controller(name: str) -> str:
+    from coop_envs.scenarios import load_scenario
+
+    return load_scenario(name).controller
+
+
+def _check_controller(name: str) -> None:
+    """Raise unless ``name`` is a loadable controller config (cascade, or ideal_*)."""
+    from coop_envs.baselines.commands import load_any_controller
+
+    load_any_controller(name)
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    """``evaluate``: the cascade (default) or a trained residual agent; every input checked first."""
+    if args.scenario is not None:
+        _check_scenario(args.scenario)
+    if args.controller is not None:
+        _check_controller(args.controller)
+    if args.policy == "residual":
+        from coop_envs.agents.evaluate import check_mismatches, cmd_evaluate_agent, resolve_model
+
+        if args.model is None:
+            raise CoopEnvsError("--policy residual needs --model NAME or PATH (a shipped agent or a model.zip)")
+        if args.arm_model not in (None, "philips"):
+            raise CoopEnvsError(f"--arm-model: the residual agents expect 'philips', got {args.arm_model!r}")
+        args.model = str(resolve_model(args.model))
+        check_mismatches(args.mismatch)
+        args.out = output_dir(args.out)
+        return cmd_evaluate_agent(args)
+    if args.model is not None:
+        raise CoopEnvsError("--model: only used with --policy residual")
+    from coop_envs.baselines.commands import cmd_evaluate
+
+    args.out = output_dir(args.out)
+    return cmd_evaluate(args)
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    """``compare``: overlay controller configs on one scenario."""
+    _check_scenario(args.scenario)
+    for c in args.configs:
+        _check_controller(c)
+    from coop_envs.baselines.commands import cmd_compare
+
+    args.out = output_dir(args.out)
+    return cmd_compare(args)
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    """``bench``: timings as ratios to raw mj_step."""
+    if args.json is not None:
+        args.json = output_file(args.json, "--json")
+    from coop_envs.agents.bench import cmd_bench
+
+    return cmd_bench(args)
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    """``train``: a residual (or from-scratch) agent with stable-baselines3."""
+    from coop_envs.agents.train import cmd_train
+
+    return cmd_train(args)
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    """``sweep``: train + evaluate a grid/search of agents on Ray Tune (coop_envs.agents.sweep)."""
+    from coop_envs.agents.sweep import cmd_sweep
+
+    if args.out is not None:
+        args.out = str(output_dir(args.out))
+    return cmd_sweep(args)
+
+
+def _cmd_study(args: argparse.Namespace) -> int:
+    """``study allocator``: the report's null-space vs allocator study."""
+    from coop_envs.baselines.allocator_study import run_study_command
+
+    args.out = output_dir(args.out)
+    return run_study_command(args)
+
+
+# --- the parser -------------------------------------------------------------------------------------
+def _add_seed(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--seed", type=non_negative_int, default=0, help=f"{what} (default %(default)s)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every subcommand registered (imports nothing heavy)."""
+    parser = _Parser(
+        prog="coop-envs",
+        description="Cooperative-manipulation environments: scenarios, the cascade baseline, residual RL.",
+    )
+    parser.add_argument("--version", action="version", version=f"coop-envs {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("scenarios", help="list the scenarios", description="List the scenarios.")
@@ -184,41 +331,138 @@ def _build_parser() -> argparse.ArgumentParser:
         help="render a rollout to PNG / MP4 / GIF",
         description=(
             "Roll out a policy on a scenario. FILE.png gets the last frame; FILE.mp4 a video (needs "
-            "pip install imageio imageio-ffmpeg); FILE.gif an animated GIF (Pillow). Headless: "
-            "MUJOCO_GL defaults to osmesa when unset and there is no DISPLAY."
+            "pip install imageio imageio-ffmpeg); FILE.gif an animated GIF (Pillow). Headless: with "
+            "MUJOCO_GL unset the env picks EGL, then OSMesa."
         ),
     )
     p.add_argument("--scenario", required=True, help="scenario name (see `coop-envs scenarios`) or YAML path")
     p.add_argument("--out", required=True, metavar="FILE", help="output file: .png, .mp4 or .gif")
-    p.add_argument("--policy", choices=("zero", "cascade"), default="zero", help="zero torques, or the cascade")
-    p.add_argument("--fps", type=float, default=30.0, help="video frame rate (default 30)")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="seconds (default: the scenario's)")
-    p.add_argument("--seed", type=int, default=0, help="reset seed (default 0)")
-    p.add_argument("--arm-model", choices=ARM_MODELS_WITH_JOINTS, default=None, help="the arms (default: Philips)")
+    p.add_argument("--policy", choices=("zero", "cascade"), default="zero",
+                   help="zero torques, or the scenario's own controller (default %(default)s)")
+    p.add_argument("--fps", type=positive_float, default=30.0, help="video frame rate [1/s] (default %(default)s)")
+    p.add_argument("--duration", type=positive_float, default=None, metavar="S",
+                   help="seconds to simulate (default: the scenario's)")
+    p.add_argument("--width", type=positive_int, default=640, help="image width [px] (default %(default)s)")
+    p.add_argument("--height", type=positive_int, default=480, help="image height [px] (default %(default)s)")
+    _add_seed(p, "reset seed")
+    p.add_argument("--arm-model", choices=ARM_MODELS_WITH_JOINTS, default=None,
+                   help="the arms (default: the scene's, Philips); panda and ur5 need the [robots] extra")
     p.set_defaults(func=_cmd_render)
 
-    from coop_envs.baselines.commands import add_parsers as add_baseline_parsers
-    from coop_envs.study import add_study_parser
+    p = sub.add_parser(
+        "evaluate",
+        help="run the cascade baseline (or a trained agent) on a scenario, print and save metrics",
+        description=(
+            "Evaluate the cascade on a scenario (metrics table, metrics.json, timeseries.npz, figure.png), "
+            "or with --policy residual a trained agent against the cascade alone on held-out episodes of "
+            "each --mismatch (evaluation.json, one figure per mismatch)."
+        ),
+    )
+    p.add_argument("--scenario", default=None,
+                   help=f"scenario name (see `coop-envs scenarios`) or YAML path (default {DEFAULT_SCENARIO}; "
+                        "residual: the agent's training scenario)")
+    p.add_argument("--policy", default="cascade", choices=["cascade", "residual"],
+                   help="cascade (default), or residual: a trained agent (--model) against the cascade")
+    p.add_argument("--model", default=None, metavar="NAME_OR_PATH",
+                   help="residual: a shipped agent's name (residual_ppo, scratch_ppo) or a model.zip of "
+                        "coop-envs train; its run's config.yaml sets the env")
+    p.add_argument("--mismatch", nargs="+", default=["randomized_heldout"], metavar="NAME",
+                   help="residual: mismatch config name(s) or YAML path(s) (configs/mismatch/; default "
+                        "randomized_heldout); held-out episodes")
+    p.add_argument("--controller", default=None,
+                   help="controller config name or YAML path (default: the scenario's; residual: the agent's base)")
+    p.add_argument("--episodes", type=positive_int, default=1, help="episodes (per mismatch; default %(default)s)")
+    _add_seed(p, "first episode's reset seed; episode k uses seed + k")
+    p.add_argument("--out", default="out/evaluate", metavar="DIR", help="output directory (default %(default)s)")
+    p.add_argument("--arm-model", choices=ARM_MODELS_WITH_JOINTS, default=None,
+                   help="the arms (default: the scene's, Philips); panda and ur5 need the [robots] extra")
+    p.set_defaults(func=_cmd_evaluate)
 
-    add_baseline_parsers(sub)
+    p = sub.add_parser("compare", help="overlay controller configs on one scenario",
+                       description="Run several controller configs on one scenario; compare.json and compare.png.")
+    p.add_argument("--scenario", default=DEFAULT_SCENARIO,
+                   help="scenario name or YAML path (default %(default)s)")
+    p.add_argument("--configs", nargs="+", required=True, metavar="CONTROLLER",
+                   help="controller config names or YAML paths (configs/controllers/)")
+    _add_seed(p, "reset seed")
+    p.add_argument("--out", default="out/compare", metavar="DIR", help="output directory (default %(default)s)")
+    p.add_argument("--arm-model", choices=ARM_MODELS_WITH_JOINTS, default=None,
+                   help="the arms (default: the scene's, Philips); panda and ur5 need the [robots] extra")
+    p.set_defaults(func=_cmd_compare)
 
-    from coop_envs.agents.bench import add_parser as add_bench_parser
-    from coop_envs.agents.train import add_parser as add_train_parser
+    p = sub.add_parser(
+        "bench",
+        help="time mj_step, env.step, the cascade and the residual env (ratios to mj_step)",
+        description="Time raw mj_step, env.step, the cascade and the residual env, in separate processes "
+                    "(thread CPU clock); print ratios to mj_step (coop_envs.agents.bench).",
+    )
+    p.add_argument("--steps", type=positive_int, default=2000,
+                   help="physics steps per row and repeat (default %(default)s)")
+    p.add_argument("--repeats", type=positive_int, default=3, help="separate processes per path (default %(default)s)")
+    p.add_argument("--arm-model", default=None, choices=ARM_MODELS_WITH_JOINTS,
+                   help="time this arm pair (default: the default scene's); no residual-env row for panda/ur5")
+    p.add_argument("--path", choices=("both", "fast", "reference"), default="both",
+                   help="which env path(s) to time: the compiled fast path, the reference, or both (default both)")
+    p.add_argument("--json", default=None, metavar="FILE", help="also write the flat results to this JSON file")
+    p.set_defaults(func=_cmd_bench)
 
-    add_train_parser(sub)
-    add_bench_parser(sub)
-    from coop_envs.agents.sweep import add_parser as add_sweep_parser
+    p = sub.add_parser(
+        "train",
+        help="train a residual (or from-scratch) agent with stable-baselines3",
+        description=(
+            "Train an agent on CoopImpedanceResidual-v0 from a training config. Ctrl-C / SIGTERM stop "
+            "training and save model.zip, run.json and a checkpoint."
+        ),
+    )
+    p.add_argument("--config", required=True, help="training config: a name (configs/train/NAME.yaml) or YAML path")
+    p.add_argument("--seed", type=non_negative_int, default=None, help="overrides the config's seed")
+    p.add_argument("--out", default=None, metavar="DIR", help="run directory (default out/train/NAME/seed_S)")
+    p.add_argument("--resume", default=None, metavar="CHECKPOINT",
+                   help="continue the run in --out from this checkpoint .zip (its checkpoints/ or model.zip)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing run in --out")
+    p.add_argument("--total-timesteps", type=positive_int, default=None,
+                   help="overrides the config's budget (env decisions)")
+    p.set_defaults(func=_cmd_train)
 
-    add_sweep_parser(sub)
-    add_study_parser(sub)
+    p = sub.add_parser("study", help="run a study", description="Run a study and write its results.")
+    studies = p.add_subparsers(dest="study", required=True, metavar="STUDY")
+    a = studies.add_parser(
+        "allocator",
+        help="null-space approach vs internal-force allocator (the report)",
+        description=(
+            "Run the report scenarios for N = 2 and 4 ideal manipulators with both approaches; write "
+            "study.json, study.md and figures (settling time, peak deviation, THD of the internal wrench)."
+        ),
+    )
+    a.add_argument("--out", default="out/allocator_study", metavar="DIR", help="output directory (default %(default)s)")
+    a.add_argument("--horizon", type=positive_float, default=None, metavar="S",
+                   help="seconds per run (default: each scenario's full duration)")
+    a.set_defaults(func=_cmd_study)
+
+    p = sub.add_parser(
+        "sweep",
+        help="train + evaluate a grid/search of agents on Ray Tune",
+        description=(
+            "Run a sweep of training runs with their held-out evaluation on Ray Tune, embedded on this "
+            "machine or on a cluster (--address auto / ray://host:port). Needs the [sweep] extra."
+        ),
+    )
+    p.add_argument("--config", required=True, help="sweep config: NAME of configs/sweep/NAME.yaml or a YAML path")
+    p.add_argument("--address", default=None, help="Ray cluster to attach to: auto or ray://host:port "
+                   "(default: start Ray embedded on this machine)")
+    p.add_argument("--out", default=None, metavar="DIR", help="output directory (default out/sweep/NAME)")
+    p.add_argument("--resume", action="store_true", help="continue the interrupted sweep in --out")
+    p.set_defaults(func=_cmd_sweep)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``coop-envs``; returns the exit status."""
-    if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
-        os.environ["MUJOCO_GL"] = "osmesa"
-    args = _build_parser().parse_args(argv)
+    args = build_parser().parse_args(argv)
+    if args.command != "scenarios":  # every other command runs the compiled controller
+        from coop_envs.jit import announce_compilation
+
+        announce_compilation()
     try:
         return int(args.func(args))
     except CoopEnvsError as exc:
@@ -226,5 +470,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
-if __name__ == "__main__":
+def _run() -> Any:
     sys.exit(main())
+
+
+if __name__ == "__main__":
+    _run()

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.resources
+import math
 import types
 from pathlib import Path
 from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
@@ -176,14 +177,14 @@ def replace_nested(obj: T, overrides: dict[str, Any], where: str = "overrides") 
 
 
 def positive(name: str, value: float) -> None:
-    """Raise ConfigError unless ``value`` > 0."""
-    if not value > 0:
+    """Raise ConfigError unless ``value`` is finite and > 0 (inf and NaN are rejected)."""
+    if not (math.isfinite(value) and value > 0):
         raise ConfigError(f"{name}: expected a positive number, got {value!r}")
 
 
 def non_negative(name: str, value: float) -> None:
-    """Raise ConfigError unless ``value`` >= 0."""
-    if not value >= 0:
+    """Raise ConfigError unless ``value`` is finite and >= 0 (inf and NaN are rejected)."""
+    if not (math.isfinite(value) and value >= 0):
         raise ConfigError(f"{name}: expected a non-negative number, got {value!r}")
 
 

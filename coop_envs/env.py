@@ -14,6 +14,7 @@ and the task's current commands; nothing privileged.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,10 +27,10 @@ from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 from numpy.typing import NDArray
 
-from coop_envs import core
+from coop_envs import core, gl, mjwarnings
 from coop_envs.arm_model import scene_arm_models
 from coop_envs.config import from_dict, load_yaml, replace_nested
-from coop_envs.errors import InvalidActionError
+from coop_envs.errors import ConfigError, InvalidActionError, RenderingError
 from coop_envs.geometry import internal_wrench, matrix_to_quat, quat_to_matrix, rotvec_to_matrix
 from coop_envs.kinematics import grasp_frames, seed_for, solve_ik
 from coop_envs.params import URDF_ARMS, SceneParams, load_scene
@@ -139,7 +140,9 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             Hirche, R26/R27) of the internal wrench in ``info`` (see :meth:`internal_wrench_definitions`).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 50}
+    # render_fps: one frame per env step (1 ms by default), so gymnasium's RecordVideo writes real time;
+    # each instance sets it from its own timestep.
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 1000}
 
     def __init__(
         self,
@@ -198,6 +201,15 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         big = float(np.finfo(np.float32).max)
         self.observation_space = spaces.Box(-big, big, (self.obs_layout.size,), np.float32)
         self.dt = self.scene.timestep
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.dt)}
+        self._check_image_size()
+        mjwarnings.install()
+        if render_mode == "human" and not gl.has_display():
+            warnings.warn(
+                "render_mode='human': no display (DISPLAY / WAYLAND_DISPLAY unset); frames are rendered "
+                "offscreen and not shown",
+                stacklevel=2,
+            )
         self._refs = References.allocate(n)
         self._obs = np.zeros(self.obs_layout.size)
         self._measured = np.concatenate(
@@ -235,6 +247,17 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._r_work = np.zeros((n, 3))
         self._table = np.zeros((1, 33 + 6 * n))
         self._row = 0
+
+    # --- pickling --------------------------------------------------------------------------------
+    def __getstate__(self) -> dict[str, Any]:
+        """The env's state without its renderer and viewer (OpenGL contexts do not pickle)."""
+        return self.__dict__ | {"_renderer": None, "_viewer": None}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Restore, re-pointing the compiled core at the copy's own MjData (views do not survive pickling)."""
+        self.__dict__.update(state)
+        self._views = self.physics.views()
+        self._backup = self.physics.backups()
 
     # --- scenario ------------------------------------------------------------------------------
     def _set_scenario(self, scenario: str | Path | ScenarioConfig) -> None:
@@ -285,6 +308,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         frames = grasp_frames(self.scene, p_o, r_o)
         ph = self.physics
         ph.reset()
+        mjwarnings.take()  # drop warnings of the previous episode
         if self.scene.arm_model != "ideal":
             q = np.array(
                 [
@@ -353,14 +377,11 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         obs = self._observe(h, f_ext)
         info = self._info(a, clipped, diverged, h, f_ext)
         reward = float(sum(info["reward_terms"].values()))
-        h_i = info["internal_wrench"]
-        terminated = (
-            diverged
-            or damage(self.limits, h_i)
-            or info["position_error"] > self.limits.max_position_error
-            or info["rotation_error"] > self.limits.max_rotation_error
-        )
+        reason = self._termination_reason(diverged, info)
+        terminated = bool(reason)
         truncated = not terminated and self._steps >= self._max_steps
+        info["termination_reason"] = "time_limit" if truncated else reason
+        info["mujoco_warnings"] = mjwarnings.take()
         if terminated or truncated:
             self._needs_reset = True
         if self.render_mode == "human":
@@ -400,9 +421,26 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         if terminated or truncated:
             self._needs_reset = True
         info = self._info_fast(clipped, diverged)
+        info["termination_reason"] = (
+            (self._termination_reason(diverged, info) or "limit") if terminated else ("time_limit" if truncated else "")
+        )
+        info["mujoco_warnings"] = mjwarnings.take()
         if self.render_mode == "human":
             self.render()
         return self._obs32.copy(), self._reward, bool(terminated), bool(truncated), info
+
+    def _termination_reason(self, diverged: bool, info: dict[str, Any]) -> str:
+        """Why the episode terminates at this step, "" if it goes on: the first limit crossed, in the
+        order of the termination rule (diverged, damage, position_error, rotation_error)."""
+        if diverged:
+            return "diverged"
+        if damage(self.limits, info["internal_wrench"]):
+            return "damage"
+        if info["position_error"] > self.limits.max_position_error:
+            return "position_error"
+        if info["rotation_error"] > self.limits.max_rotation_error:
+            return "rotation_error"
+        return ""
 
     def _draw_noise(self) -> None:
         """The wrench sensors' white noise of this observation (standard normal, the reference's draw)."""
@@ -591,20 +629,46 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         )
 
     # --- rendering -----------------------------------------------------------------------------
-    def render(self) -> NDArray[np.uint8] | None:
-        """An RGB image (height, width, 3) from the overview camera, or update the human viewer."""
-        if self.render_mode == "rgb_array":
-            if self._renderer is None:
+    def _check_image_size(self) -> None:
+        """Reject a width / height outside 1 .. the scene's offscreen buffer (MJCF visual/global offwidth)."""
+        buffer = self.physics.model.vis.global_
+        for name, value, limit in (("width", self.width, buffer.offwidth), ("height", self.height, buffer.offheight)):
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or not 1 <= value <= limit:
+                raise ConfigError(
+                    f"{name}: expected an integer from 1 to {limit} px (the scene's offscreen buffer), got {value!r}"
+                )
+
+    def _offscreen_renderer(self) -> mujoco.Renderer:
+        """The offscreen renderer, created on first use; a missing GL backend is a RenderingError saying
+        what to install."""
+        if self._renderer is None:
+            try:
                 self._renderer = mujoco.Renderer(self.physics.model, self.height, self.width)
-            self._renderer.update_scene(self.physics.data, camera="overview")
-            return self._renderer.render()
-        if self.render_mode == "human":
+            except Exception as exc:  # mujoco.FatalError, or the backend's ImportError / RuntimeError
+                raise RenderingError(
+                    f"offscreen rendering failed with MUJOCO_GL={gl.backend()}: {exc}. {gl.INSTALL_HINT}"
+                ) from exc
+        return self._renderer
+
+    def render(self) -> NDArray[np.uint8] | None:
+        """An RGB image (height, width, 3) from the overview camera, or update the human viewer.
+
+        ``human`` without a display renders offscreen (nothing is shown; a warning was given at
+        construction), so the process never dies in GLFW on a headless machine.
+        """
+        if self.render_mode == "human" and gl.has_display():
             if self._viewer is None:
                 from mujoco import viewer  # a plain `import mujoco.viewer` here would shadow the module
 
                 self._viewer = viewer.launch_passive(self.physics.model, self.physics.data)
             self._viewer.sync()
-        return None
+            return None
+        if self.render_mode is None:
+            return None
+        renderer = self._offscreen_renderer()
+        renderer.update_scene(self.physics.data, camera="overview")
+        image = renderer.render()
+        return image if self.render_mode == "rgb_array" else None
 
     def close(self) -> None:
         """Release the renderer and viewer."""

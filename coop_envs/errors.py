@@ -28,3 +28,7 @@ class InvalidActionError(CoopEnvsError, ValueError):
 
 class SimulationDivergedError(CoopEnvsError, RuntimeError):
     """The physics produced a non-finite state or raised a MuJoCo warning."""
+
+
+class RenderingError(CoopEnvsError, RuntimeError):
+    """Rendering is impossible here (no working OpenGL backend); the message says what to install."""

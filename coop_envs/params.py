@@ -214,6 +214,11 @@ class SceneParams:
             )
         for name in ("timestep", "ideal_ee_mass", "ideal_ee_inertia", "ideal_force_limit", "ideal_moment_limit"):
             positive(name, getattr(self, name))
+        if self.timestep > self.weld.solref[0] / 2:
+            raise ConfigError(
+                f"timestep: expected at most weld.solref[0] / 2 = {self.weld.solref[0] / 2:g} s (MuJoCo needs the "
+                f"weld's time constant to span at least two steps), got {self.timestep!r}"
+            )
         if self.integrator not in ("Euler", "implicitfast", "implicit", "RK4"):
             raise ConfigError(f"integrator: expected a MuJoCo integrator name, got {self.integrator!r}")
 

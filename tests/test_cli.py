@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -54,3 +55,140 @@ def test_render_writes_png(tmp_path: Path) -> None:
     subprocess.run([*cmd, "--duration", "0.05"], check=True, capture_output=True, timeout=120, env=env)
     image = np.asarray(Image.open(out))
     assert image.shape == (480, 640, 3) and image.std() > 10.0
+
+
+# --- bad input: one line `coop-envs CMD: error: ...`, exit status 2, nothing run (issue 8 §4-5) ---------
+REPO = Path(__file__).resolve().parent.parent
+SHIPPED = REPO / "agents" / "trained" / "residual_ppo"
+
+
+def _corrupt_model(tmp_path: Path) -> Path:
+    """A run directory whose model.zip is not a zip (its config.yaml is the shipped agent's)."""
+    run = tmp_path / "corrupt"
+    run.mkdir()
+    (run / "config.yaml").write_text((SHIPPED / "config.yaml").read_text())
+    (run / "model.zip").write_bytes(b"not a zip file")
+    return run / "model.zip"
+
+
+def _existing_run(tmp_path: Path) -> Path:
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "model.zip").write_bytes(b"an earlier run's model")
+    return run
+
+
+BAD_INPUTS = [
+    (["evaluate", "--episodes", "0"],
+     "coop-envs evaluate: error: argument --episodes: expected a positive integer, got '0'"),
+    (["bench", "--steps", "0"], "coop-envs bench: error: argument --steps: expected a positive integer, got '0'"),
+    (["render", "--scenario", "wall_all_loops", "--out", "{tmp}/x.png", "--duration", "-1"],
+     "coop-envs render: error: argument --duration: expected a positive finite number, got '-1'"),
+    (["render", "--scenario", "wall_all_loops", "--out", "{tmp}/x.png", "--width", "0"],
+     "coop-envs render: error: argument --width: expected a positive integer, got '0'"),
+    (["render", "--scenario", "wall_all_loops", "--out", "{tmp}/x.png", "--width", "5000"],
+     "coop-envs render: error: width: expected an integer from 1 to 640 px (the scene's offscreen buffer), got 5000"),
+    (["train", "--config", "residual_ppo", "--out", "{tmp}/r", "--resume", "/nonexistent.zip"],
+     "coop-envs train: error: --resume: file not found: /nonexistent.zip"),
+    (["train", "--config", "residual_sac", "--out", "{tmp}/r", "--resume", str(SHIPPED / "model.zip")],
+     f"coop-envs train: error: --resume: {SHIPPED / 'model.zip'} holds a PPO model, but the config says SAC"),
+    (["train", "--config", "residual_ppo", "--out", "{run}"],
+     "coop-envs train: error: --out: {run} already holds a run (model.zip); pass --resume CHECKPOINT to continue it "
+     "or --overwrite to replace it"),
+    (["train", "--config", "nope"], "coop-envs train: error: unknown training config 'nope'; valid names: ["),
+    (["evaluate", "--policy", "residual", "--model", "/nonexistent.zip"],
+     "coop-envs evaluate: error: --model: file not found: /nonexistent.zip"),
+    (["evaluate", "--policy", "residual", "--model", "nope"],
+     "coop-envs evaluate: error: --model: unknown agent 'nope' (not a file either); shipped agents: ['residual_ppo', "),
+    (["evaluate", "--policy", "residual", "--model", "{corrupt}"],
+     "coop-envs evaluate: error: {corrupt}: not a stable-baselines3 model file (BadZipFile: File is not a zip file)"),
+    (["evaluate", "--policy", "residual", "--model", "residual_ppo",
+      "--mismatch", "nominal", "nope", "--out", "{tmp}/e"],
+     "coop-envs evaluate: error: unknown mismatch config 'nope'; valid names: ["),
+    (["evaluate", "--scenario", "nope"], "coop-envs evaluate: error: unknown scenario 'nope'; valid names: ["),
+    (["evaluate", "--controller", "nope"],
+     "coop-envs evaluate: error: unknown controller config 'nope'; valid names: ["),
+    (["evaluate", "--out", "{file}"], "coop-envs evaluate: error: --out: expected a directory, got the file '{file}'"),
+    (["compare", "--configs", "all_loops", "--out", "{file}/sub"],
+     "coop-envs compare: error: --out: cannot write into"),
+    (["study", "allocator", "--horizon", "0"],
+     "coop-envs study allocator: error: argument --horizon: expected a positive finite number, got '0'"),
+]
+
+
+@pytest.mark.parametrize(("argv", "message"), BAD_INPUTS, ids=[" ".join(a[:2]) + f" #{i}" for i, (a, _) in
+                                                                enumerate(BAD_INPUTS)])
+def test_bad_input_is_one_line_and_exit_2(
+    argv: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Each bad input of issue 8 ends in exactly one stderr line `coop-envs CMD: error: ...` and status 2,
+    before any work: no output file appears and an existing run is left untouched."""
+    fields = {"tmp": str(tmp_path), "run": str(_existing_run(tmp_path)), "corrupt": str(_corrupt_model(tmp_path)),
+              "file": str(tmp_path / "a_file")}
+    (tmp_path / "a_file").write_text("")
+    argv = [a.format(**fields) for a in argv]
+    with pytest.raises(SystemExit) as exit_info:
+        sys.exit(main(argv))
+    assert exit_info.value.code == 2
+    captured = capsys.readouterr()
+    lines = captured.err.splitlines()
+    assert len(lines) == 1, captured.err
+    assert lines[0].startswith(message.format(**fields)), lines[0]
+    assert not (tmp_path / "x.png").exists() and not (tmp_path / "e" / "evaluation.json").exists()
+    assert (tmp_path / "run" / "model.zip").read_bytes() == b"an earlier run's model"
+    assert not (tmp_path / "r" / "config.yaml").exists()
+
+
+def test_evaluate_report_scenario_runs_on_ideal_arms(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`evaluate --scenario report_translation` (a listed scenario with an ideal_* controller) runs the
+    ideal-arm impedance controller to the end and keeps the squeeze: 2500 steps, not terminated."""
+    assert main(["evaluate", "--scenario", "report_translation", "--out", str(tmp_path)]) == 0
+    doc = json.loads((tmp_path / "metrics.json").read_text())
+    assert doc["controller"] == "ideal_nullspace"
+    assert doc["metrics"]["steps"] == 2500 and doc["metrics"]["terminated"] == 0
+    assert doc["metrics"]["internal_force_error_final"] < 0.1  # N, of the 10 N squeeze
+
+
+def test_evaluate_shipped_agent_by_name(tmp_path: Path) -> None:
+    """`--model residual_ppo` (a shipped agent's name) evaluates the packaged model: one held-out episode."""
+    assert main(["evaluate", "--policy", "residual", "--model", "residual_ppo", "--mismatch", "stiff_wall",
+                 "--episodes", "1", "--out", str(tmp_path)]) == 0
+    doc = json.loads((tmp_path / "evaluation.json").read_text())["stiff_wall"]
+    assert doc["model"].endswith("residual_ppo/model.zip") and doc["mismatch"] == "stiff_wall"
+    assert doc["seeds"] == [100_000]
+
+
+def test_every_option_has_help() -> None:
+    """Every option of every subcommand (and of `study allocator`) has a help text."""
+    import argparse
+
+    from coop_envs.cli import build_parser
+
+    def parsers(p: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:
+        subs = [a for a in p._actions if isinstance(a, argparse._SubParsersAction)]
+        return [p] + [q for s in subs for child in s.choices.values() for q in parsers(child)]
+
+    checked = 0
+    for p in parsers(build_parser()):
+        for action in p._actions:
+            if action.option_strings and not isinstance(action, argparse._HelpAction):
+                assert action.help, f"{p.prog} {action.option_strings} has no help"
+                checked += 1
+    assert checked > 30
+
+
+def test_version() -> None:
+    """`coop-envs --version` prints the installed distribution's version."""
+    import importlib.metadata
+
+    out = subprocess.run([sys.executable, "-m", "coop_envs.cli", "--version"], capture_output=True, text=True,
+                         check=True, timeout=60).stdout
+    assert out.strip() == f"coop-envs {importlib.metadata.version('coop-envs')}"
+
+
+def test_cli_default_scenario_is_the_envs() -> None:
+    """The CLI's default scenario (kept import-free for `--help`) is the env's default."""
+    from coop_envs.cli import DEFAULT_SCENARIO
+    from coop_envs.env import DEFAULT_SCENARIO as ENV_DEFAULT
+
+    assert DEFAULT_SCENARIO == ENV_DEFAULT

@@ -81,10 +81,10 @@ def test_partial_file_takes_defaults(tmp_path: Path) -> None:
 def test_replace_nested() -> None:
     """replace_nested replaces nested fields, keeps the rest and leaves the original untouched."""
     base = SceneParams()
-    new = replace_nested(base, {"wall": {"stiffness": 5e3}, "arm": {"hand": {"mass": 0.3}}, "timestep": 0.002})
+    new = replace_nested(base, {"wall": {"stiffness": 5e3}, "arm": {"hand": {"mass": 0.3}}, "timestep": 0.0005})
     assert new.wall.stiffness == 5e3 and new.wall.damping == base.wall.damping
     assert new.arm.hand.mass == 0.3 and new.arm.hand.com == base.arm.hand.com
-    assert new.timestep == 0.002
+    assert new.timestep == 0.0005
     assert base == SceneParams()
     assert replace_nested(base, {}) is base
     assert from_dict(SceneParams, to_dict(new)) == new  # to_dict is from_dict's inverse

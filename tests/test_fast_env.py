@@ -46,6 +46,8 @@ def _assert_same(fast: list[tuple[Any, ...]], ref: list[tuple[Any, ...]]) -> Non
             if key == "reward_terms":
                 assert v.keys() == i2[key].keys()
                 np.testing.assert_array_equal(list(v.values()), list(i2[key].values()))
+            elif isinstance(v, str | tuple):  # termination_reason, mujoco_warnings
+                assert v == i2[key], key
             elif key == "internal_wrench_definitions":
                 for name, arr in v.items():
                     np.testing.assert_allclose(arr, i2[key][name], rtol=0, atol=1e-12)

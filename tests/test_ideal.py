@@ -9,13 +9,13 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from coop_envs.baselines.allocator_study import rollout, run_allocator_study
 from coop_envs.baselines.ideal import IdealImpedanceConfig, IdealImpedancePolicy, load_ideal_config
 from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import coop_envs  # noqa: F401 - registers CoopImpedance-v0
 from coop_envs.errors import ConfigError
-from coop_envs.study import rollout, run_allocator_study
 
 
 def _tight_solver_rollout(n_arms: int, approach: str, horizon: float) -> tuple[np.ndarray, np.ndarray]:

@@ -79,8 +79,8 @@ class Rollout:
 def rollout(scenario: str, n_arms: int, approach: str, horizon: float | None, overrides: Mapping[str, Any]) -> Rollout:
     """Run the ideal impedance controller ``ideal_<approach>`` on ``scenario`` for ``horizon`` s (None: all)."""
     import gymnasium as gym
-
     from coop_envs.baselines.ideal import IdealImpedancePolicy, load_ideal_config
+
     from coop_envs.config import replace_nested
 
     config = replace_nested(load_ideal_config(f"ideal_{approach}"), dict(overrides), "config_overrides")
@@ -305,29 +305,8 @@ def _plot_scenario(
     return path
 
 
-def add_study_parser(subparsers: argparse._SubParsersAction) -> None:
-    """Register ``study allocator [--out DIR] [--horizon S]`` on the CLI's subparsers."""
-    p = subparsers.add_parser("study", help="run a study", description="Run a study and write its results.")
-    studies = p.add_subparsers(dest="study", required=True, metavar="STUDY")
-    a = studies.add_parser(
-        "allocator",
-        help="null-space approach vs internal-force allocator (the report)",
-        description=(
-            "Run the report scenarios for N = 2 and 4 ideal manipulators with both approaches; write "
-            "study.json, study.md and figures (settling time, peak deviation, THD of the internal wrench)."
-        ),
-    )
-    a.add_argument("--out", default="results/allocator_study", metavar="DIR", help="output directory")
-    a.add_argument("--horizon", type=float, default=None, metavar="S", help="seconds per run (default: full)")
-    p.set_defaults(func=run_study_command)
-
-
 def run_study_command(args: argparse.Namespace) -> int:
     """Run the study selected by ``args.study`` and print its table; returns the exit status."""
-    from coop_envs.errors import CoopEnvsError
-
-    if args.horizon is not None and not args.horizon > 0:
-        raise CoopEnvsError(f"--horizon: expected a positive number of seconds, got {args.horizon}")
     result = run_allocator_study(args.out, args.horizon)
     print(markdown_table(result["runs"]), end="")
     print(f"wrote {Path(args.out) / 'study.json'}, study.md and {len(result['figures'])} figures")
