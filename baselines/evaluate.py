@@ -68,12 +68,13 @@ class Rollout:
 
 
 def rollout(env: CoopImpedanceEnv, policy: Policy, seed: int | None) -> Rollout:
-    """Run one episode of ``policy`` on ``env`` (already configured) and record it.
+    """Run one episode of ``policy`` on ``env`` (a CoopImpedanceEnv, or one from ``gym.make``) and record it.
 
-    A cascade on a fast env runs the whole episode in one compiled call (:mod:`coop_envs.baselines.fused`);
-    other policies, or ``fast=False``, step through the Gym API. Both give the same series.
+    A cascade on a bare fast env runs the whole episode in one compiled call
+    (:mod:`coop_envs.baselines.fused`); other policies, a wrapped env or ``fast=False`` step through the
+    Gym API (physics and references read from ``env.unwrapped``). Both give the same series.
     """
-    if isinstance(policy, CascadePolicy):
+    if isinstance(policy, CascadePolicy) and env.unwrapped is env:
         loop = FusedLoop(policy, policy.config, env.n_arms, round(env.scenario.duration / env.dt) + 1)
         if loop.available(env):
             return _rollout_fused(env, policy, loop, seed)
@@ -81,10 +82,11 @@ def rollout(env: CoopImpedanceEnv, policy: Policy, seed: int | None) -> Rollout:
     policy.reset(seed)
     rec: dict[str, list[Any]] = {k: [] for k in Rollout.__dataclass_fields__ if k not in ("clipped", "terminated")}
     clipped = 0
-    ph = env.physics
+    base: CoopImpedanceEnv = env.unwrapped  # type: ignore[assignment]
+    ph = base.physics
     while True:
         obs, reward, terminated, truncated, info = env.step(policy.act(obs))
-        refs = env.references
+        refs = base.references
         rec["time"].append(info["time"])
         rec["internal_wrench"].append(info["internal_wrench"])
         rec["internal_wrench_desired"].append(info["internal_wrench_desired"])
