@@ -379,7 +379,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             "position_error": info["position_error"],
             "rotation_error": info["rotation_error"],
             "diverged": info["diverged"],
-            "termination_reason": info.get("termination_reason", ""),
+            "termination_reason": self._termination_reason(info, terminated, truncated),
             "mujoco_warnings": info.get("mujoco_warnings", ()),
             "time": info["time"],
             "plant": self.plant,
@@ -388,6 +388,14 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             out["trace"] = {k: np.asarray(v, dtype=float) for k, v in trace.items()}
             out["trace"]["reward"][-1] += decision_terms["termination"]
         return self._observe(integrate=True), reward, bool(terminated), bool(truncated), out
+
+    def _termination_reason(self, info: dict[str, Any], terminated: bool, truncated: bool) -> str:
+        """The inner env's reason for the decision's last physics step (the fused loop's info has none)."""
+        if "termination_reason" in info:
+            return str(info["termination_reason"])
+        if terminated:
+            return self.inner._termination_reason(bool(info["diverged"]), info) or "limit"
+        return "time_limit" if truncated else ""
 
     def _python_decision(self, trace: dict[str, list[Any]]) -> tuple[dict[str, float], bool, bool, dict[str, Any]]:
         """The decision as a Python loop of inner env steps: reward-term sums, terminated, truncated, last info."""
