@@ -46,7 +46,7 @@ def _assert_same(a: list[tuple[Any, ...]], b: list[tuple[Any, ...]]) -> None:
         for key, v in i1.items():
             if key == "reward_terms":
                 assert v == i2[key]
-            elif key == "plant":
+            elif key == "plant" or isinstance(v, str | tuple):  # plant, termination_reason, mujoco_warnings
                 assert v == i2[key]
             elif key == "trace":
                 assert v.keys() == i2[key].keys()
