@@ -36,8 +36,15 @@ from typing import Any
 import numpy as np
 import yaml
 from coop_envs.agents.mismatch import MismatchConfig, load_mismatch
-from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
-from coop_envs.agents.train import HELD_OUT_SEED_BASE, TrainConfig, model_algorithm, model_class
+from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig, with_adaptation
+from coop_envs.agents.train import (
+    HELD_OUT_SEED_BASE,
+    VALIDATION_SEED_BASE,
+    TrainConfig,
+    model_algorithm,
+    model_class,
+    vecnormalize_path,
+)
 from coop_envs.baselines.config import CascadeConfig, load_controller_config
 from coop_envs.baselines.evaluate import Rollout, plot_rollouts
 from numpy.typing import NDArray
@@ -63,6 +70,7 @@ METRICS = (
 )
 MOMENT_WEIGHT = 10.0  # [N / (N m)], as RewardWeights.moment_scale
 BOOTSTRAP_SAMPLES = 10_000
+VALIDATION_METRICS = ("contact_force_error_rms", "internal_wrench_error_rms")
 DEFAULT_BASELINES = ("cascade",)  # + "cascade_pi" once CascadeConfig.adaptation exists
 
 
@@ -230,7 +238,7 @@ def load_policy(model_path: str | Path) -> tuple[TrainConfig, Act]:
     of ``vecnormalize.pkl`` beside the model applied when present)."""
     config = run_config(model_path)
     model = load_model(model_path, config)
-    stats = observation_normalizer(Path(model_path))
+    stats = observation_normalizer(Path(model_path), config)
 
     def act(obs: NDArray[np.float32]) -> NDArray[np.float32]:
         return model.predict(stats(obs) if stats is not None else obs, deterministic=True)[0]
@@ -238,24 +246,23 @@ def load_policy(model_path: str | Path) -> tuple[TrainConfig, Act]:
     return config, act
 
 
-def observation_normalizer(model_path: Path) -> Callable[[NDArray[np.float32]], NDArray[np.float32]] | None:
-    """The frozen VecNormalize observation transform saved beside ``model_path`` (None if there is none)."""
-    path = model_path.with_name(model_path.stem + "_vecnormalize.pkl")
-    if not path.exists():
-        path = model_path.parent / "vecnormalize.pkl"
-    if not path.exists():
+def observation_normalizer(
+    model_path: Path, config: TrainConfig
+) -> Callable[[NDArray[np.float32]], NDArray[np.float32]] | None:
+    """The frozen VecNormalize observation transform saved with ``model_path``
+    (:func:`~coop_envs.agents.train.vecnormalize_path`); None when the run does not normalise.
+    Raises ConfigError when the run normalised but its statistics are missing."""
+    if not config.normalize:
         return None
+    path = vecnormalize_path(model_path)
+    if not path.exists():
+        raise ConfigError(f"--model: expected the VecNormalize statistics {path} beside the model, got no such file")
     import pickle
 
     with path.open("rb") as f:
         vn = pickle.load(f)
     vn.training = False
     return lambda obs: vn.normalize_obs(obs).astype(np.float32)
-
-
-def with_adaptation(base: CascadeConfig, pi: CascadeConfig) -> CascadeConfig:
-    """``base`` with the integral set-point adaptation of ``pi`` (cascade_pi on any base controller)."""
-    return dataclasses.replace(base, name=f"{base.name}+pi", adaptation=pi.adaptation)
 
 
 def baseline_controller(name: str, base: CascadeConfig) -> CascadeConfig:
@@ -266,6 +273,56 @@ def baseline_controller(name: str, base: CascadeConfig) -> CascadeConfig:
     if name == "cascade_pi":
         return with_adaptation(base, load_controller_config("cascade_pi"))
     return load_controller_config(name)
+
+
+def evaluation_config(config: ResidualEnvConfig) -> ResidualEnvConfig:
+    """``config`` for evaluation: the raw (not counterfactual) reward, so that returns compare across
+    policies, and no training curriculum."""
+    return dataclasses.replace(config, reward_baseline="none", curriculum=None)
+
+
+class Validator:
+    """The do-no-harm check of :mod:`coop_envs.agents.train`: a policy against the base controller on
+    ``episodes`` validation episodes (seeds VALIDATION_SEED_BASE + k) of the nominal plant and of
+    ``mismatch`` (a training distribution), for each env config in ``configs`` (one per scenario).
+
+    :meth:`run` returns per config and plant the mean RMS contact-force and internal-wrench errors
+    of policy and base, ``admissible`` (nominal errors <= (1 + tolerance) base + 1e-4 each) and
+    ``score``: the mean relative improvement 1 - policy / base on ``mismatch`` over the configs and
+    both metrics (metrics whose base error is below 1e-3 are skipped). The base is run once.
+    """
+
+    def __init__(self, configs: tuple[ResidualEnvConfig, ...], mismatch: str, episodes: int, tolerance: float) -> None:
+        self.envs = {
+            (c.scenario, plant): CoopImpedanceResidualEnv(evaluation_config(c), mismatch=plant, record=True)
+            for c in configs for plant in ("nominal", mismatch)
+        }
+        self.mismatch = mismatch
+        self.seeds = [VALIDATION_SEED_BASE + k for k in range(episodes)]
+        self.tolerance = tolerance
+        self.base: dict[tuple[str, str], dict[str, float]] = {}
+        for key, env in self.envs.items():
+            zero = np.zeros(env.action_space.shape, np.float32)
+            self.base[key] = self._means(env, lambda obs, z=zero: z)
+
+    def _means(self, env: CoopImpedanceResidualEnv, act: Act) -> dict[str, float]:
+        contact = env.scenario.contact
+        start = contact.ramp.start if contact is not None else None
+        ms = [tracking_metrics(episode(env, act, s), start) for s in self.seeds]
+        return {m: float(np.mean([x[m] for x in ms])) for m in VALIDATION_METRICS}
+
+    def run(self, act: Act) -> dict[str, Any]:
+        """The validation of ``act`` (see the class docstring)."""
+        rows, admissible, gains = [], True, []
+        for (scenario, plant), env in self.envs.items():
+            pol, base = self._means(env, act), self.base[(scenario, plant)]
+            rows.append({"scenario": scenario, "mismatch": plant, "policy": pol, "base": base})
+            for m in VALIDATION_METRICS:
+                if plant == "nominal" and pol[m] > (1 + self.tolerance) * base[m] + 1e-4:
+                    admissible = False
+                if plant == self.mismatch and base[m] > 1e-3:
+                    gains.append(1.0 - pol[m] / base[m])
+        return {"admissible": admissible, "score": float(np.mean(gains)) if gains else 0.0, "rows": rows}
 
 
 def evaluate_agent(
@@ -291,13 +348,14 @@ def evaluate_agent(
         env_config = dataclasses.replace(env_config, scenario=scenario, controller=controller)
     elif controller is not None:
         env_config = dataclasses.replace(env_config, controller=controller)
+    env_config = evaluation_config(env_config)
     agent_env = CoopImpedanceResidualEnv(env_config, mismatch=mm, record=True)
     seeds = [HELD_OUT_SEED_BASE + seed + k for k in range(episodes)]
     from tqdm import tqdm
 
     label = mm.name
     rollouts = {"agent": [episode(agent_env, act, s) for s in tqdm(seeds, desc=f"{label} / agent", unit="ep")]}
-    base_config = dataclasses.replace(env_config, base="cascade")
+    base_config = dataclasses.replace(env_config, base="cascade", residual="joint_torque")
     for name in baselines:
         probe = CoopImpedanceResidualEnv(base_config, mismatch=mm)
         ctrl = baseline_controller(name, probe.controller_config)

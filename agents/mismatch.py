@@ -203,10 +203,15 @@ class PlantRanges:
         }
         return tuple(g for g in GROUPS if present[g] is not None)
 
-    def draw(self, rng: np.random.Generator, nominal: SceneParams) -> PlantMismatch:
-        """One plant from ``rng`` for a scene like ``nominal`` (its grasp points, arm count)."""
+    def draw(self, rng: np.random.Generator, nominal: SceneParams, only: str | None = None) -> PlantMismatch:
+        """One plant from ``rng`` for a scene like ``nominal`` (its grasp points, arm count);
+        ``only``: that group alone is active (a single mismatch; the same variates are drawn)."""
         n = nominal.n_arms
+        if only is not None and only not in self.groups():
+            raise ConfigError(f"only: expected one of {list(self.groups())}, got {only!r}")
         active = rng.uniform(size=len(GROUPS)) < self.active_probability
+        if only is not None:
+            active = np.array([g == only for g in GROUPS])
         u = rng.uniform(size=9)
         bias = rng.uniform(-1.0, 1.0, size=6)
         gain_u = rng.uniform(size=6)

@@ -1,27 +1,49 @@
-"""CoopImpedanceResidual-v0: a learner adds a residual to the cascade controller's torques.
+"""CoopImpedanceResidual-v0: a learner modulates (or adds a residual to) the cascade controller.
 
 Inside, the plant is :class:`coop_envs.env.CoopImpedanceEnv` at 1 kHz (with the plant of a
-:mod:`coop_envs.agents.mismatch` config) and the cascade (:class:`coop_envs.baselines.cascade.CascadePolicy`, with its
-own nominal models) supplies the **base action** at every physics step. The learner decides at
-``decision_hz`` (default 50 Hz = 20 physics steps per decision); its action ``a`` in
-``Box(-1, 1, (6N,), float32)`` is held until the next decision and added to the base at every
-physics step as
+:mod:`coop_envs.agents.mismatch` config) and the cascade (:class:`coop_envs.baselines.cascade.CascadePolicy`,
+with its own nominal models) supplies the **base action** at every physics step. The learner
+decides at ``decision_hz`` (default 50 Hz = 20 physics steps per decision); its action ``a`` in
+``Box(-1, 1)`` is held until the next decision. Action spaces (``ResidualEnvConfig.residual``):
 
-- ``residual="joint_torque"`` (default): tau = torque_scale * a (N m per joint);
-- ``residual="ee_wrench"``: a wrench per arm at its end-effector, world axes,
+- ``"setpoint"`` (default): the controller's modulation inputs
+  (``CascadeController.set_modulation``), set once per decision, size 6 + 6N + 4 (+ 6N):
+  ``d_pose`` = [position_scale a[0:3] (m); rotation_scale a[3:6] (rad)] on the commanded object
+  pose; ``d_h_int`` = P (a[6:6+6N] * [internal_force_scale (N); internal_moment_scale (N m)] per arm),
+  P = I - G^+ G the projector onto the internal subspace (Ker G, the nominal grasp at the measured
+  object rotation), added to the desired internal wrench; ``gain_factors`` = 2^(gain_log2 a) (in
+  [0.5, 2]) on the controller's wall stiffness S_env, object stiffness S_o, object damping B_o and
+  internal stiffness S_i; with ``torque_channel`` also an EE wrench per arm w = a * [torque_force_scale;
+  torque_moment_scale], projected out of the internal subspace, w_ext = (I - P) w, and applied as the
+  joint torques tau_res = J^T w_ext (controller's model Jacobian at the decision), so that it can
+  compensate gravity and friction deficits but cannot feed the internal wrench.
+  **Gating** (``gating``): the wall channels (d_pose z, the S_env factor) are zero until contact is
+  commanded (the commanded contact force is > 0).
+- ``"joint_torque"``: tau = torque_scale * a (N m per joint), added to the base torques;
+- ``"ee_wrench"``: a wrench per arm at its end-effector, world axes,
   w_i = [force_scale a_f,i (N); moment_scale a_mu,i (N m)], mapped to joint torques
-  tau_i = J_i^T w_i with the controller's model Jacobian J_i at that physics step;
+  tau_i = J_i^T w_i with the controller's model Jacobian J_i at that physics step.
 
-both divided by the torque limits into the inner env's normalised action. ``base="none"`` drops
-the cascade (the from-scratch learner): the action is then the whole torque, torque_scale = the
-torque limits. With ``a = 0`` the rollout is bit-identical to the cascade alone on the same plant.
+``base="none"`` drops the cascade (the from-scratch learner): the ``joint_torque`` action is then
+the whole torque, torque_scale = the torque limits. ``base="cascade_pi"`` is the cascade with the
+integral set-point adaptation of ``configs/controllers/cascade_pi.yaml``. With ``a = 0`` the
+rollout is bit-identical to the base controller alone on the same plant.
 
-Observation: see :func:`residual_observation_layout` (``env.obs_layout`` maps names to slices).
+Observation: see :func:`residual_observation_layout` (``env.obs_layout`` maps names to slices): the
+current tracking errors, their integrals (reset when contact is commanded), the contact-phase flag,
+joint state, base action and last action, a window of the last ``history`` decisions of the
+identification signals, and explicit identification features.
+
 Reward per decision: the terms of :func:`coop_envs.task.reward_terms` (internal wrench, contact
-force, pose; the effort term on the residual ``a``, named ``residual``) averaged over the
-decision's physics steps, plus ``termination`` = -termination_penalty per decision left when the
-inner env terminates; ``info["reward_terms"]`` holds them and the reward is their sum.
-Termination and truncation are the inner env's.
+force, pose; the effort term on the action ``a``, named ``residual``) averaged over the decision's
+physics steps, plus ``termination`` = -termination_penalty per decision left when the inner env
+terminates. With ``reward_baseline="counterfactual"`` the three tracking terms are instead the
+**improvement over the base controller alone** on the same plant and seed (a counterfactual base
+rollout run at reset): (term_agent - term_base) / scale, per decision, with scale the base's mean
+|term| over the same phase (before / after the contact command) of that episode, at least
+``reward_floor``; so 1 per term and decision means the base's error removed, 0 the base's
+behaviour, and the sum over terms is comparable across plants. ``info["reward_terms"]`` holds
+the terms and the reward is their sum. Termination and truncation are the inner env's.
 
 The commanded object trajectory couples the commanded wall penetration to the commanded contact
 force with the controller's wall model (T5.11 with S_env = ``CascadeConfig.environment``), not
@@ -48,6 +70,7 @@ from gymnasium.error import ResetNeeded
 from numpy.typing import NDArray
 
 from coop_envs import core
+from coop_envs.arm_model import ArmModel
 from coop_envs.config import from_dict, load_yaml, non_negative, positive
 from coop_envs.env import DEFAULT_SCENARIO, CoopImpedanceEnv, ObservationLayout
 from coop_envs.errors import ConfigError, InvalidActionError
@@ -59,36 +82,66 @@ from coop_envs.task import RewardWeights, TerminationLimits, reward_terms
 Array = NDArray[np.float64]
 
 OBS_CLIP = 10.0
+TRACKING_TERMS = ("internal_wrench", "contact_force", "pose")
+GATED_POSE = 2  # d_pose z: the wall (contact) direction
+GATED_GAIN = 0  # gain_factors[0]: the controller's wall stiffness S_env
 
 
-def _observation_parts(n_arms: int) -> list[tuple[str, NDArray[np.float64]]]:
+def _per_arm(n_arms: int, force: float, moment: float) -> Array:
+    return np.tile([force] * 3 + [moment] * 3, n_arms)
+
+
+def _const(value: float, size: int) -> Array:
+    return np.full(size, value)
+
+
+def action_size(config: ResidualEnvConfig, n_arms: int) -> int:
+    """Size of the action for ``config``'s action space and ``n_arms`` arms."""
+    if config.residual != "setpoint":
+        return 6 * n_arms
+    return 6 + 6 * n_arms + 4 + (6 * n_arms if config.torque_channel else 0)
+
+
+def _history_entry_parts(n_arms: int, n_action: int) -> list[tuple[str, Array]]:
+    """(name, per-entry scale) of one decision's identification signals in the history window."""
+    return [
+        ("contact_force", _const(5.0, 1)),
+        ("penetration", _const(0.001, 1)),
+        ("contact_force_error", _const(5.0, 1)),
+        ("internal_wrench_error", _per_arm(n_arms, 0.2, 0.02)),
+        ("base_torque", _const(0.1, 6 * n_arms)),
+        ("residual", _const(1.0, n_action)),
+    ]
+
+
+def _observation_parts(n_arms: int, n_action: int, history: int, features: bool) -> list[tuple[str, Array]]:
     """(name, per-entry scale) of every observation part, in order; units as in the layout's doc."""
     n6 = 6 * n_arms
-
-    def per_arm(force: float, moment: float) -> NDArray[np.float64]:
-        return np.tile([force] * 3 + [moment] * 3, n_arms)
-
-    def const(value: float, size: int) -> NDArray[np.float64]:
-        return np.full(size, value)
-
-    return [
-        ("pose_error", const(0.002, 3)),
-        ("rotation_error", const(0.02, 3)),
-        ("velocity_error", const(0.02, 3)),
-        ("angular_velocity_error", const(0.2, 3)),
-        ("internal_wrench_error", per_arm(1.0, 0.1)),
-        ("contact_force_error", const(5.0, 1)),
-        ("pose_error_integral", const(0.005, 3)),
-        ("rotation_error_integral", const(0.01, 3)),
-        ("internal_wrench_error_integral", per_arm(0.2, 0.02)),
-        ("contact_force_error_integral", const(1.0, 1)),
-        ("contact_force_command", const(5.0, 1)),
-        ("phase", const(1.0, 1)),
-        ("q", const(np.pi, n6)),
-        ("qd", const(2.0, n6)),
-        ("base_action", const(0.1, n6)),
-        ("previous_residual", const(1.0, n6)),
+    parts = [
+        ("pose_error", _const(0.002, 3)),
+        ("rotation_error", _const(0.02, 3)),
+        ("velocity_error", _const(0.02, 3)),
+        ("angular_velocity_error", _const(0.2, 3)),
+        ("internal_wrench_error", _per_arm(n_arms, 1.0, 0.1)),
+        ("contact_force_error", _const(5.0, 1)),
+        ("pose_error_integral", _const(0.005, 3)),
+        ("rotation_error_integral", _const(0.01, 3)),
+        ("internal_wrench_error_integral", _per_arm(n_arms, 0.2, 0.02)),
+        ("contact_force_error_integral", _const(1.0, 1)),
+        ("contact_force_command", _const(5.0, 1)),
+        *([("contact_phase", _const(1.0, 1))] if history or features else []),
+        ("phase", _const(1.0, 1)),
+        ("q", _const(np.pi, n6)),
+        ("qd", _const(2.0, n6)),
+        ("base_action", _const(0.1, n6)),
+        ("previous_residual", _const(1.0, n_action)),
     ]
+    if history:
+        entry = np.concatenate([s for _, s in _history_entry_parts(n_arms, n_action)])
+        parts.append(("history", np.tile(entry, history)))
+    if features:
+        parts += [("wall_stiffness_estimate", _const(1.0, 1)), ("gravity_deficit", _const(0.1, n6))]
+    return parts
 
 
 # The parts integrated over the episode (sampled at the decisions), and what they integrate.
@@ -100,9 +153,11 @@ _INTEGRALS = {
 }
 
 
-def residual_observation_layout(n_arms: int) -> ObservationLayout:
+def residual_observation_layout(
+    n_arms: int, n_action: int | None = None, history: int = 0, features: bool = False
+) -> ObservationLayout:
     """The learner's observation, in order; world axes; every entry is its value divided by its
-    scale, then clipped to [-10, 10]:
+    scale, then clipped to [-10, 10] (sizes for N arms and an action of size A):
 
     ========================================  ======  ======================================
     part                                      size    value / scale
@@ -118,22 +173,73 @@ def residual_observation_layout(n_arms: int) -> ObservationLayout:
     ``internal_wrench_error_integral``        6N      / [0.2 N s; 0.02 N m s]
     ``contact_force_error_integral``          1       / 1 N s
     ``contact_force_command``                 1       f_c / 5 N
+    ``contact_phase``                         1       1 once contact is commanded (f_c > 0), else 0
     ``phase``                                 1       t / scenario duration
     ``q``, ``qd``                             6N, 6N  joint angles / pi rad, velocities / 2 rad/s
-    ``base_action``                           6N      the cascade's next normalised action / 0.1
-    ``previous_residual``                     6N      the last action, in [-1, 1]
+    ``base_action``                           6N      the base controller's next normalised action / 0.1
+    ``previous_residual``                     A       the last action, in [-1, 1]
+    ``history``                               k E     the last k decisions (oldest first) of the
+                                                      E = 3 + 12N + A signals below
+    ``wall_stiffness_estimate``               1       f / (S_env,model d) when d > 0.1 mm, else 0
+    ``gravity_deficit``                       6N      (tau_base - g_model(q)) / torque limit / 0.1
     ========================================  ======  ======================================
+
+    History entry (per decision): contact force f (z, load cell) / 5 N; penetration
+    d = z_o + radius - z_wall of the controller's wall model / 1 mm; f_c - f / 5 N; h_Id - h_I per
+    arm / [0.2 N; 0.02 N m]; base torque (normalised) / 0.1; the action. The window starts filled
+    with the reset values. ``contact_phase`` exists when ``history > 0`` or ``features``, ``history``
+    and the two features when their own setting is on (ResidualEnvConfig.history / .features).
 
     Measured quantities only: h_I is T3.43 on the measured wrenches with the measured
     (motion-capture) object pose and the nominal grasp points; the integrals are rectangle sums
-    over the decisions since reset. ``base_action`` is zero for ``base="none"``.
+    over the decisions, reset to zero when contact is commanded. ``base_action`` is zero for
+    ``base="none"``. Default size for N = 2, setpoint (A = 22), k = 8, features on:
+    105 + 8 * 49 + 13 = 510 floats; joint_torque (A = 12): 95 + 8 * 39 + 13 = 420; without history
+    and features (the layout of the agents trained before the identification observation) 94.
     """
+    n_act = 6 * n_arms if n_action is None else n_action
     slices: dict[str, slice] = {}
     start = 0
-    for name, scale in _observation_parts(n_arms):
+    for name, scale in _observation_parts(n_arms, n_act, history, features):
         slices[name] = slice(start, start + scale.size)
         start += scale.size
     return ObservationLayout(slices, start)
+
+
+@dataclass(frozen=True)
+class SetpointScales:
+    """Bounds of the ``setpoint`` action (value at |a| = 1)."""
+
+    position: float = 0.001  # [m], commanded object position
+    rotation: float = 0.01  # [rad], commanded object rotation (rotation vector)
+    internal_force: float = 0.5  # [N], desired internal force per arm (before the projection)
+    internal_moment: float = 0.05  # [N m], desired internal moment per arm
+    gain_log2: float = 1.0  # [-], gain factor 2 ** (gain_log2 a): [0.5, 2] for 1
+    torque_force: float = 0.5  # [N], torque channel: EE force per arm
+    torque_moment: float = 0.05  # [N m], torque channel: EE moment per arm
+
+    def __post_init__(self) -> None:
+        for name in ("position", "rotation", "internal_force", "internal_moment", "torque_force", "torque_moment"):
+            non_negative(f"setpoint.{name}", getattr(self, name))
+        non_negative("setpoint.gain_log2", self.gain_log2)
+
+
+@dataclass(frozen=True)
+class CurriculumConfig:
+    """Training draws of the plant (per episode, on top of ``mismatch``'s ``randomize`` ranges).
+
+    With probability ``nominal_fraction`` the plant is nominal; otherwise, for the first
+    ``single_episodes`` episodes of a worker one randomly chosen mismatch group alone is active
+    (single mismatches), after that the full mix of ``mismatch``'s ranges.
+    """
+
+    nominal_fraction: float = 0.25
+    single_episodes: int = 100
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.nominal_fraction <= 1.0:
+            raise ConfigError(f"curriculum.nominal_fraction: expected a number in [0, 1], got {self.nominal_fraction}")
+        non_negative("curriculum.single_episodes", self.single_episodes)
 
 
 @dataclass(frozen=True)
@@ -142,8 +248,14 @@ class ResidualEnvConfig:
 
     ``initial_offset_std`` [m, rad]: a seeded Gaussian initial object-pose offset per axis, added to
     the scenario's fixed one, so that episodes differ even on a fixed plant. ``reward``: a YAML
-    ``reward:`` block replaces the whole default (missing keys take RewardWeights's own defaults).
+    ``reward:`` block replaces the whole default (missing keys take RewardWeights's own defaults);
+    its ``effort`` weight is the action penalty (term ``residual``, per unit mean squared action).
     ``termination_penalty``: per decision left in the episode when the inner env terminates.
+    ``reward_floor``: the counterfactual normalisation's minimum scale per tracking term
+    (internal wrench, contact force, pose; weighted reward units per physics step).
+    ``action_penalty``: when set, the ``residual`` term is -action_penalty * mean(|a|) per decision
+    (L1) instead of reward.effort * mean(a^2); calibrated in docs/residual_rl.md so that an unneeded
+    residual on the nominal plant costs about what it harms there.
     """
 
     scenario: str = DEFAULT_SCENARIO
@@ -151,14 +263,23 @@ class ResidualEnvConfig:
     mismatch: str = "nominal"  # configs/mismatch/NAME.yaml or a path
     initial_offset_std: tuple[float, float] = (0.002, 0.01)  # [m], [rad]
     decision_hz: float = 50.0
-    base: Literal["cascade", "none"] = "cascade"
-    residual: Literal["ee_wrench", "joint_torque"] = "joint_torque"
+    base: Literal["cascade", "cascade_pi", "none"] = "cascade"
+    residual: Literal["setpoint", "ee_wrench", "joint_torque"] = "joint_torque"
+    setpoint: SetpointScales = field(default_factory=SetpointScales)
+    torque_channel: bool = False  # setpoint: add the projected torque channel
+    gating: bool = True  # setpoint: wall channels zero until contact is commanded
     force_scale: float = 1.0  # [N] per unit action (ee_wrench)
     moment_scale: float = 0.1  # [N m] per unit action (ee_wrench)
     torque_scale: tuple[float, ...] = (0.5, 0.5, 0.5, 0.05, 0.02, 0.02)  # [N m] per unit, joints 1-6
+    history: int = 8  # [decisions] in the identification window (0 = none)
+    features: bool = True  # explicit identification features
     reward: RewardWeights = field(default_factory=lambda: RewardWeights(internal_wrench=3.0, pose=100.0, effort=1.0))
+    reward_baseline: Literal["counterfactual", "none"] | None = None  # None: counterfactual unless base "none"
+    reward_floor: tuple[float, float, float] = (0.1, 0.1, 0.1)
+    action_penalty: float | None = None  # per unit mean |a| per decision (L1, replaces reward.effort's term)
     termination_penalty: float = 10.0
     limits: TerminationLimits = field(default_factory=TerminationLimits)
+    curriculum: CurriculumConfig | None = None
 
     def __post_init__(self) -> None:
         positive("decision_hz", self.decision_hz)
@@ -173,8 +294,20 @@ class ResidualEnvConfig:
         for v in self.torque_scale:
             positive("torque_scale", v)
         non_negative("termination_penalty", self.termination_penalty)
+        non_negative("history", self.history)
+        for v in self.reward_floor:
+            positive("reward_floor", v)
+        if self.action_penalty is not None:
+            non_negative("action_penalty", self.action_penalty)
         if self.base == "none" and self.residual != "joint_torque":
             raise ConfigError("base 'none' (from scratch) needs residual 'joint_torque' (the whole torque)")
+        if self.base == "none" and self.reward_baseline == "counterfactual":
+            raise ConfigError("base 'none' (from scratch) has no base rollout: expected reward_baseline 'none'")
+
+    @property
+    def counterfactual(self) -> bool:
+        """True when the tracking terms are improvements over a counterfactual base rollout."""
+        return self.reward_baseline == "counterfactual" or (self.reward_baseline is None and self.base != "none")
 
 
 def as_env_config(value: ResidualEnvConfig | Mapping[str, Any] | str | Path | None) -> ResidualEnvConfig:
@@ -197,6 +330,20 @@ def residual_scenario(config: ResidualEnvConfig) -> ScenarioConfig:
         random_rotvec_std=config.initial_offset_std[1],
     )
     return dataclasses.replace(scenario, initial_offset=offset)
+
+
+def with_adaptation(base: CascadeConfig, pi: CascadeConfig) -> CascadeConfig:
+    """``base`` with the integral set-point adaptation of ``pi`` (cascade_pi on any base controller)."""
+    return dataclasses.replace(base, name=f"{base.name}+pi", adaptation=pi.adaptation)
+
+
+def base_controller_config(config: ResidualEnvConfig, scenario: ScenarioConfig) -> CascadeConfig:
+    """The base controller: ``config.controller`` or the scenario's; ``base="cascade_pi"`` adds the
+    adaptation of configs/controllers/cascade_pi.yaml."""
+    cfg = load_controller_config(config.controller or scenario.controller)
+    if config.base == "cascade_pi":
+        return with_adaptation(cfg, load_controller_config("cascade_pi"))
+    return cfg
 
 
 class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
@@ -235,7 +382,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         self.fast = fast
         self.scenario = residual_scenario(cfg)
         self.controller_config: CascadeConfig = (
-            controller if controller is not None else load_controller_config(cfg.controller or self.scenario.controller)
+            controller if controller is not None else base_controller_config(cfg, self.scenario)
         )
         self.nominal_scene: SceneParams = load_scene()
         n = self.nominal_scene.n_arms
@@ -250,23 +397,41 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             )
         self.decisions_per_episode = round(self.scenario.duration * cfg.decision_hz)
         self.metadata = {**self.metadata, "render_fps": cfg.decision_hz}
-        self._policy = CascadePolicy(self.controller_config, n) if cfg.base == "cascade" else None
+        self._policy = CascadePolicy(self.controller_config, n) if cfg.base != "none" else None
         self._loop = FusedLoop(self._policy, self.controller_config, n, self.steps_per_decision) if fast else None
         self._limit = self.inner.action_scale
-        self._torque_scale = np.tile(np.asarray(cfg.torque_scale), n) if cfg.base == "cascade" else self._limit
+        self._torque_scale = np.tile(np.asarray(cfg.torque_scale), n) if cfg.base != "none" else self._limit
         self._wrench_scale = np.tile([cfg.force_scale] * 3 + [cfg.moment_scale] * 3, n)
         self._grasp_o = self.nominal_scene.grasp_points_object()
-        self.obs_layout = residual_observation_layout(n)
-        self._obs_scale = np.concatenate([scale for _, scale in _observation_parts(n)])
+        self.n_action = action_size(cfg, n)
+        self.obs_layout = residual_observation_layout(n, self.n_action, cfg.history, cfg.features)
+        parts = _observation_parts(n, self.n_action, cfg.history, cfg.features)
+        self._obs_scale = np.concatenate([scale for _, scale in parts])
+        self._entry_size = 3 + 12 * n + self.n_action
+        self._history = np.zeros((max(cfg.history, 1), self._entry_size))
         self._integral = np.zeros(self.obs_layout.size)
         self._refs = References.allocate(n)  # the commanded references, for record=True
-        self.action_space = spaces.Box(-1.0, 1.0, (6 * n,), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (self.n_action,), np.float32)
         self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (self.obs_layout.size,), np.float32)
-        self._residual = np.zeros(6 * n)
+        self._residual = np.zeros(self.n_action)
+        self._no_torque = np.zeros(6 * n)
         self._base = np.zeros(6 * n)
         self._inner_obs = np.zeros(self.inner.obs_layout.size, np.float32)
         self._decisions = 0
+        self._episodes = 0
+        self._contact = False
         self._needs_reset = True
+        # The controller's own model of the arms (Jacobian, gravity) for the torque channel and features.
+        g = np.asarray(self.controller_config.gravity)
+        self._model_arms = [ArmModel(self.controller_config.arm, np.asarray(b), g)
+                            for b in self.controller_config.base_positions[:n]]
+        self._twin: CoopImpedanceResidualEnv | None = None
+        self._base_terms = np.zeros((self.decisions_per_episode, len(TRACKING_TERMS)))
+        self._base_scale = np.ones((2, len(TRACKING_TERMS)))
+        if cfg.residual == "setpoint" and self._policy is not None and not hasattr(
+            self._policy.controller, "set_modulation"
+        ):
+            raise ConfigError("residual 'setpoint' needs CascadeController.set_modulation (the compiled controller)")
 
     def _make_inner(self, plant: PlantMismatch) -> CoopImpedanceEnv:
         """The plant env for ``plant``: its scene, sensor model and motor gains; the commands (the
@@ -298,18 +463,33 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         return self._policy
 
     # --- Gymnasium API -------------------------------------------------------------------------
+    def _draw_plant(self) -> PlantMismatch:
+        """The episode's plant: the mismatch's draw, or the curriculum's (nominal / single / mix)."""
+        cur, ranges = self.config.curriculum, self.mismatch.randomize
+        if cur is None or ranges is None:
+            return self.mismatch.draw(self.np_random, self.nominal_scene)
+        rng = self.np_random
+        u, pick = rng.uniform(), int(rng.integers(len(ranges.groups()))) if ranges.groups() else 0
+        if u < cur.nominal_fraction:
+            ranges.draw(rng, self.nominal_scene)  # keep the variate count fixed
+            return PlantMismatch()
+        if self._episodes < cur.single_episodes:
+            return ranges.draw(rng, self.nominal_scene, only=ranges.groups()[pick])
+        return ranges.draw(rng, self.nominal_scene)
+
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:
         """Draw the episode's plant (randomized mismatch) and reset the plant env and the cascade.
 
         The plant env is reset with ``seed`` when given, otherwise with a seed drawn from this
-        env's generator, so that a seeded sequence of episodes is reproducible.
+        env's generator, so that a seeded sequence of episodes is reproducible. With the
+        counterfactual reward the base controller alone is first run on the same plant and seed.
         """
         super().reset(seed=seed)
         if options:
             raise ValueError(f"reset options: expected none, got {sorted(options)}")
-        plant = self.mismatch.draw(self.np_random, self.nominal_scene)
+        plant = self._draw_plant()
         if plant != self.plant:
             if self.fast:  # same MjModel, new parameters (no rebuild)
                 self.inner.set_plant(plant.scene(self.nominal_scene), plant.plant_sensor_noise())
@@ -319,6 +499,8 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
                 self.inner = self._make_inner(plant)
             self.plant = plant
         inner_seed = seed if seed is not None else int(self.np_random.integers(2**31 - 1))
+        if self.config.counterfactual:
+            self._run_counterfactual(inner_seed)
         obs, _ = self.inner.reset(seed=inner_seed)
         self._inner_obs = obs
         if self._policy is not None:
@@ -327,8 +509,46 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         self._residual[:] = 0.0
         self._integral[:] = 0.0
         self._decisions = 0
+        self._episodes += 1
+        self._contact = False
         self._needs_reset = False
-        return self._observe(integrate=False), {"plant": plant}
+        out = self._observe(integrate=False, fill_history=True)
+        return out, {"plant": plant}
+
+    def _run_counterfactual(self, inner_seed: int) -> None:
+        """Run the base controller alone on this episode's plant and seed; keep its per-decision
+        tracking terms and their per-phase mean magnitudes (the reward's normalisation)."""
+        cfg = self.config
+        if self._twin is None or self._twin.plant != self.plant:
+            twin_cfg = dataclasses.replace(
+                cfg, residual="joint_torque", reward_baseline="none", curriculum=None, history=0, features=False
+            )
+            if self._twin is not None:
+                self._twin.close()
+            self._twin = CoopImpedanceResidualEnv(
+                twin_cfg, mismatch=MismatchConfig(name=self.mismatch.name, plant=self.plant),
+                controller=self.controller_config, fast=self.fast,
+            )
+        twin = self._twin
+        twin.reset(seed=inner_seed)
+        zero = np.zeros(twin.action_space.shape, np.float32)
+        terms = self._base_terms
+        phase = np.zeros(len(terms), dtype=int)
+        k = 0
+        while k < len(terms):
+            _, _, terminated, truncated, info = twin.step(zero)
+            terms[k] = [info["reward_terms"][t] for t in TRACKING_TERMS]
+            phase[k] = int(twin._contact)
+            k += 1
+            if terminated or truncated:
+                break
+        floor = np.asarray(cfg.reward_floor)
+        for p in (0, 1):
+            sel = phase[:k] == p
+            mean = np.abs(terms[:k][sel]).mean(axis=0) if sel.any() else floor
+            self._base_scale[p] = np.maximum(mean, floor)
+        for j in range(k, len(terms)):  # the base ended early: its phase scale stands in
+            terms[j] = -self._base_scale[phase[k - 1]]
 
     def _base_action(self, obs: NDArray[np.float32]) -> Array:
         """The cascade's normalised action for ``obs``, exactly as CascadePolicy.act gives it."""
@@ -338,12 +558,40 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
 
     def _residual_action(self) -> Array:
         """The held residual as a normalised inner action, at the current physics step."""
+        if self.config.residual == "setpoint":
+            return self._no_torque  # applied through the controller's modulation inputs
         if self.config.residual == "joint_torque":
             return self._residual * self._torque_scale / self._limit
         assert self._policy is not None
         out = np.empty(6 * self.n_arms)
         core.jt_wrench_into(self._policy.controller.jacobians, self._residual * self._wrench_scale, self._limit, out)
         return out
+
+    def _grasp_world(self) -> Array:
+        """Nominal grasp vectors in world axes at the measured object rotation, (n, 3) [m]."""
+        lay = self.inner.obs_layout
+        quat = lay.get(self._inner_obs.astype(float), "object_quat")
+        return self._grasp_o @ quat_to_matrix(quat / np.linalg.norm(quat)).T
+
+    def decode_setpoint(self, a: Array) -> tuple[Array, Array, Array, Array]:
+        """The modulation (d_pose (6,), d_h_int (6N,), gain_factors (4,), tau_res (6N,)) of a setpoint
+        action ``a`` at the current state, gating applied (see the module docstring)."""
+        n, sp = self.n_arms, self.config.setpoint
+        d_pose = a[:6] * np.array([sp.position] * 3 + [sp.rotation] * 3)
+        gains_a = a[6 + 6 * n : 10 + 6 * n].copy()
+        if self.config.gating and not self._contact:
+            d_pose[GATED_POSE] = 0.0
+            gains_a[GATED_GAIN] = 0.0
+        r = self._grasp_world()
+        d_h = internal_wrench(a[6 : 6 + 6 * n] * _per_arm(n, sp.internal_force, sp.internal_moment), r)
+        tau = np.zeros(6 * n)
+        if self.config.torque_channel:
+            w = a[10 + 6 * n :] * _per_arm(n, sp.torque_force, sp.torque_moment)
+            w_ext = w - internal_wrench(w, r)
+            q = self.inner.obs_layout.get(self._inner_obs.astype(float), "q").reshape(n, 6)
+            for i, arm in enumerate(self._model_arms):
+                tau[6 * i : 6 * i + 6] = arm.jacobian(q[i]).T @ w_ext[6 * i : 6 * i + 6]
+        return d_pose, d_h, 2.0 ** (sp.gain_log2 * gains_a), tau
 
     def step(
         self, action: NDArray[np.float32]
@@ -360,6 +608,8 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         if a.shape != self.action_space.shape or not np.all(np.isfinite(a)):
             raise InvalidActionError(f"action: expected finite values of shape {self.action_space.shape}, got {a!r}")
         self._residual[:] = np.clip(a, -1.0, 1.0)
+        if self.config.residual == "setpoint" and self._policy is not None:
+            self._policy.controller.set_modulation(*self.decode_setpoint(self._residual))
         trace: dict[str, list[Any]] = {}
         if self._loop is not None and self._loop.available(self.inner):
             sums, terminated, truncated, info = self._loop.decision(self, trace)
@@ -367,6 +617,10 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             sums, terminated, truncated, info = self._python_decision(trace)
         self._decisions += 1
         decision_terms = {k: v / self.steps_per_decision for k, v in sums.items()}
+        if self.config.counterfactual:
+            self._improvement_terms(decision_terms)
+        if self.config.action_penalty is not None:
+            decision_terms["residual"] = -self.config.action_penalty * float(np.mean(np.abs(self._residual)))
         left = max(self.decisions_per_episode - self._decisions, 0)
         decision_terms["termination"] = -self.config.termination_penalty * left if terminated else 0.0
         reward = float(sum(decision_terms.values()))
@@ -396,6 +650,14 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         if terminated:
             return self.inner._termination_reason(bool(info["diverged"]), info) or "limit"
         return "time_limit" if truncated else ""
+    def _improvement_terms(self, terms: dict[str, float]) -> None:
+        """Replace the tracking terms of the decision just taken by their improvement over the
+        counterfactual base rollout, normalised by the base's phase scale (module docstring)."""
+        k = min(self._decisions - 1, len(self._base_terms) - 1)
+        contact_end = float(self.inner.obs_layout.get(self._inner_obs, "ref_contact_force")[2]) > 0.0
+        scale = self._base_scale[int(contact_end)]
+        for j, name in enumerate(TRACKING_TERMS):
+            terms[name] = (terms[name] - self._base_terms[k, j]) / scale[j]
 
     def _python_decision(self, trace: dict[str, list[Any]]) -> tuple[dict[str, float], bool, bool, dict[str, Any]]:
         """The decision as a Python loop of inner env steps: reward-term sums, terminated, truncated, last info."""
@@ -467,25 +729,55 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             "contact_force_error": f_err,
         }
 
-    def _observe(self, integrate: bool) -> NDArray[np.float32]:
-        """The learner's observation; ``integrate``: add this decision's errors to the integrals."""
+    def _observe(self, integrate: bool, fill_history: bool = False) -> NDArray[np.float32]:
+        """The learner's observation; ``integrate``: add this decision's errors to the integrals
+        (reset to zero when contact becomes commanded); ``fill_history``: fill the window (reset)."""
         o = self._inner_obs.astype(float)
         lay = self.inner.obs_layout
         s = self.obs_layout.slices
+        cfg = self.config
         out = np.empty(self.obs_layout.size)
         errors = self._errors()
+        f_c = float(lay.get(o, "ref_contact_force")[2])
+        contact = f_c > 0.0
+        if contact and not self._contact:
+            self._integral[:] = 0.0
+        self._contact = contact
         for name, value in errors.items():
             out[s[name]] = value
         for name, source in _INTEGRALS.items():
             if integrate:
-                self._integral[s[name]] += errors[source] / self.config.decision_hz
+                self._integral[s[name]] += errors[source] / cfg.decision_hz
             out[s[name]] = self._integral[s[name]]
-        out[s["contact_force_command"]] = lay.get(o, "ref_contact_force")[2]
+        out[s["contact_force_command"]] = f_c
+        if "contact_phase" in s:
+            out[s["contact_phase"]] = float(contact)
         out[s["phase"]] = lay.get(o, "time")[0] / self.scenario.duration
-        out[s["q"]] = lay.get(o, "q")
+        q = lay.get(o, "q")
+        out[s["q"]] = q
         out[s["qd"]] = lay.get(o, "qd")
         out[s["base_action"]] = self._base
         out[s["previous_residual"]] = self._residual
+        if cfg.history or cfg.features:
+            wall = self.controller_config.environment
+            f = float(lay.get(o, "contact_force")[2])
+            depth = float(lay.get(o, "object_pos")[2]) + wall.object_radius - wall.wall_position
+            if cfg.history:
+                entry = np.concatenate(
+                    [[f, depth, float(errors["contact_force_error"][0])], errors["internal_wrench_error"],
+                     self._base, self._residual]
+                )
+                if fill_history:
+                    self._history[:] = entry
+                else:
+                    self._history[:-1] = self._history[1:]
+                    self._history[-1] = entry
+                out[s["history"]] = self._history.ravel()
+            if cfg.features:
+                out[s["wall_stiffness_estimate"]] = f / (wall.stiffness * depth) if depth > 1e-4 else 0.0
+                n = self.n_arms
+                g = np.concatenate([arm.gravity(qi) for arm, qi in zip(self._model_arms, q.reshape(n, 6), strict=True)])
+                out[s["gravity_deficit"]] = self._base - g / self._limit
         return np.clip(out / self._obs_scale, -OBS_CLIP, OBS_CLIP).astype(np.float32)
 
     def render(self) -> NDArray[np.uint8] | None:
@@ -493,5 +785,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         return self.inner.render()
 
     def close(self) -> None:
-        """Close the plant env."""
+        """Close the plant env (and the counterfactual twin)."""
         self.inner.close()
+        if self._twin is not None:
+            self._twin.close()

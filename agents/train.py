@@ -14,7 +14,23 @@ its own (zero-mean) policy, not uniformly at random as stable-baselines3 would; 
 transitions), so the residual stays exactly zero until the critic has seen data.
 
 Seeds: the vector env's worker k resets first with ``seed + k`` and then continues its own
-generator; training seeds must stay below :data:`HELD_OUT_SEED_BASE`, where evaluation seeds start.
+generator; training seeds must stay below :data:`VALIDATION_SEED_BASE`, where the do-no-harm
+validation seeds start (``VALIDATION_SEED_BASE + k``, training-distribution plants only); the
+held-out evaluation seeds start at :data:`HELD_OUT_SEED_BASE`.
+
+Scenarios: with ``scenarios`` set, worker k runs ``scenarios[k % len(scenarios)]`` (its own base
+controller), so one run trains on several scenarios. ``normalize`` (PPO): a VecNormalize wrapper
+(observations and rewards); its statistics are saved beside every model as ``NAME_vecnormalize.pkl``
+and applied by :func:`coop_envs.agents.evaluate.load_policy`.
+
+Do-no-harm selection (``eval_every`` > 0): every ``eval_every`` decisions the deterministic policy is
+rolled out on ``eval_episodes`` validation episodes of the nominal plant and of ``eval_mismatch`` (a
+training distribution, never a held-out one) beside the base controller on the same seeds. A
+policy is admissible when its RMS contact-force and internal-wrench errors on nominal are each at
+most (1 + ``harm_tolerance``) times the base's; ``model.zip`` is the admissible policy with the best
+mean improvement on ``eval_mismatch`` (the initial, zero-residual policy when none beats it) and
+``final_model.zip`` the last one. ``eval.json`` is the training curve (each evaluation's decisions,
+wall time, metrics and score).
 """
 
 from __future__ import annotations
@@ -44,7 +60,8 @@ from coop_envs.config import CONFIG_ROOT, load_named, non_negative, positive, to
 from coop_envs.errors import ConfigError
 from coop_envs.paths import atomic_path, atomic_write_text, output_dir
 
-HELD_OUT_SEED_BASE = 100_000  # evaluation seeds are >= this; training seeds + n_envs stay below it
+HELD_OUT_SEED_BASE = 100_000  # evaluation seeds are >= this
+VALIDATION_SEED_BASE = 90_000  # do-no-harm validation seeds are >= this; training seeds + n_envs stay below it
 ALGORITHMS = ("SAC", "TD3", "PPO")
 PACKAGES = ("coop-envs", "stable-baselines3", "torch", "gymnasium", "mujoco", "pin", "numpy")
 TRAIN_CONFIG_DIR = CONFIG_ROOT / "train"
@@ -94,6 +111,12 @@ class TrainConfig:
     time_limit_s: float | None = None  # stop (and save) after this wall time [s]
     save_replay_buffer: bool = True
     progress_bar: bool = True
+    scenarios: tuple[str, ...] = ()  # worker k runs scenarios[k % len]; () = env.scenario
+    normalize: bool = False  # VecNormalize observations and rewards (PPO)
+    eval_every: int = 0  # [decisions] between do-no-harm evaluations; 0 = off
+    eval_episodes: int = 3  # per plant (nominal, eval_mismatch) and evaluation
+    eval_mismatch: str = "randomized"  # training distribution used for the selection score
+    harm_tolerance: float = 0.02  # admissible: nominal errors <= (1 + tol) x the base's
 
     def __post_init__(self) -> None:
         for name in ("total_timesteps", "n_envs", "torch_threads", "batch_size", "buffer_size", "gradient_steps",
@@ -104,12 +127,17 @@ class TrainConfig:
         non_negative("learning_starts", self.learning_starts)
         non_negative("critic_warmup", self.critic_warmup)
         non_negative("action_noise_std", self.action_noise_std)
+        non_negative("eval_every", self.eval_every)
+        positive("eval_episodes", self.eval_episodes)
+        non_negative("harm_tolerance", self.harm_tolerance)
+        if "heldout" in self.eval_mismatch:
+            raise ConfigError(f"eval_mismatch: expected a training distribution, got {self.eval_mismatch!r}")
         if not 0.0 < self.gamma <= 1.0:
             raise ConfigError(f"gamma: expected a number in (0, 1], got {self.gamma}")
-        if not 0 <= self.seed <= HELD_OUT_SEED_BASE - self.n_envs:
+        if not 0 <= self.seed <= VALIDATION_SEED_BASE - self.n_envs:
             raise ConfigError(
-                f"seed: expected 0 to {HELD_OUT_SEED_BASE - self.n_envs} (evaluation seeds start at "
-                f"{HELD_OUT_SEED_BASE}), got {self.seed}"
+                f"seed: expected 0 to {VALIDATION_SEED_BASE - self.n_envs} (validation seeds start at "
+                f"{VALIDATION_SEED_BASE}, evaluation seeds at {HELD_OUT_SEED_BASE}), got {self.seed}"
             )
         if self.time_limit_s is not None:
             positive("time_limit_s", self.time_limit_s)
@@ -133,13 +161,6 @@ def package_versions() -> dict[str, str]:
     return out
 
 
-def _worker_env(config: ResidualEnvConfig) -> CoopImpedanceResidualEnv:
-    """A SubprocVecEnv worker's env; the worker ignores SIGINT (a terminal's Ctrl-C reaches the whole
-    process group), so that the main process can stop training and save while its workers still run."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    return CoopImpedanceResidualEnv(config)
-
-
 def check_env_names(config: TrainConfig) -> None:
     """Raise (UnknownNameError / ConfigError) unless the config's scenario, mismatch and controller load."""
     from coop_envs.agents.mismatch import load_mismatch
@@ -153,19 +174,38 @@ def check_env_names(config: TrainConfig) -> None:
         load_controller_config(config.env.controller)
 
 
+def worker_env_config(config: TrainConfig, k: int) -> ResidualEnvConfig:
+    """The env config of worker ``k``: ``config.env`` on ``scenarios[k % len]`` when scenarios are set."""
+    if not config.scenarios:
+        return config.env
+    return replace(config.env, scenario=config.scenarios[k % len(config.scenarios)], controller=None)
+
+
 def make_vec_env(config: TrainConfig) -> Any:
-    """The training vector env: ``n_envs`` workers of CoopImpedanceResidual-v0, seeded seed + k."""
-    from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    """The training vector env: ``n_envs`` workers of CoopImpedanceResidual-v0, seeded seed + k
+    (Monitor-wrapped), in VecNormalize when ``normalize``."""
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
     cls = SubprocVecEnv if config.vec_env == "subproc" and config.n_envs > 1 else DummyVecEnv
-    return sb3_make_vec_env(
-        _worker_env if cls is SubprocVecEnv else CoopImpedanceResidualEnv,
-        n_envs=config.n_envs,
-        seed=config.seed,
-        vec_env_cls=cls,
-        env_kwargs={"config": config.env},
-    )
+
+    def factory(k: int) -> Any:
+        def make() -> Any:
+            if cls is SubprocVecEnv:
+                # a terminal's Ctrl-C reaches the whole process group: the workers ignore it, so that
+                # the main process can stop training and save while they still run
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+            env = Monitor(CoopImpedanceResidualEnv(worker_env_config(config, k)))
+            env.action_space.seed(config.seed + k)
+            return env
+
+        return make
+
+    env = cls([factory(k) for k in range(config.n_envs)])
+    env.seed(config.seed)  # worker k's first reset uses seed + k
+    if config.normalize:
+        env = VecNormalize(env, norm_obs=True, norm_reward=True, clip_obs=10.0, gamma=config.gamma)
+    return env
 
 
 def algorithm_class(name: str) -> Any:
@@ -294,6 +334,75 @@ def _time_limit_callback(seconds: float) -> Any:
     return TimeLimit()
 
 
+def _vec_normalize(env: Any) -> Any:
+    """The VecNormalize wrapper of ``env`` (None when the run does not normalise)."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    return env if isinstance(env, VecNormalize) else None
+
+
+def vecnormalize_path(model_path: Path) -> Path:
+    """The VecNormalize statistics saved with a model: ``STEM_vecnormalize.pkl`` beside ``STEM.zip``
+    (for a checkpoint ``model_N_steps.zip``: ``model_N_steps_vecnormalize.pkl``)."""
+    return model_path.with_name(model_path.stem + "_vecnormalize.pkl")
+
+
+def save_model(model: Any, path: Path) -> None:
+    """``model`` to ``path`` (.zip) and, when it trains on a VecNormalize env, its statistics to
+    :func:`vecnormalize_path` ``(path)``; each file atomically, the model last."""
+    vn = _vec_normalize(model.get_env())
+    if vn is not None:
+        with atomic_path(vecnormalize_path(path)) as tmp:
+            vn.save(str(tmp))
+    with atomic_path(path) as tmp:
+        model.save(tmp)
+
+
+def _do_no_harm_callback(config: TrainConfig, out_dir: Path) -> Any:
+    """The SB3 callback of the do-no-harm selection (module docstring): evaluates every
+    ``eval_every`` decisions, keeps the best admissible policy as ``model.zip``, writes ``eval.json``."""
+    from coop_envs.agents.evaluate import Validator
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    envs = tuple(dict.fromkeys(worker_env_config(config, k) for k in range(config.n_envs)))
+    validator = Validator(envs, config.eval_mismatch, config.eval_episodes, config.harm_tolerance)
+
+    class DoNoHarm(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.t0 = time.perf_counter()
+            self.curve: list[dict[str, Any]] = []
+            self.best: float | None = None
+            self.evaluate()  # the initial (zero-residual) policy is the first candidate
+            self.next_eval = self.num_timesteps + config.eval_every
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= self.next_eval:
+                self.evaluate()
+                self.next_eval = self.num_timesteps + config.eval_every
+            return True
+
+        def evaluate(self) -> None:
+            vn = _vec_normalize(self.training_env)
+            model = self.model
+
+            def act(obs: Any) -> Any:
+                o = vn.normalize_obs(obs) if vn is not None else obs
+                return model.predict(o, deterministic=True)[0]
+
+            t_eval = time.perf_counter()
+            res = validator.run(act)
+            res |= {"decisions": int(self.num_timesteps), "wall_time_s": t_eval - self.t0,
+                    "eval_time_s": time.perf_counter() - t_eval}
+            if res["admissible"] and (self.best is None or res["score"] > self.best):
+                self.best = res["score"]
+                save_model(model, out_dir / "model.zip")
+                res["selected"] = True
+            self.curve.append(res)
+            atomic_write_text(out_dir / "eval.json", json.dumps(self.curve, indent=2, allow_nan=True))
+
+    return DoNoHarm()
+
+
 def _gradient_steps(model: Any, config: TrainConfig) -> int:
     """Gradient steps taken so far: SB3 counts PPO's epochs, each of n_steps n_envs / batch_size steps."""
     if config.algorithm == "PPO":
@@ -343,8 +452,7 @@ def save_checkpoint(model: Any, directory: Path, save_replay_buffer: bool) -> Pa
                 old.unlink()
     with atomic_path(_rng_file(path)) as tmp:
         tmp.write_bytes(pickle.dumps(_rng_states()))
-    with atomic_path(path) as tmp:
-        model.save(tmp)
+    save_model(model, path)
     return path
 
 
@@ -444,7 +552,8 @@ def prepare_run_dir(out_dir: Path, resume: Path | None, overwrite: bool) -> Path
 
 
 def train(config: TrainConfig, out_dir: Path, resume: Path | None = None, callbacks: list | None = None) -> Path:
-    """Train ``config`` into ``out_dir`` (or continue from checkpoint ``resume``); returns model.zip's path.
+    """Train ``config`` into ``out_dir`` (or continue from checkpoint ``resume``); returns model.zip's
+    path (the do-no-harm selection when ``eval_every`` > 0).
 
     ``callbacks``: further SB3 callbacks, run after the built-in ones (e.g. the sweep's Tune reporter).
     SIGINT / SIGTERM end training early: model.zip, run.json (``interrupted``: the signal's name) and
@@ -461,6 +570,10 @@ def train(config: TrainConfig, out_dir: Path, resume: Path | None = None, callba
     if resume is None:
         model = build_model(config, env, tb)
     else:
+        if config.normalize:
+            from stable_baselines3.common.vec_env import VecNormalize
+
+            env = VecNormalize.load(str(vecnormalize_path(resume)), env.venv)
         model = model_class(config).load(resume, env=env, device="cpu", tensorboard_log=tb)
         buffer = _replay_buffer_of(resume)
         if config.algorithm != "PPO" and buffer.exists():
@@ -473,9 +586,12 @@ def train(config: TrainConfig, out_dir: Path, resume: Path | None = None, callba
     t0 = time.perf_counter()
     with _stop_on_signals() as stop:
         checkpoint = _checkpoint_callback(checkpoints, config.checkpoint_every, config.save_replay_buffer, stop)
-        builtin = [checkpoint]
+        builtin: list[Any] = [checkpoint]
         if config.time_limit_s is not None:
             builtin.append(_time_limit_callback(config.time_limit_s))
+        selector = _do_no_harm_callback(config, out_dir) if config.eval_every else None
+        if selector is not None:
+            builtin.append(selector)
         model.learn(
             total_timesteps=config.total_timesteps - start_steps,
             callback=[*builtin, *(callbacks or [])],
@@ -486,8 +602,11 @@ def train(config: TrainConfig, out_dir: Path, resume: Path | None = None, callba
         wall = time.perf_counter() - t0
         last = save_checkpoint(model, checkpoints, config.save_replay_buffer)
         path = out_dir / "model.zip"
-        with atomic_path(path) as tmp:
-            model.save(tmp)
+        if selector is None:
+            save_model(model, path)
+        else:
+            save_model(model, out_dir / "final_model.zip")
+            selector.evaluate()  # the last policy is a candidate too
         env.close()
         decisions = model.num_timesteps - start_steps
         updates = _gradient_steps(model, config) - start_updates
@@ -506,6 +625,7 @@ def train(config: TrainConfig, out_dir: Path, resume: Path | None = None, callba
             "env_decisions_per_s": decisions / wall,
             "gradient_steps_per_s": updates / wall,
             "torch_threads": config.torch_threads,
+            "selected": "do-no-harm (eval.json)" if selector is not None else "last",
         }
         atomic_write_text(out_dir / "run.json", json.dumps(run, indent=2))
     return path

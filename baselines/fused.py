@@ -279,7 +279,7 @@ class FusedLoop:
         truncated and the last inner info, exactly as its Python loop gives them; with ``renv.record``
         the per-step series go into ``trace`` (arrays; the reward per step divided by the steps per decision)."""
         env = renv.inner
-        if renv.config.residual == "joint_torque":
+        if renv.config.residual in ("joint_torque", "setpoint"):  # setpoint: zero torque, set via modulation
             residual, wrench = renv._residual_action(), None
         else:
             residual, wrench = None, renv._residual * renv._wrench_scale

@@ -34,6 +34,9 @@ env:
     max_internal_moment: 5.0
     max_position_error: 0.1
     max_rotation_error: 0.5
+  history: 0
+  features: false
+  reward_baseline: none
 total_timesteps: 1000000
 n_envs: 2
 vec_env: dummy
