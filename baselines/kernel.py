@@ -710,6 +710,15 @@ def controller_step(obs: Array, state: tuple, params: tuple, mod: Array, tau: Ar
         if first or retune or nj != 6:
             chain_crba(ch, wk, st.mm[i])
 
+    if first:
+        # A new episode: the corrected form's c and the cascade_pi offsets start from zero (before
+        # x_oc below reads the z offset).
+        st.sc[0] = 0.0
+        st.sc[1] = 0.0
+        for i in range(n):
+            for k in range(6):
+                st.hoff[i, k] = 0.0
+
     # Commanded object trajectory x_oc, with the set-point modulation and the cascade_pi z offset.
     o = ip[IP_REF_POS]
     _put(st.tp, SLOT_OC, (ob[o] + mod[0], ob[o + 1] + mod[1], ob[o + 2] + mod[2] + st.sc[1]))
@@ -747,11 +756,6 @@ def controller_step(obs: Array, state: tuple, params: tuple, mod: Array, tau: Ar
         desired_ee(st, n)
         for i in range(n):
             _copy_slot(st, 2 + n + i, slot_id(i))
-        st.sc[0] = 0.0
-        st.sc[1] = 0.0
-        for i in range(n):
-            for k in range(6):
-                st.hoff[i, k] = 0.0
         st.ist[IS_INIT] = 1
 
     # 2. Internal wrench (T3.43) with r_i = p_i - p_o, and its low-pass.

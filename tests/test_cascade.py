@@ -376,6 +376,22 @@ def test_corrected_form_and_cascade_pi_remove_stiff_wall_force_error() -> None:
     assert np.abs(g @ ctrl_pi.views["hoff"].ravel()).max() < 1e-9
 
 
+def test_cascade_pi_offsets_do_not_leak_across_reset() -> None:
+    """After a cascade_pi episode on a stiff wall (offsets far from zero), reset() makes the controller's
+    torques on a new episode's first observations bit-identical to a fresh controller's."""
+    pi = load_controller_config("cascade_pi")
+    _, used = _wall_force_error(pi, 2.0e4)
+    assert abs(used.views["sc"][1]) > 1e-4 and np.abs(used.views["hoff"]).max() > 0.0
+    used.reset()
+    fresh = CascadeController(pi, 2)
+    env = CoopImpedanceEnv(scenario="wall_all_loops")
+    obs, _ = env.reset(seed=0)
+    for _ in range(5):
+        tau = used.compute(obs.astype(float))
+        assert np.array_equal(tau, fresh.compute(obs.astype(float)))
+        obs, *_ = env.step(tau / env.action_scale)
+
+
 @pytest.mark.parametrize("frame", ["hand", "retune", "world"])
 def test_internal_frames_free_motion_without_filter(frame: str) -> None:
     """free_motion_internal without the filter: hand-frame and re-tuned gains keep the internal force
