@@ -82,7 +82,6 @@ from coop_envs.baselines.kernel import (
     IP_WRENCH,
     IS_SINGULAR,
     N_ROWS,
-    PARAM_FIELDS,
     STATE_FIELDS,
     controller_step,
     pack,
@@ -92,7 +91,7 @@ from coop_envs.baselines.policy import ControllerPolicy
 from numpy.typing import NDArray
 
 from coop_envs.arm_model import EE_FRAME, ArmModel
-from coop_envs.chain import chain_from_pinocchio
+from coop_envs.chain import Chain, chain_from_pinocchio
 from coop_envs.env import ObservationLayout, observation_layout
 from coop_envs.errors import ConfigError
 
@@ -162,11 +161,11 @@ class CascadeController:
         tab = np.zeros((N_ROWS, 5), np.int64)
         self._sf, self.views = pack(state_shapes(n, nj, self.layout.size), tab, 0)
         shapes = {"fp": (FP_SIZE,), "g6": (8, 6)}
-        shapes.update({f: (n, *getattr(chains[0], f).shape) for f in PARAM_FIELDS[2:-2]})
+        shapes.update({f: (n, *a.shape) for f, a in zip(Chain._fields, chains[0], strict=True)})
         shapes.update({"nskp": (nj,), "nskd": (nj,)})
         pf, pv = pack(shapes, tab, len(STATE_FIELDS))
         pv["fp"][:], pv["g6"][:] = self._float_params(), self._gain_rows()
-        for f in PARAM_FIELDS[2:-2]:
+        for f in Chain._fields:
             pv[f][:] = [getattr(c, f) for c in chains]
         pv["nskp"][:], pv["nskd"][:] = config.nullspace.kp, config.nullspace.kd
         self._si = np.zeros(4 + max(6, nj), np.int64)

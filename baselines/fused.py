@@ -19,7 +19,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from coop_envs.baselines import kernel
+from coop_envs.baselines import kernel, linalg, nullspace
 from coop_envs.baselines.cascade import CascadeController, CascadePolicy
 from coop_envs.baselines.config import CascadeConfig
 from coop_envs.baselines.kernel import controller_step
@@ -61,7 +61,7 @@ def record_series(rec: Array, n_arms: int) -> dict[str, Array]:
 
 @njit(cache=True)
 def _record(rec: np.ndarray, k: int, info: np.ndarray, obs_refs: np.ndarray, qpos: np.ndarray, oq: int,
-            xmat: np.ndarray, ob: int, n: int, reward: float, clipped: int) -> None:
+            n: int, reward: float, clipped: int) -> None:
     """Row k of ``rec`` from the step's info buffer and state (fields of baselines.evaluate.Rollout)."""
     row = rec[k]
     row[REC_TIME] = obs_refs[-1]
@@ -71,19 +71,9 @@ def _record(rec: np.ndarray, k: int, info: np.ndarray, obs_refs: np.ndarray, qpo
     row[REC_DRIFT + 1] = info[core.K_DRIFT_ROT]
     for j in range(3):
         row[5 + j] = obs_refs[core.T_P + j] - qpos[oq + j]
-    # e(R_o, R_c) = 1/2 vee(R_c R_o^T - R_o R_c^T), R_o from qpos's quaternion (as physics.object_rotation())
-    ra = np.empty(9)
-    core.quat_to_matrix_into(qpos[oq + 3:oq + 7], ra)
-    rb = obs_refs[core.T_R:core.T_R + 9]
-    m01 = rb[0] * ra[3] + rb[1] * ra[4] + rb[2] * ra[5]
-    m02 = rb[0] * ra[6] + rb[1] * ra[7] + rb[2] * ra[8]
-    m10 = rb[3] * ra[0] + rb[4] * ra[1] + rb[5] * ra[2]
-    m12 = rb[3] * ra[6] + rb[4] * ra[7] + rb[5] * ra[8]
-    m20 = rb[6] * ra[0] + rb[7] * ra[1] + rb[8] * ra[2]
-    m21 = rb[6] * ra[3] + rb[7] * ra[4] + rb[8] * ra[5]
-    row[8] = 0.5 * (m21 - m12)
-    row[9] = 0.5 * (m02 - m20)
-    row[10] = 0.5 * (m10 - m01)
+    # e(R_o, R_c) (T3.13), R_o from qpos's quaternion (as physics.object_rotation())
+    row[8], row[9], row[10] = core.orientation_error_vec(core.quat_to_rot(qpos[oq + 3:oq + 7]),
+                                                         obs_refs[core.T_R:core.T_R + 9])
     v = core.K_VECTORS
     for j in range(6 * n):
         row[11 + j] = info[v + j]  # h_I
@@ -121,8 +111,8 @@ def run_steps(
     """
     n_arms = ii[core.I_N]
     time_col = core.T_H + 6 * n_arms + 9
-    oq, ob = ii[core.I_OBJ_QPOS], ii[core.I_OBJ_BODY]
-    qpos, xmat = views[0], views[9]
+    oq = ii[core.I_OBJ_QPOS]
+    qpos = views[0]
     terms = np.empty(4)
     row = row0
     for k in range(n):
@@ -142,7 +132,7 @@ def run_steps(
             delay_pos[0] = core.delay_measured(obs, measured, delay_buf, delay_pos[0])
         reward = core.accumulate_terms(weights, info, effort_action, n_arms, sums, terms)
         if record:
-            _record(rec, k, info, table[row], qpos, oq, xmat, ob, n_arms, reward, clipped)
+            _record(rec, k, info, table[row], qpos, oq, n_arms, reward, clipped)
         if code == 2:
             return k + 1, TERMINATED
         if steps_done + k + 1 >= max_steps:
@@ -155,7 +145,7 @@ def run_steps(
 
 
 for _fn in (_record, run_steps):
-    cache_depends_on(_fn, core, mjcall, kernel, chain)
+    cache_depends_on(_fn, core, mjcall, kernel, chain, linalg, nullspace)
 
 RESIDUAL_TERMS = ("internal_wrench", "contact_force", "pose", "residual")
 """Names of the residual env's reward terms summed over a decision (RewardWeights order, effort = residual)."""
@@ -259,7 +249,7 @@ class FusedLoop:
                                            self._terms)
             if record is not None:
                 _record(rec, k, env._info_buf, env._table[env._row], ph.data.qpos, env._ii[core.I_OBJ_QPOS],
-                        ph.data.xmat, env._ii[core.I_OBJ_BODY], self.n_arms, reward, int(self._clipped[0]))
+                        self.n_arms, reward, int(self._clipped[0]))
             k += 1
         if white and k < n:
             rng.bit_generator.state = state

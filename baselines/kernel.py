@@ -28,11 +28,30 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from coop_envs.baselines.nullspace import nullspace_qdd
+from coop_envs.baselines.linalg import (
+    cholesky,
+    cholesky_solve,
+    inverse_task_inertia,
+    lu_factor,
+    lu_solve,
+    matvec6,
+    spd_inverse,
+)
+from coop_envs.baselines.nullspace import NullspaceWork, nullspace_qdd, nullspace_work
 from numba import njit
 from numpy.typing import NDArray
 
-from coop_envs.chain import chain_crba, chain_fk, chain_jacobian, chain_link_inertias, chain_rnea, chain_velocities
+from coop_envs.chain import (
+    Chain,
+    ChainWork,
+    chain_crba,
+    chain_fk,
+    chain_jacobian,
+    chain_link_inertias,
+    chain_rnea,
+    chain_velocities,
+    chain_work,
+)
 
 Array = NDArray[np.float64]
 
@@ -70,31 +89,30 @@ def slot_id(i: int) -> int:
 # The kernel's arrays live in a few flat buffers (one argument each: a Python call unboxes 5 arrays,
 # not 60); params.tab holds each field's (offset, d0, d1, d2, d3) in its buffer, and the kernel
 # rebuilds the views below (no allocation) on every call.
+# The arm model's arrays are coop_envs.chain's Chain (params, stacked over arms) and ChainWork (state,
+# fields prefixed "w", stacked over arms); the null-space work is NullspaceWork's (prefixed "ns_").
+CHAIN_WORK_FIELDS = tuple("w" + f for f in ChainWork._fields)
+NULLSPACE_FIELDS = tuple("ns_" + f for f in NullspaceWork._fields)
 STATE_FIELDS = (
     "ob", "tp", "tr", "tv", "tw", "ta", "tdw", "grasp_r", "grasp_rot", "r0", "dinv", "bimp", "simp",
     "hint", "hfilt", "hoff", "hmeas", "gram", "sc", "p", "r", "jac", "jdq", "qdd", "mm", "sm", "sv",
-    "wr", "wp", "wz", "ww", "wdw", "wa", "wf", "wn", "wc", "wiw",
-    "qpost", "nsm", "nsy", "nsa", "nsj", "nsq0", "nsz",
+    *CHAIN_WORK_FIELDS, "qpost", *NULLSPACE_FIELDS,
 )
-PARAM_FIELDS = (
-    "fp", "g6", "plac_r", "plac_p", "axis", "mass", "com", "inertia", "armature", "ee_r", "ee_p", "gravity",
-    "nskp", "nskd",
-)
+PARAM_FIELDS = ("fp", "g6", *Chain._fields, "nskp", "nskd")
 
 
 def state_shapes(n: int, nj: int, obs_size: int) -> dict[str, tuple[int, ...]]:
     """Shapes of the float state fields for n arms of nj joints (see KernelState)."""
     k, s = max(6, nj), 2 + 2 * n
-    v3, m3 = (n, nj, 3), (n, nj, 3, 3)
+    work = {f: (n, *a.shape) for f, a in zip(CHAIN_WORK_FIELDS, chain_work(nj), strict=True)}
+    ns = {f: a.shape for f, a in zip(NULLSPACE_FIELDS, nullspace_work(nj), strict=True)}
     return {
         "ob": (obs_size,), "tp": (s, 3), "tr": (s, 3, 3), "tv": (s, 3), "tw": (s, 3), "ta": (s, 3),
         "tdw": (s, 3), "grasp_r": (n, 3), "grasp_rot": (n, 3, 3), "r0": (n, 3, 3), "dinv": (n, 6, 6),
         "bimp": (n, 6, 6), "simp": (n, 6, 6), "hint": (n, 6), "hfilt": (n, 6), "hoff": (n, 6),
         "hmeas": (n, 6), "gram": (6, 6), "sc": (2,), "p": (n, 3), "r": (n, 3, 3), "jac": (n, 6, nj),
         "jdq": (n, 6), "qdd": (n, nj), "mm": (n, nj, nj), "sm": (6, k, k), "sv": (12, k),
-        "wr": m3, "wp": v3, "wz": v3, "ww": v3, "wdw": v3, "wa": v3, "wf": v3, "wn": v3, "wc": v3, "wiw": m3,
-        "qpost": (n, nj), "nsm": (nj, nj), "nsy": (nj, 6), "nsa": (6, 6), "nsj": (6, 6), "nsq0": (nj,),
-        "nsz": (6,),
+        **work, "qpost": (n, nj), **ns,
     }
 
 
@@ -116,22 +134,12 @@ N_ROWS = len(STATE_FIELDS) + len(PARAM_FIELDS)
 
 
 class KernelParams(NamedTuple):
-    """Constant parameters (views of params' buffer), n arms of nj joints; the chain arrays are
-    coop_envs.chain.Chain's, stacked over arms (the controller's arm model)."""
+    """Constant parameters (views of params' buffer), n arms of nj joints."""
 
     ip: NDArray[np.int64]  # IP_* entries
     fp: Array  # FP_* entries
     g6: Array  # (8, 6) diagonals G_*
-    plac_r: Array
-    plac_p: Array
-    axis: Array
-    mass: Array
-    com: Array
-    inertia: Array
-    armature: Array
-    ee_r: Array
-    ee_p: Array
-    gravity: Array
+    chain: Chain  # the controller's arm model, each array stacked over arms (leading axis n)
     nskp: Array  # (nj,) null-space posture K_p [1/s^2] (redundant arms)
     nskd: Array  # (nj,) null-space posture K_d [1/s]
 
@@ -168,23 +176,9 @@ class KernelState(NamedTuple):
     mm: Array  # (n, nj, nj) joint-space inertia
     sm: Array  # (6, K, K) scratch matrices
     sv: Array  # (12, K) scratch vectors
-    wr: Array  # (n, nj, 3, 3) ... wiw: coop_envs.chain.ChainWork's fields, stacked over arms
-    wp: Array
-    wz: Array
-    ww: Array
-    wdw: Array
-    wa: Array
-    wf: Array
-    wn: Array
-    wc: Array
-    wiw: Array
+    work: ChainWork  # the arm model's work arrays, each stacked over arms (leading axis n)
     qpost: Array  # (n, nj) posture of the null-space PD: q at the first step (redundant arms)
-    nsm: Array  # nsm ... nsz: coop_envs.baselines.nullspace.NullspaceWork's fields
-    nsy: Array
-    nsa: Array
-    nsj: Array
-    nsq0: Array
-    nsz: Array
+    ns: NullspaceWork  # work arrays of the null-space resolution (redundant arms)
 
 
 @njit(cache=True, inline="always")
@@ -225,29 +219,33 @@ def unpack(state: tuple, params: tuple) -> tuple[KernelState, KernelParams]:
         _v2(sf, tab, 13), _v2(sf, tab, 14), _v2(sf, tab, 15), _v2(sf, tab, 16), _v2(sf, tab, 17),
         _v1(sf, tab, 18), _v2(sf, tab, 19), _v3(sf, tab, 20), _v3(sf, tab, 21), _v2(sf, tab, 22),
         _v2(sf, tab, 23), _v3(sf, tab, 24), _v3(sf, tab, 25), _v2(sf, tab, 26),
-        _v4(sf, tab, 27), _v3(sf, tab, 28), _v3(sf, tab, 29), _v3(sf, tab, 30), _v3(sf, tab, 31),
-        _v3(sf, tab, 32), _v3(sf, tab, 33), _v3(sf, tab, 34), _v3(sf, tab, 35), _v4(sf, tab, 36),
-        _v2(sf, tab, 37), _v2(sf, tab, 38), _v2(sf, tab, 39), _v2(sf, tab, 40), _v2(sf, tab, 41),
-        _v1(sf, tab, 42), _v1(sf, tab, 43),
+        ChainWork(_v4(sf, tab, 27), _v3(sf, tab, 28), _v3(sf, tab, 29), _v3(sf, tab, 30), _v3(sf, tab, 31),
+                  _v3(sf, tab, 32), _v3(sf, tab, 33), _v3(sf, tab, 34), _v3(sf, tab, 35), _v4(sf, tab, 36)),
+        _v2(sf, tab, 37),
+        NullspaceWork(_v2(sf, tab, 38), _v2(sf, tab, 39), _v2(sf, tab, 40), _v2(sf, tab, 41), _v1(sf, tab, 42),
+                      _v1(sf, tab, 43)),
     )
     q = 44  # first params row
-    prm = KernelParams(
-        ip, _v1(pf, tab, q), _v2(pf, tab, q + 1), _v4(pf, tab, q + 2), _v3(pf, tab, q + 3), _v3(pf, tab, q + 4),
-        _v2(pf, tab, q + 5), _v3(pf, tab, q + 6), _v4(pf, tab, q + 7), _v2(pf, tab, q + 8), _v3(pf, tab, q + 9),
-        _v2(pf, tab, q + 10), _v2(pf, tab, q + 11), _v1(pf, tab, q + 12), _v1(pf, tab, q + 13),
-    )
+    chain = Chain(_v4(pf, tab, q + 2), _v3(pf, tab, q + 3), _v3(pf, tab, q + 4), _v2(pf, tab, q + 5),
+                  _v3(pf, tab, q + 6), _v4(pf, tab, q + 7), _v2(pf, tab, q + 8), _v3(pf, tab, q + 9),
+                  _v2(pf, tab, q + 10), _v2(pf, tab, q + 11))
+    prm = KernelParams(ip, _v1(pf, tab, q), _v2(pf, tab, q + 1), chain, _v1(pf, tab, q + 12), _v1(pf, tab, q + 13))
     return st, prm
 
 
 @njit(cache=True, inline="always")
-def _chain(prm: KernelParams, i: int) -> tuple:
-    return (prm.plac_r[i], prm.plac_p[i], prm.axis[i], prm.mass[i], prm.com[i], prm.inertia[i],
-            prm.armature[i], prm.ee_r[i], prm.ee_p[i], prm.gravity[i])
+def _chain(prm: KernelParams, i: int) -> Chain:
+    """Arm i's chain."""
+    c = prm.chain
+    return Chain(c.plac_r[i], c.plac_p[i], c.axis[i], c.mass[i], c.com[i], c.inertia[i], c.armature[i], c.ee_r[i],
+                 c.ee_p[i], c.gravity[i])
 
 
 @njit(cache=True, inline="always")
-def _work(st: KernelState, i: int) -> tuple:
-    return (st.wr[i], st.wp[i], st.wz[i], st.ww[i], st.wdw[i], st.wa[i], st.wf[i], st.wn[i], st.wc[i], st.wiw[i])
+def _work(st: KernelState, i: int) -> ChainWork:
+    """Arm i's chain work arrays."""
+    w = st.work
+    return ChainWork(w.r[i], w.p[i], w.z[i], w.w[i], w.dw[i], w.a[i], w.f[i], w.n[i], w.c[i], w.iw[i])
 
 
 # ----------------------------------------------------------------------------------------------
@@ -423,112 +421,6 @@ def rodrigues3(rv: tuple) -> tuple:
 
 
 # ----------------------------------------------------------------------------------------------
-# k x k linear algebra on preallocated scratch (k <= K).
-# ----------------------------------------------------------------------------------------------
-
-
-@njit(cache=True)
-def cholesky(a: Array, k: int) -> None:
-    """In place: the lower Cholesky factor L of the SPD a[:k, :k] (upper triangle left untouched)."""
-    for j in range(k):
-        s = a[j, j]
-        for m in range(j):
-            s -= a[j, m] * a[j, m]
-        d = math.sqrt(s)
-        a[j, j] = d
-        for i in range(j + 1, k):
-            s = a[i, j]
-            for m in range(j):
-                s -= a[i, m] * a[j, m]
-            a[i, j] = s / d
-
-
-@njit(cache=True)
-def cholesky_solve(lf: Array, b: Array, x: Array, k: int) -> None:
-    """x = (L L^T)^-1 b with L the factor from :func:`cholesky` (x may alias b)."""
-    for i in range(k):
-        s = b[i]
-        for m in range(i):
-            s -= lf[i, m] * x[m]
-        x[i] = s / lf[i, i]
-    for i in range(k - 1, -1, -1):
-        s = x[i]
-        for m in range(i + 1, k):
-            s -= lf[m, i] * x[m]
-        x[i] = s / lf[i, i]
-
-
-@njit(cache=True)
-def lu_factor(a: Array, piv: NDArray[np.int64], k: int) -> float:
-    """In place LU with partial pivoting of a[:k, :k]; returns det(a)."""
-    det = 1.0
-    for j in range(k):
-        p = j
-        big = abs(a[j, j])
-        for i in range(j + 1, k):
-            if abs(a[i, j]) > big:
-                big, p = abs(a[i, j]), i
-        piv[j] = p
-        if p != j:
-            det = -det
-            for m in range(k):
-                a[j, m], a[p, m] = a[p, m], a[j, m]
-        d = a[j, j]
-        det *= d
-        if d == 0.0:
-            continue
-        for i in range(j + 1, k):
-            f = a[i, j] / d
-            a[i, j] = f
-            for m in range(j + 1, k):
-                a[i, m] -= f * a[j, m]
-    return det
-
-
-@njit(cache=True)
-def lu_solve(lu: Array, piv: NDArray[np.int64], b: Array, x: Array, k: int) -> None:
-    """x = a^-1 b from :func:`lu_factor` (x may alias b)."""
-    for i in range(k):
-        x[i] = b[i]
-    for j in range(k):
-        p = piv[j]
-        if p != j:
-            x[j], x[p] = x[p], x[j]
-    for i in range(k):
-        s = x[i]
-        for m in range(i):
-            s -= lu[i, m] * x[m]
-        x[i] = s
-    for i in range(k - 1, -1, -1):
-        s = x[i]
-        for m in range(i + 1, k):
-            s -= lu[i, m] * x[m]
-        x[i] = s / lu[i, i]
-
-
-@njit(cache=True)
-def spd_inverse(a: Array, out: Array, col: Array, k: int) -> None:
-    """out = a^-1 for SPD a (a is overwritten by its Cholesky factor); col: scratch (k,)."""
-    cholesky(a, k)
-    for j in range(k):
-        for i in range(k):
-            col[i] = 1.0 if i == j else 0.0
-        cholesky_solve(a, col, col, k)
-        for i in range(k):
-            out[i, j] = col[i]
-
-
-@njit(cache=True)
-def matvec6(m: Array, v: Array, out: Array, s: float) -> None:
-    """out = s * m v for 6x6 m."""
-    for i in range(6):
-        acc = 0.0
-        for j in range(6):
-            acc += m[i, j] * v[j]
-        out[i] = s * acc
-
-
-# ----------------------------------------------------------------------------------------------
 # Controller pieces.
 # ----------------------------------------------------------------------------------------------
 
@@ -634,24 +526,7 @@ def _project_internal(st: KernelState, n: int, p_o: tuple, lf: Array, h: Array, 
 @njit(cache=True)
 def _task_inertia_inverse(st: KernelState, i: int, nj: int, out: Array) -> None:
     """out = J M^-1 J^T (6x6, the inverse of Lambda_i, T4.14) of arm i at the current q (needs st.mm[i])."""
-    lm, x, col = st.sm[0], st.sm[1], st.sv[11]
-    jac = st.jac[i]
-    for a in range(nj):
-        for b in range(nj):
-            lm[a, b] = st.mm[i, a, b]
-    cholesky(lm, nj)
-    for c in range(6):  # column c of X = M^-1 J^T
-        for a in range(nj):
-            col[a] = jac[c, a]
-        cholesky_solve(lm, col, col, nj)
-        for a in range(nj):
-            x[a, c] = col[a]
-    for r in range(6):
-        for c in range(6):
-            acc = 0.0
-            for a in range(nj):
-                acc += jac[r, a] * x[a, c]
-            out[r, c] = acc
+    inverse_task_inertia(st.jac[i], st.mm[i], nj, st.sm[0], st.sm[1], st.sv[11], out)
 
 
 @njit(cache=True)
@@ -663,10 +538,7 @@ def _tune(st: KernelState, g6: Array, scale: float, a_inv: Array, dinv: Array, b
         for c in range(6):
             dinv[r, c] = a_inv[r, c] / scale
     spd_inverse(a_inv, q, col, 6)  # q = Lambda, then its Cholesky factor
-    cholesky(q, 6)
-    for r in range(6):
-        for c in range(r + 1, 6):
-            q[r, c] = 0.0
+    cholesky(q, 6)  # strict upper triangle zeroed
     for r in range(6):
         for c in range(6):
             s_acc = b_acc = 0.0
@@ -898,9 +770,8 @@ def controller_step(obs: Array, state: tuple, params: tuple, mod: Array, tau: Ar
         else:
             # Redundant arm: dynamically consistent inverse plus the null-space posture PD (Khatib,
             # docs/nullspace.md): qdd = qdd_0 + M^-1 J^T (J M^-1 J^T)^-1 (rhs - J qdd_0).
-            work = (st.nsm, st.nsy, st.nsa, st.nsj, st.nsq0, st.nsz)
             singular |= nullspace_qdd(jac, st.mm[i], rhs6, ob[oq + i * nj : oq + (i + 1) * nj], qd, st.qpost[i],
-                                      prm.nskp, prm.nskd, fp[FP_SING_DET], fp[FP_LAM2], work, qdd)
+                                      prm.nskp, prm.nskd, fp[FP_SING_DET], fp[FP_LAM2], st.ns, qdd)
         # RNEA and the measured-wrench feedforward J^T h; then the torque residual.
         ch, wk = _chain(prm, i), _work(st, i)
         tq = tau[i * nj : (i + 1) * nj]

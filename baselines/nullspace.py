@@ -25,6 +25,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+from coop_envs.baselines.linalg import cholesky, cholesky_solve, inverse_task_inertia
 from numba import njit
 from numpy.typing import NDArray
 
@@ -50,45 +51,6 @@ def nullspace_work(nj: int) -> NullspaceWork:
 
 
 @njit(cache=True)
-def _cholesky(a: Array, n: int) -> float:
-    """In-place lower Cholesky factor of the SPD n x n matrix ``a`` (upper part zeroed); returns det(a)
-    (0 if ``a`` is not positive definite)."""
-    det = 1.0
-    for j in range(n):
-        s = a[j, j]
-        for k in range(j):
-            s -= a[j, k] * a[j, k]
-        if s <= 0.0:
-            return 0.0
-        d = math.sqrt(s)
-        det *= s
-        a[j, j] = d
-        for i in range(j + 1, n):
-            t = a[i, j]
-            for k in range(j):
-                t -= a[i, k] * a[j, k]
-            a[i, j] = t / d
-        for i in range(j):
-            a[i, j] = 0.0
-    return det
-
-
-@njit(cache=True)
-def _chol_solve(chol: Array, n: int, b: Array) -> None:
-    """Solve (L L^T) x = b in place (b overwritten by x), L = ``chol`` lower triangular n x n."""
-    for i in range(n):
-        s = b[i]
-        for k in range(i):
-            s -= chol[i, k] * b[k]
-        b[i] = s / chol[i, i]
-    for i in range(n - 1, -1, -1):
-        s = b[i]
-        for k in range(i + 1, n):
-            s -= chol[k, i] * b[k]
-        b[i] = s / chol[i, i]
-
-
-@njit(cache=True)
 def nullspace_qdd(
     jac: Array,
     mass: Array,
@@ -110,33 +72,19 @@ def nullspace_qdd(
     """
     chol_m, y, a, jjt, qdd0, z = work
     nj = q.shape[0]
-    for i in range(nj):
-        for j in range(nj):
-            chol_m[i, j] = mass[i, j]
-    _cholesky(chol_m, nj)
-    # Y = M^-1 J^T, column by column.
-    col = qdd_out  # scratch, overwritten below
-    for c in range(6):
-        for i in range(nj):
-            col[i] = jac[c, i]
-        _chol_solve(chol_m, nj, col)
-        for i in range(nj):
-            y[i, c] = col[i]
+    inverse_task_inertia(jac, mass, nj, chol_m, y, qdd_out, a)  # qdd_out: scratch, overwritten below
     for r in range(6):
         for c in range(6):
-            s = 0.0
             t = 0.0
             for k in range(nj):
-                s += jac[r, k] * y[k, c]
                 t += jac[r, k] * jac[c, k]
-            a[r, c] = s
             jjt[r, c] = t
     damped = 0
-    if math.sqrt(max(_cholesky(jjt, 6), 0.0)) < singular_det:
+    if math.sqrt(max(cholesky(jjt, 6), 0.0)) < singular_det:
         damped = 1
         for r in range(6):
             a[r, r] += lam2
-    _cholesky(a, 6)
+    cholesky(a, 6)
     for i in range(nj):
         qdd0[i] = kp[i] * (q_posture[i] - q[i]) - kd[i] * qd[i]
     for r in range(6):
@@ -144,7 +92,7 @@ def nullspace_qdd(
         for k in range(nj):
             s -= jac[r, k] * qdd0[k]
         z[r] = s
-    _chol_solve(a, 6, z)
+    cholesky_solve(a, z, z, 6)
     for i in range(nj):
         s = qdd0[i]
         for c in range(6):

@@ -83,8 +83,9 @@ def wall_force_value(
 
 
 @njit(cache=True)
-def orientation_error_norm(ra: np.ndarray, rb: np.ndarray) -> float:
-    """||e(R_a, R_b)|| (T3.13; sin of the angle) for row-major 3x3 matrices given as 9-vectors."""
+def orientation_error_vec(ra: np.ndarray | tuple, rb: np.ndarray | tuple) -> tuple[float, float, float]:
+    """e(R_a, R_b) = 1/2 vee(R_b R_a^T - R_a R_b^T) (T3.13) for row-major 3x3 matrices given as
+    9-vectors or 9-tuples (no allocation)."""
     # m = R_b R_a^T; e = 1/2 (m21 - m12, m02 - m20, m10 - m01)
     m01 = rb[0] * ra[3] + rb[1] * ra[4] + rb[2] * ra[5]
     m02 = rb[0] * ra[6] + rb[1] * ra[7] + rb[2] * ra[8]
@@ -92,25 +93,31 @@ def orientation_error_norm(ra: np.ndarray, rb: np.ndarray) -> float:
     m12 = rb[3] * ra[6] + rb[4] * ra[7] + rb[5] * ra[8]
     m20 = rb[6] * ra[0] + rb[7] * ra[1] + rb[8] * ra[2]
     m21 = rb[6] * ra[3] + rb[7] * ra[4] + rb[8] * ra[5]
-    e0 = 0.5 * (m21 - m12)
-    e1 = 0.5 * (m02 - m20)
-    e2 = 0.5 * (m10 - m01)
+    return 0.5 * (m21 - m12), 0.5 * (m02 - m20), 0.5 * (m10 - m01)
+
+
+@njit(cache=True)
+def orientation_error_norm(ra: np.ndarray | tuple, rb: np.ndarray | tuple) -> float:
+    """||e(R_a, R_b)|| (T3.13; sin of the angle), see :func:`orientation_error_vec`."""
+    e0, e1, e2 = orientation_error_vec(ra, rb)
     return math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+
+
+@njit(cache=True)
+def quat_to_rot(q: np.ndarray) -> tuple[float, float, float, float, float, float, float, float, float]:
+    """Rotation matrix (row-major 9-tuple, no allocation) of the unit quaternion q = [w, x, y, z]."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    return (w * w + x * x - y * y - z * z, 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
+            2.0 * (x * y + w * z), w * w - x * x + y * y - z * z, 2.0 * (y * z - w * x),
+            2.0 * (x * z - w * y), 2.0 * (y * z + w * x), w * w - x * x - y * y + z * z)
 
 
 @njit(cache=True)
 def quat_to_matrix_into(q: np.ndarray, out: np.ndarray) -> None:
     """Rotation matrix (row-major 9-vector ``out``) of the unit quaternion q = [w, x, y, z]."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    out[0] = w * w + x * x - y * y - z * z
-    out[4] = w * w - x * x + y * y - z * z
-    out[8] = w * w - x * x - y * y + z * z
-    out[1] = 2.0 * (x * y - w * z)
-    out[2] = 2.0 * (x * z + w * y)
-    out[3] = 2.0 * (x * y + w * z)
-    out[5] = 2.0 * (y * z - w * x)
-    out[6] = 2.0 * (x * z - w * y)
-    out[7] = 2.0 * (y * z + w * x)
+    r = quat_to_rot(q)
+    for k in range(9):
+        out[k] = r[k]
 
 
 @njit(cache=True)
@@ -382,8 +389,7 @@ def observe(ii: np.ndarray, pp: np.ndarray, views: tuple, table: np.ndarray, row
         obs[o[6] + k] = qpos[oq + k]
     for k in range(4):
         obs[o[7] + k] = qpos[oq + 3 + k]
-    rm = np.empty(9)
-    quat_to_matrix_into(qpos[oq + 3:oq + 7], rm)  # qpos/qvel's instant (xmat is one step older)
+    rm = quat_to_rot(qpos[oq + 3:oq + 7])  # qpos/qvel's instant (xmat is one step older)
     w0, w1, w2 = qvel[od + 3], qvel[od + 4], qvel[od + 5]
     for k in range(3):
         obs[o[8] + k] = qvel[od + k]
@@ -426,9 +432,7 @@ def step_info(ii: np.ndarray, pp: np.ndarray, views: tuple, table: np.ndarray, r
         fc[k] = table[row, T_H + 6 * n + k]
     pos_err = norm3(table[row, T_P] - qpos[oq], table[row, T_P + 1] - qpos[oq + 1],
                     table[row, T_P + 2] - qpos[oq + 2])
-    rm = np.empty(9)
-    quat_to_matrix_into(qpos[oq + 3:oq + 7], rm)
-    rot_err = orientation_error_norm(rm, table[row, T_R:T_R + 9])
+    rot_err = orientation_error_norm(quat_to_rot(qpos[oq + 3:oq + 7]), table[row, T_R:T_R + 9])
     f_vec = np.zeros(3)
     f_vec[2] = f_ext
     reward_terms_into(pp[P_W_INT], pp[P_W_CONTACT], pp[P_W_POSE], pp[P_W_EFFORT], pp[P_MOMENT_SCALE],

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -13,6 +14,8 @@ from coop_envs.env import CoopImpedanceEnv
 from coop_envs.errors import InvalidActionError
 from coop_envs.geometry import internal_wrench, orientation_error, rotvec_to_matrix
 from coop_envs.scenarios import References, list_scenarios, load_scenario
+
+Same = Callable[..., None]  # the assert_same_steps fixture (tests/conftest.py)
 
 NOISE = {"force_std": 0.1, "torque_std": 0.01, "force_bias": (0.02, -0.01, 0.03), "torque_bias": (0.001, 0.0, -0.002),
          "random_bias_std": 0.05, "mocap_position_std": 1e-4, "mocap_rotation_std": 1e-3}
@@ -34,54 +37,32 @@ def _rollout(fast: bool, steps: int, amplitude: float, seed: int = 3, **kwargs: 
     return out
 
 
-def _assert_same(fast: list[tuple[Any, ...]], ref: list[tuple[Any, ...]]) -> None:
-    """Observations, rewards, flags bit-identical; info: same keys, values to 1e-12."""
-    assert len(fast) == len(ref)
-    for (o1, r1, te1, tr1, i1), (o2, r2, te2, tr2, i2) in zip(fast, ref, strict=True):
-        assert o1.dtype == o2.dtype == np.float32
-        assert np.array_equal(o1, o2, equal_nan=True)
-        assert (r1 == r2 or (np.isnan(r1) and np.isnan(r2))) and te1 == te2 and tr1 == tr2
-        assert i1.keys() == i2.keys()
-        for key, v in i1.items():
-            if key == "reward_terms":
-                assert v.keys() == i2[key].keys()
-                np.testing.assert_array_equal(list(v.values()), list(i2[key].values()))
-            elif isinstance(v, str | tuple):  # termination_reason, mujoco_warnings
-                assert v == i2[key], key
-            elif key == "internal_wrench_definitions":
-                for name, arr in v.items():
-                    np.testing.assert_allclose(arr, i2[key][name], rtol=0, atol=1e-12)
-            else:
-                assert type(v) is type(i2[key]), key
-                np.testing.assert_allclose(v, i2[key], rtol=0, atol=1e-12, err_msg=key)
-
-
 @pytest.mark.parametrize("scenario", sorted(list_scenarios()))
-def test_fast_matches_reference_every_scenario(scenario: str) -> None:
+def test_fast_matches_reference_every_scenario(scenario: str, assert_same_steps: Same) -> None:
     """Every scenario: zero action, then random actions with sensor noise on, bit-identical to fast=False."""
-    _assert_same(_rollout(True, 40, 0.0, scenario=scenario), _rollout(False, 40, 0.0, scenario=scenario))
+    assert_same_steps(_rollout(True, 40, 0.0, scenario=scenario), _rollout(False, 40, 0.0, scenario=scenario))
     kw = {"scenario": scenario, "sensor_noise": NOISE}
-    _assert_same(_rollout(True, 40, 0.05, **kw), _rollout(False, 40, 0.05, **kw))
+    assert_same_steps(_rollout(True, 40, 0.05, **kw), _rollout(False, 40, 0.05, **kw))
 
 
 @pytest.mark.parametrize("n_arms", [2, 3])
-def test_fast_matches_reference_ideal_arms(n_arms: int) -> None:
+def test_fast_matches_reference_ideal_arms(n_arms: int, assert_same_steps: Same) -> None:
     """Ideal end-effectors (the allocator study's arms), 2 and 3 of them, with noise and all info fields."""
     kw = {"arm_model": "ideal", "n_arms": n_arms, "sensor_noise": NOISE, "all_internal_wrench_definitions": True}
-    _assert_same(_rollout(True, 60, 0.3, **kw), _rollout(False, 60, 0.3, **kw))
+    assert_same_steps(_rollout(True, 60, 0.3, **kw), _rollout(False, 60, 0.3, **kw))
 
 
-def test_fast_matches_reference_hunt_crossley_wall_and_truncation() -> None:
+def test_fast_matches_reference_hunt_crossley_wall_and_truncation(assert_same_steps: Same) -> None:
     """Hunt-Crossley wall, a 30 ms episode run to truncation: same flags at the same step on both paths."""
     short = dataclasses.replace(load_scenario("wall_all_loops"), duration=0.03)
     kw = {"scene_overrides": {"wall": {"model": "hunt_crossley"}}, "scenario": short}
     fast, ref = _rollout(True, 100, 0.01, **kw), _rollout(False, 100, 0.01, **kw)
     assert len(fast) == 31 and fast[-1][3] and not fast[-1][2]
-    _assert_same(fast, ref)
+    assert_same_steps(fast, ref)
 
 
 @pytest.mark.filterwarnings("ignore:overflow encountered in cast:RuntimeWarning")
-def test_divergence_restores_state_on_both_paths() -> None:
+def test_divergence_restores_state_on_both_paths(assert_same_steps: Same) -> None:
     """A step made to diverge (huge velocity) is undone, reported and terminates identically on both paths."""
     results = []
     for fast in (True, False):
@@ -97,7 +78,7 @@ def test_divergence_restores_state_on_both_paths() -> None:
         assert res[2] and res[4]["diverged"]
         assert np.array_equal(d.qpos, qpos) and np.array_equal(d.qvel, qvel) and d.time == t
         results.append([(res[0], res[1], res[2], res[3], res[4])])
-    _assert_same(results[0], results[1])
+    assert_same_steps(results[0], results[1])
 
 
 def test_invalid_actions_raise_the_same_errors_and_leave_the_state() -> None:

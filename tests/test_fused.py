@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -16,6 +17,8 @@ from coop_envs.baselines.evaluate import rollout
 from coop_envs.env import CoopImpedanceEnv
 from coop_envs.mjcall import mj_step_address
 from coop_envs.scenarios import load_scenario
+
+Same = Callable[..., None]  # the assert_same_steps fixture (tests/conftest.py)
 
 
 def _decisions(fast: bool, n: int, seed: int, amplitude: float, **kwargs: Any) -> list[tuple[Any, ...]]:
@@ -36,57 +39,36 @@ def _decisions(fast: bool, n: int, seed: int, amplitude: float, **kwargs: Any) -
     return out
 
 
-def _assert_same(a: list[tuple[Any, ...]], b: list[tuple[Any, ...]]) -> None:
-    """Learner observations, rewards, flags bit-identical; info values to 1e-12 (reward terms exactly)."""
-    assert len(a) == len(b)
-    for (o1, r1, te1, tr1, i1), (o2, r2, te2, tr2, i2) in zip(a, b, strict=True):
-        assert np.array_equal(o1, o2)
-        assert r1 == r2 and te1 == te2 and tr1 == tr2
-        assert i1.keys() == i2.keys()
-        for key, v in i1.items():
-            if key == "reward_terms":
-                assert v == i2[key]
-            elif key == "plant" or isinstance(v, str | tuple):  # plant, termination_reason, mujoco_warnings
-                assert v == i2[key]
-            elif key == "trace":
-                assert v.keys() == i2[key].keys()
-                for name, series in v.items():
-                    np.testing.assert_allclose(series, i2[key][name], rtol=0, atol=1e-12, err_msg=name)
-                np.testing.assert_array_equal(v["reward"], i2[key]["reward"])
-            else:
-                np.testing.assert_allclose(v, i2[key], rtol=0, atol=1e-12, err_msg=key)
-
-
 def test_mj_step_is_callable_from_compiled_code() -> None:
     """The mujoco package's own shared library is found and matches the bindings' version."""
     assert mj_step_address() is not None
 
 
 @pytest.mark.parametrize("mismatch", sorted(list_mismatches()))
-def test_residual_decisions_match_python_loop_every_mismatch(mismatch: str) -> None:
+def test_residual_decisions_match_python_loop_every_mismatch(mismatch: str, assert_same_steps: Same) -> None:
     """Every mismatch (randomized: plants redrawn per episode), random joint-torque residuals: bit-identical."""
-    _assert_same(_decisions(True, 6, 11, 0.5, mismatch=mismatch), _decisions(False, 6, 11, 0.5, mismatch=mismatch))
+    assert_same_steps(_decisions(True, 6, 11, 0.5, mismatch=mismatch), _decisions(False, 6, 11, 0.5, mismatch=mismatch))
 
 
-def test_residual_ee_wrench_and_zero_residual_match() -> None:
+def test_residual_ee_wrench_and_zero_residual_match(assert_same_steps: Same) -> None:
     """The EE-wrench residual (J^T w with the controller's Jacobians) and a zero residual, noisy sensors."""
     cfg = {"residual": "ee_wrench"}
     kw = {"config": cfg, "mismatch": "sensor_noise_bias"}
-    _assert_same(_decisions(True, 6, 5, 1.0, **kw), _decisions(False, 6, 5, 1.0, **kw))
+    assert_same_steps(_decisions(True, 6, 5, 1.0, **kw), _decisions(False, 6, 5, 1.0, **kw))
     kw = {"mismatch": "randomized"}
-    _assert_same(_decisions(True, 6, 5, 0.0, **kw), _decisions(False, 6, 5, 0.0, **kw))
+    assert_same_steps(_decisions(True, 6, 5, 0.0, **kw), _decisions(False, 6, 5, 0.0, **kw))
 
 
-def test_recorded_decisions_match() -> None:
+def test_recorded_decisions_match(assert_same_steps: Same) -> None:
     """record=True (the agents' evaluation): the per-step traces of the compiled decision equal the Python loop's."""
     kw = {"mismatch": "heavy_object", "record": True}
-    _assert_same(_decisions(True, 4, 8, 0.5, **kw), _decisions(False, 4, 8, 0.5, **kw))
+    assert_same_steps(_decisions(True, 4, 8, 0.5, **kw), _decisions(False, 4, 8, 0.5, **kw))
 
 
-def test_from_scratch_learner_matches() -> None:
+def test_from_scratch_learner_matches(assert_same_steps: Same) -> None:
     """base='none' (no cascade): the learner's action is the whole torque; large actions diverge or terminate."""
     cfg = {"base": "none"}
-    _assert_same(_decisions(True, 8, 2, 1.0, config=cfg), _decisions(False, 8, 2, 1.0, config=cfg))
+    assert_same_steps(_decisions(True, 8, 2, 1.0, config=cfg), _decisions(False, 8, 2, 1.0, config=cfg))
 
 
 def test_fused_rollout_matches_python_rollout() -> None:
