@@ -103,9 +103,10 @@ def _act_step(fast: bool, steps: int, arm_model: str | None = None) -> tuple[flo
     return 1e6 * total / steps, 1e6 * float(np.percentile(ctrl, 50)), 1e6 * float(np.percentile(ctrl, 99))
 
 
-def _residual(fast: bool, steps: int) -> float:
-    """Mean thread CPU time (µs) per physics step of the residual env with a zero residual."""
-    env = gym.make("CoopImpedanceResidual-v0", fast=fast)
+def _residual(fast: bool, steps: int, arm_model: str | None = None) -> float:
+    """Mean thread CPU time (µs) per physics step of the residual env (default arms, or ``arm_model``'s)
+    with a zero residual."""
+    env = gym.make("CoopImpedanceResidual-v0", fast=fast, arm_model=arm_model)
     per = env.unwrapped.steps_per_decision
     zero = np.zeros(env.action_space.shape, np.float32)
     env.reset(seed=0)
@@ -126,14 +127,14 @@ def _residual(fast: bool, steps: int) -> float:
 
 def measure(path: str, steps: int, arm_model: str | None = None) -> dict[str, float]:
     """One repeat of every row for ``path`` ("fast" or "reference"), in this process; ``arm_model`` (panda,
-    ur5) times that pair instead of the default scene's (the residual env has Philips arms only: NaN)."""
+    ur5) times that pair instead of the default scene's."""
     import coop_envs  # noqa: F401  (registers the envs)
 
     fast = path == "fast"
     raw = _raw_mj_step(steps, arm_model)
     env_us = _env_zero(fast, steps, arm_model)
     act_us, p50, p99 = _act_step(fast, steps, arm_model)
-    res_us = _residual(fast, steps) if arm_model in (None, "philips") else float("nan")
+    res_us = _residual(fast, steps, arm_model)
     raw_after = _raw_mj_step(steps, arm_model)
     raw = min(raw, raw_after)  # the same scene before and after: the less disturbed figure
     return {

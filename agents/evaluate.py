@@ -10,6 +10,14 @@ of ``configs/controllers/cascade_pi.yaml``, :func:`with_adaptation`). The env co
 agent was trained with (``config.yaml`` of its run directory); ``--scenario`` / ``--controller``
 replace its scenario / base controller for agent and baselines alike.
 
+Arms: an agent runs on the arms it was trained on (``ResidualEnvConfig.arm_model`` of its run; the
+shipped agents: Philips). ``--arm-model`` other than those is refused before any episode: the
+network takes observations of its own arms' layout (Panda: 7 joints per arm, a larger observation;
+UR5: the same size as the Philips arm's but other joints), see :func:`agent_env_config`.
+``--model zero`` (:data:`ZERO_RESIDUAL`) is the zero residual on the default residual env, on any
+arms: agent and ``cascade`` baseline then coincide (an improvement of exactly 0), a check of the
+residual env and the mismatch suite on arms without a trained agent.
+
 Metrics per episode (N, m, rad; RMS over the whole episode, which starts in static equilibrium):
 ``contact_force_error_rms`` ||f_ext - f_ext,c||; ``internal_wrench_error_rms`` the reward's
 ||f_I - f_Id|| + 10 ||mu_I - mu_Id|| (N-equivalent, moments weighted 10 N/(N m));
@@ -36,7 +44,13 @@ from typing import Any
 import numpy as np
 import yaml
 from coop_envs.agents.mismatch import MismatchConfig, load_mismatch
-from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig, with_adaptation
+from coop_envs.agents.residual_env import (
+    CoopImpedanceResidualEnv,
+    ResidualEnvConfig,
+    action_size,
+    residual_observation_layout,
+    with_adaptation,
+)
 from coop_envs.agents.train import (
     HELD_OUT_SEED_BASE,
     VALIDATION_SEED_BASE,
@@ -51,6 +65,8 @@ from numpy.typing import NDArray
 
 from coop_envs.config import from_dict
 from coop_envs.errors import ConfigError, UnknownNameError
+from coop_envs.params import load_scene
+from coop_envs.robots import joint_count
 from coop_envs.task import wrench_error
 
 Act = Callable[[NDArray[np.float32]], NDArray[np.float32]]
@@ -71,6 +87,7 @@ METRICS = (
 MOMENT_WEIGHT = 10.0  # [N / (N m)], as RewardWeights.moment_scale
 BOOTSTRAP_SAMPLES = 10_000
 VALIDATION_METRICS = ("contact_force_error_rms", "internal_wrench_error_rms")
+ZERO_RESIDUAL = "zero"  # --model zero: the zero residual (no trained agent)
 DEFAULT_BASELINES = ("cascade",)  # + "cascade_pi" once CascadeConfig.adaptation exists
 
 
@@ -302,8 +319,7 @@ class Validator:
         self.tolerance = tolerance
         self.base: dict[tuple[str, str], dict[str, float]] = {}
         for key, env in self.envs.items():
-            zero = np.zeros(env.action_space.shape, np.float32)
-            self.base[key] = self._means(env, lambda obs, z=zero: z)
+            self.base[key] = self._means(env, zero_policy(env.action_space.shape))
 
     def _means(self, env: CoopImpedanceResidualEnv, act: Act) -> dict[str, float]:
         contact = env.scenario.contact
@@ -325,6 +341,41 @@ class Validator:
         return {"admissible": admissible, "score": float(np.mean(gains)) if gains else 0.0, "rows": rows}
 
 
+def zero_policy(shape: tuple[int, ...]) -> Act:
+    """The action function of the zero residual: zeros of ``shape`` for any observation."""
+    zero = np.zeros(shape, np.float32)
+    return lambda obs: zero
+
+
+def _observation_size(config: ResidualEnvConfig, arm_model: str) -> int:
+    """Size of the residual env's observation for ``config`` on the default scene's count of ``arm_model`` arms."""
+    n, nj = load_scene().n_arms, joint_count(arm_model)
+    return residual_observation_layout(n, action_size(config, n, nj), config.history, config.features, nj).size
+
+
+def agent_env_config(model_path: str | Path, arm_model: str | None = None) -> ResidualEnvConfig:
+    """The env config an agent runs in: its run's (for :data:`ZERO_RESIDUAL` the default
+    ResidualEnvConfig), on ``arm_model``'s arms (None: the run's).
+
+    Raises ConfigError "expected an observation of size X, got Y" when a trained agent would meet
+    other arms than its own.
+    """
+    if str(model_path) == ZERO_RESIDUAL:
+        default = ResidualEnvConfig()
+        return default if arm_model is None else dataclasses.replace(default, arm_model=arm_model)
+    trained = run_config(model_path).env
+    if arm_model is None or arm_model == trained.arm_model:
+        return trained
+    want, got = _observation_size(trained, trained.arm_model), _observation_size(trained, arm_model)
+    raise ConfigError(
+        f"--arm-model: the agent {model_path} was trained on arm_model {trained.arm_model!r}: expected an "
+        f"observation of size {want}, got {got} from arm_model {arm_model!r}"
+        + (" (the same size, but other joints)" if want == got else "")
+        + f"; an agent runs only on the arms it was trained on (train one with env: {{arm_model: {arm_model}}}, "
+        f"or evaluate --model {ZERO_RESIDUAL})"
+    )
+
+
 def evaluate_agent(
     model_path: str | Path,
     mismatch: str | Path | MismatchConfig,
@@ -334,22 +385,27 @@ def evaluate_agent(
     scenario: str | None = None,
     controller: str | None = None,
     baselines: tuple[str, ...] = DEFAULT_BASELINES,
+    arm_model: str | None = None,
 ) -> tuple[dict[str, Any], dict[str, Rollout]]:
     """Agent and baselines on ``episodes`` held-out episodes of ``mismatch``: summary and first rollouts.
 
-    ``scenario`` / ``controller`` replace the run's env scenario / base controller (None: the run's).
+    ``model_path``: a model.zip, or :data:`ZERO_RESIDUAL`. ``scenario`` / ``controller`` replace the
+    run's env scenario / base controller (None: the run's); ``arm_model`` the arms (see
+    :func:`agent_env_config`; None: the run's).
     """
     if episodes < 1:
         raise ConfigError(f"episodes: expected >= 1, got {episodes}")
     mm = mismatch if isinstance(mismatch, MismatchConfig) else load_mismatch(mismatch)
-    config, act = load_policy(model_path)
-    env_config: ResidualEnvConfig = config.env
+    env_config = agent_env_config(model_path, arm_model)
+    act = None if str(model_path) == ZERO_RESIDUAL else load_policy(model_path)[1]
     if scenario is not None:
         env_config = dataclasses.replace(env_config, scenario=scenario, controller=controller)
     elif controller is not None:
         env_config = dataclasses.replace(env_config, controller=controller)
     env_config = evaluation_config(env_config)
     agent_env = CoopImpedanceResidualEnv(env_config, mismatch=mm, record=True)
+    if act is None:
+        act = zero_policy(agent_env.action_space.shape)
     seeds = [HELD_OUT_SEED_BASE + seed + k for k in range(episodes)]
     from tqdm import tqdm
 
@@ -360,10 +416,8 @@ def evaluate_agent(
         probe = CoopImpedanceResidualEnv(base_config, mismatch=mm)
         ctrl = baseline_controller(name, probe.controller_config)
         env = CoopImpedanceResidualEnv(base_config, mismatch=mm, record=True, controller=ctrl)
-        zero = np.zeros(env.action_space.shape, np.float32)
-        rollouts[name] = [
-            episode(env, lambda obs, z=zero: z, s) for s in tqdm(seeds, desc=f"{label} / {name}", unit="ep")
-        ]
+        zero = zero_policy(env.action_space.shape)
+        rollouts[name] = [episode(env, zero, s) for s in tqdm(seeds, desc=f"{label} / {name}", unit="ep")]
     contact = agent_env.scenario.contact
     start = contact.ramp.start if contact is not None else None
     per_ep = {k: [tracking_metrics(r, start) for r in v] for k, v in rollouts.items()}
@@ -372,6 +426,7 @@ def evaluate_agent(
         "name": mm.name,
         "mismatch": str(mismatch) if not isinstance(mismatch, MismatchConfig) else mm.name,
         "scenario": agent_env.scenario.name,
+        "arm_model": env_config.arm_model,
         "controller": agent_env.controller_config.name,
         "episodes": episodes,
         "seeds": seeds,
@@ -419,7 +474,8 @@ def cmd_evaluate_agent(args: Any) -> int:
     docs: dict[str, Any] = {}
     for mm in check_mismatches(args.mismatch):
         doc, first = evaluate_agent(
-            args.model, mm, args.episodes, args.seed, scenario=args.scenario, controller=args.controller
+            args.model, mm, args.episodes, args.seed, scenario=args.scenario, controller=args.controller,
+            arm_model=args.arm_model,
         )
         print_summary(f"{mm.name} / {doc['scenario']}", doc["summary"])
         title = f"{mm.name} on {doc['scenario']}: agent vs baselines (seed {doc['seeds'][0]})"

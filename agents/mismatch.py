@@ -16,8 +16,9 @@ Fields of a plant, all optional (``None`` / 1.0 / 0 = as the nominal scene):
 - ``wall_stiffness`` [N/m] (nominal and assumed by the controller: 1e4);
 - ``sensor_noise``: the wrist force/torque sensors' white noise, bias and delay
   (:class:`coop_envs.task.SensorNoise`, applied by the env to what it observes);
-- ``actuator_gain`` [-]: per joint (6, the same on every arm), the plant motor's torque per
-  commanded torque (MuJoCo ``actuator_gear``; 1.1 = 10% more torque than commanded);
+- ``actuator_gain`` [-]: the plant motor's torque per commanded torque (MuJoCo ``actuator_gear``;
+  1.1 = 10% more torque than commanded), the same on every arm: one factor per joint (nj: 6 for
+  the Philips arm and the UR5, 7 for the Panda) or a single factor for every joint;
 - ``sensor_delay_steps``: extra physics steps (1 ms each) by which every measured observation part
   (encoders, F/T sensors, motion capture, load cell) arrives late; references and time stay current;
 - ``grasp_offset`` [m]: per arm, a vector in the object frame added to the nominal grasp point,
@@ -41,6 +42,7 @@ import numpy as np
 from coop_envs.config import CONFIG_ROOT, load_yaml, non_negative, positive, replace_nested
 from coop_envs.errors import ConfigError, UnknownNameError
 from coop_envs.params import SceneParams
+from coop_envs.robots import joint_count
 from coop_envs.task import SensorNoise
 
 MISMATCH_DIR = CONFIG_ROOT / "mismatch"
@@ -65,7 +67,7 @@ class PlantMismatch:
     joint_frictionloss: float = 0.0  # [N m]
     wall_stiffness: float | None = None  # [N/m]
     sensor_noise: SensorNoise = field(default_factory=SensorNoise)
-    actuator_gain: tuple[float, ...] = ()  # [-], per joint 1-6 (every arm); () = ideal motors
+    actuator_gain: tuple[float, ...] = ()  # [-], per joint 1-nj or one for all (every arm); () = ideal motors
     sensor_delay_steps: int = 0  # [physics steps]
     grasp_offset: tuple[Vec3, ...] = ()  # [m], per arm, object frame; () = nominal grasps
 
@@ -77,11 +79,8 @@ class PlantMismatch:
         non_negative("joint_frictionloss", self.joint_frictionloss)
         if self.wall_stiffness is not None:
             positive("wall_stiffness", self.wall_stiffness)
-        if self.actuator_gain:
-            if len(self.actuator_gain) != 6:
-                raise ConfigError(f"actuator_gain: expected 6 factors (joints 1-6), got {len(self.actuator_gain)}")
-            for g in self.actuator_gain:
-                positive("actuator_gain", g)
+        for g in self.actuator_gain:
+            positive("actuator_gain", g)
         if not isinstance(self.sensor_delay_steps, int) or self.sensor_delay_steps < 0:
             raise ConfigError(f"sensor_delay_steps: expected an integer >= 0, got {self.sensor_delay_steps!r}")
         for i, v in enumerate(self.grasp_offset):
@@ -115,9 +114,19 @@ class PlantMismatch:
             return self.sensor_noise
         return replace(self.sensor_noise, delay_steps=self.sensor_noise.delay_steps + self.sensor_delay_steps)
 
-    def motor_gear(self, n_arms: int) -> np.ndarray | None:
-        """The plant's MuJoCo ``actuator_gear[:, 0]`` (6 n_arms,), or None for ideal motors."""
-        return np.tile(np.asarray(self.actuator_gain, dtype=float), n_arms) if self.actuator_gain else None
+    def motor_gear(self, nominal: SceneParams) -> np.ndarray | None:
+        """The plant's MuJoCo ``actuator_gear[:, 0]`` (nj n_arms,) for the arms of ``nominal``, or None
+        for ideal motors; raises ConfigError unless ``actuator_gain`` has 1 or nj factors."""
+        if not self.actuator_gain:
+            return None
+        nj = joint_count(nominal.arm_model)
+        if len(self.actuator_gain) not in (1, nj):
+            raise ConfigError(
+                f"actuator_gain: expected 1 factor (every joint) or {nj} (joints 1-{nj} of arm_model "
+                f"{nominal.arm_model!r}), got {len(self.actuator_gain)}"
+            )
+        per_arm = np.broadcast_to(np.asarray(self.actuator_gain, dtype=float), nj)
+        return np.tile(per_arm, nominal.n_arms)
 
 
 @dataclass(frozen=True)
@@ -151,9 +160,10 @@ class PlantRanges:
     [low, high]: ``object_mass`` [kg]; ``link_mass_factor`` [-]; the friction group
     ``joint_damping`` [N m s/rad] and ``joint_frictionloss`` [N m] (both present or both None);
     ``sensor`` (:class:`SensorRanges`); ``wall_stiffness`` [N/m] log-uniformly;
-    ``actuator_gain_error`` [-]: per joint a magnitude in the range with a random sign (gain
-    1 +- e); ``sensor_delay_steps``: an integer in [low, high]; ``grasp_offset`` [m]: per arm a
-    magnitude in the range along a random direction tangent to the sphere at the nominal grasp.
+    ``actuator_gain_error`` [-]: per joint (nj of ``nominal``'s arm model) a magnitude in the range
+    with a random sign (gain 1 +- e); ``sensor_delay_steps``: an integer in [low, high];
+    ``grasp_offset`` [m]: per arm a magnitude in the range along a random direction tangent to the
+    sphere at the nominal grasp.
     The number of variates drawn per episode is fixed (reproducible from the seed).
     """
 
@@ -204,9 +214,9 @@ class PlantRanges:
         return tuple(g for g in GROUPS if present[g] is not None)
 
     def draw(self, rng: np.random.Generator, nominal: SceneParams, only: str | None = None) -> PlantMismatch:
-        """One plant from ``rng`` for a scene like ``nominal`` (its grasp points, arm count);
+        """One plant from ``rng`` for a scene like ``nominal`` (its grasp points, arm count, joints per arm);
         ``only``: that group alone is active (a single mismatch; the same variates are drawn)."""
-        n = nominal.n_arms
+        n, nj = nominal.n_arms, joint_count(nominal.arm_model)
         if only is not None and only not in self.groups():
             raise ConfigError(f"only: expected one of {list(self.groups())}, got {only!r}")
         active = rng.uniform(size=len(GROUPS)) < self.active_probability
@@ -214,8 +224,8 @@ class PlantRanges:
             active = np.array([g == only for g in GROUPS])
         u = rng.uniform(size=9)
         bias = rng.uniform(-1.0, 1.0, size=6)
-        gain_u = rng.uniform(size=6)
-        gain_sign = np.where(rng.uniform(size=6) < 0.5, -1.0, 1.0)
+        gain_u = rng.uniform(size=nj)
+        gain_sign = np.where(rng.uniform(size=nj) < 0.5, -1.0, 1.0)
         grasp_u = rng.uniform(size=n)
         grasp_dir = rng.normal(size=(n, 3))
         on = dict(zip(GROUPS, active, strict=True))

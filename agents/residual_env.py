@@ -1,7 +1,9 @@
 """CoopImpedanceResidual-v0: a learner modulates (or adds a residual to) the cascade controller.
 
 Inside, the plant is :class:`coop_envs.env.CoopImpedanceEnv` at 1 kHz (with the plant of a
-:mod:`coop_envs.agents.mismatch` config) and the cascade (:class:`coop_envs.baselines.cascade.CascadePolicy`,
+:mod:`coop_envs.agents.mismatch` config) on the arms of ``ResidualEnvConfig.arm_model`` (the Philips
+arm, or with the ``[robots]`` extra the Panda or UR5 pair in their default layout: nj = 6, 7, 6
+joints per arm) and the cascade (:class:`coop_envs.baselines.cascade.CascadePolicy`,
 with its own nominal models) supplies the **base action** at every physics step. The learner
 decides at ``decision_hz`` (default 50 Hz = 20 physics steps per decision); its action ``a`` in
 ``Box(-1, 1)`` is held until the next decision. Action spaces (``ResidualEnvConfig.residual``):
@@ -19,7 +21,7 @@ decides at ``decision_hz`` (default 50 Hz = 20 physics steps per decision); its 
   compensate gravity and friction deficits but cannot feed the internal wrench.
   **Gating** (``gating``): the wall channels (d_pose z, the S_env factor) are zero until contact is
   commanded (the commanded contact force is > 0).
-- ``"joint_torque"``: tau = torque_scale * a (N m per joint), added to the base torques;
+- ``"joint_torque"``: tau = torque_scale * a (N m per joint, nj N entries), added to the base torques;
 - ``"ee_wrench"``: a wrench per arm at its end-effector, world axes,
   w_i = [force_scale a_f,i (N); moment_scale a_mu,i (N m)], mapped to joint torques
   tau_i = J_i^T w_i with the controller's model Jacobian J_i at that physics step.
@@ -71,11 +73,12 @@ from numpy.typing import NDArray
 
 from coop_envs import core
 from coop_envs.arm_model import ArmModel
-from coop_envs.config import from_dict, load_yaml, non_negative, positive
+from coop_envs.config import from_dict, load_yaml, non_negative, positive, replace_nested
 from coop_envs.env import DEFAULT_SCENARIO, CoopImpedanceEnv, ObservationLayout
 from coop_envs.errors import ConfigError, InvalidActionError
 from coop_envs.geometry import internal_wrench, orientation_error, quat_to_matrix
-from coop_envs.params import SceneParams, load_scene
+from coop_envs.params import ARM_MODELS, SceneParams, load_scene
+from coop_envs.robots import joint_count, layout_overrides, torque_limits
 from coop_envs.scenarios import References, ScenarioConfig, ScenarioReference, load_scenario
 from coop_envs.task import RewardWeights, TerminationLimits, reward_terms
 
@@ -85,6 +88,8 @@ OBS_CLIP = 10.0
 TRACKING_TERMS = ("internal_wrench", "contact_force", "pose")
 GATED_POSE = 2  # d_pose z: the wall (contact) direction
 GATED_GAIN = 0  # gain_factors[0]: the controller's wall stiffness S_env
+PHILIPS_TORQUE_SCALE = (0.5, 0.5, 0.5, 0.05, 0.02, 0.02)  # [N m] per unit action, joints 1-6
+URDF_TORQUE_SCALE_FRACTION = 0.1  # [-] of each joint's torque limit, per unit action (panda, ur5)
 
 
 def _per_arm(n_arms: int, force: float, moment: float) -> Array:
@@ -95,28 +100,32 @@ def _const(value: float, size: int) -> Array:
     return np.full(size, value)
 
 
-def action_size(config: ResidualEnvConfig, n_arms: int) -> int:
-    """Size of the action for ``config``'s action space and ``n_arms`` arms."""
-    if config.residual != "setpoint":
+def action_size(config: ResidualEnvConfig, n_arms: int, nj: int) -> int:
+    """Size of the action for ``config``'s action space, ``n_arms`` arms of ``nj`` joints each."""
+    if config.residual == "joint_torque":
+        return nj * n_arms
+    if config.residual == "ee_wrench":
         return 6 * n_arms
     return 6 + 6 * n_arms + 4 + (6 * n_arms if config.torque_channel else 0)
 
 
-def _history_entry_parts(n_arms: int, n_action: int) -> list[tuple[str, Array]]:
+def _history_entry_parts(n_arms: int, n_action: int, nj: int) -> list[tuple[str, Array]]:
     """(name, per-entry scale) of one decision's identification signals in the history window."""
     return [
         ("contact_force", _const(5.0, 1)),
         ("penetration", _const(0.001, 1)),
         ("contact_force_error", _const(5.0, 1)),
         ("internal_wrench_error", _per_arm(n_arms, 0.2, 0.02)),
-        ("base_torque", _const(0.1, 6 * n_arms)),
+        ("base_torque", _const(0.1, nj * n_arms)),
         ("residual", _const(1.0, n_action)),
     ]
 
 
-def _observation_parts(n_arms: int, n_action: int, history: int, features: bool) -> list[tuple[str, Array]]:
+def _observation_parts(
+    n_arms: int, n_action: int, history: int, features: bool, nj: int
+) -> list[tuple[str, Array]]:
     """(name, per-entry scale) of every observation part, in order; units as in the layout's doc."""
-    n6 = 6 * n_arms
+    nq = nj * n_arms
     parts = [
         ("pose_error", _const(0.002, 3)),
         ("rotation_error", _const(0.02, 3)),
@@ -131,16 +140,16 @@ def _observation_parts(n_arms: int, n_action: int, history: int, features: bool)
         ("contact_force_command", _const(5.0, 1)),
         *([("contact_phase", _const(1.0, 1))] if history or features else []),
         ("phase", _const(1.0, 1)),
-        ("q", _const(np.pi, n6)),
-        ("qd", _const(2.0, n6)),
-        ("base_action", _const(0.1, n6)),
+        ("q", _const(np.pi, nq)),
+        ("qd", _const(2.0, nq)),
+        ("base_action", _const(0.1, nq)),
         ("previous_residual", _const(1.0, n_action)),
     ]
     if history:
-        entry = np.concatenate([s for _, s in _history_entry_parts(n_arms, n_action)])
+        entry = np.concatenate([s for _, s in _history_entry_parts(n_arms, n_action, nj)])
         parts.append(("history", np.tile(entry, history)))
     if features:
-        parts += [("wall_stiffness_estimate", _const(1.0, 1)), ("gravity_deficit", _const(0.1, n6))]
+        parts += [("wall_stiffness_estimate", _const(1.0, 1)), ("gravity_deficit", _const(0.1, nq))]
     return parts
 
 
@@ -154,10 +163,11 @@ _INTEGRALS = {
 
 
 def residual_observation_layout(
-    n_arms: int, n_action: int | None = None, history: int = 0, features: bool = False
+    n_arms: int, n_action: int | None = None, history: int = 0, features: bool = False, nj: int = 6
 ) -> ObservationLayout:
     """The learner's observation, in order; world axes; every entry is its value divided by its
-    scale, then clipped to [-10, 10] (sizes for N arms and an action of size A):
+    scale, then clipped to [-10, 10] (sizes for N arms of nj joints and an action of size A, by
+    default the joint-torque action's nj N):
 
     ========================================  ======  ======================================
     part                                      size    value / scale
@@ -175,13 +185,13 @@ def residual_observation_layout(
     ``contact_force_command``                 1       f_c / 5 N
     ``contact_phase``                         1       1 once contact is commanded (f_c > 0), else 0
     ``phase``                                 1       t / scenario duration
-    ``q``, ``qd``                             6N, 6N  joint angles / pi rad, velocities / 2 rad/s
-    ``base_action``                           6N      the base controller's next normalised action / 0.1
+    ``q``, ``qd``                             njN     joint angles / pi rad, velocities / 2 rad/s
+    ``base_action``                           njN     the base controller's next normalised action / 0.1
     ``previous_residual``                     A       the last action, in [-1, 1]
     ``history``                               k E     the last k decisions (oldest first) of the
-                                                      E = 3 + 12N + A signals below
+                                                      E = 3 + 6N + njN + A signals below
     ``wall_stiffness_estimate``               1       f / (S_env,model d) when d > 0.1 mm, else 0
-    ``gravity_deficit``                       6N      (tau_base - g_model(q)) / torque limit / 0.1
+    ``gravity_deficit``                       njN     (tau_base - g_model(q)) / torque limit / 0.1
     ========================================  ======  ======================================
 
     History entry (per decision): contact force f (z, load cell) / 5 N; penetration
@@ -196,11 +206,13 @@ def residual_observation_layout(
     ``base="none"``. Default size for N = 2, setpoint (A = 22), k = 8, features on:
     105 + 8 * 49 + 13 = 510 floats; joint_torque (A = 12): 95 + 8 * 39 + 13 = 420; without history
     and features (the layout of the agents trained before the identification observation) 94.
+    Two Pandas (nj = 7): setpoint 111 + 8 * 51 + 15 = 534, joint_torque (A = 14) 103 + 8 * 43 + 15 = 462,
+    without history and features 102.
     """
-    n_act = 6 * n_arms if n_action is None else n_action
+    n_act = nj * n_arms if n_action is None else n_action
     slices: dict[str, slice] = {}
     start = 0
-    for name, scale in _observation_parts(n_arms, n_act, history, features):
+    for name, scale in _observation_parts(n_arms, n_act, history, features, nj):
         slices[name] = slice(start, start + scale.size)
         start += scale.size
     return ObservationLayout(slices, start)
@@ -246,6 +258,12 @@ class CurriculumConfig:
 class ResidualEnvConfig:
     """Configuration of CoopImpedanceResidual-v0 (see the module docstring); units SI.
 
+    ``arm_model``: the arms (``philips``, or ``panda`` / ``ur5`` with the ``[robots]`` extra) in their
+    default layout; the base controller models them (``CascadeConfig.for_scene``). ``torque_scale``
+    [N m per unit action]: one number per joint (nj); None = the arm's default: (0.5, 0.5, 0.5, 0.05,
+    0.02, 0.02) for the Philips arm, a tenth of each joint's torque limit for the URDF arms (Panda
+    8.7 x4, 1.2 x3; UR5 15 x3, 2.8 x3), so that |a| <= 1 covers the heavy_links (+20%) gravity deficit
+    on every joint (measured along wall_all_loops: Panda at most 5.74 N m, UR5 9.24 N m, on joint 2).
     ``initial_offset_std`` [m, rad]: a seeded Gaussian initial object-pose offset per axis, added to
     the scenario's fixed one, so that episodes differ even on a fixed plant. ``reward``: a YAML
     ``reward:`` block replaces the whole default (missing keys take RewardWeights's own defaults);
@@ -259,6 +277,7 @@ class ResidualEnvConfig:
     """
 
     scenario: str = DEFAULT_SCENARIO
+    arm_model: str = "philips"  # philips | panda | ur5 (the last two: the [robots] extra)
     controller: str | None = None  # controller config name or YAML (default: the scenario's)
     mismatch: str = "nominal"  # configs/mismatch/NAME.yaml or a path
     initial_offset_std: tuple[float, float] = (0.002, 0.01)  # [m], [rad]
@@ -270,7 +289,7 @@ class ResidualEnvConfig:
     gating: bool = True  # setpoint: wall channels zero until contact is commanded
     force_scale: float = 1.0  # [N] per unit action (ee_wrench)
     moment_scale: float = 0.1  # [N m] per unit action (ee_wrench)
-    torque_scale: tuple[float, ...] = (0.5, 0.5, 0.5, 0.05, 0.02, 0.02)  # [N m] per unit, joints 1-6
+    torque_scale: tuple[float, ...] | None = None  # [N m] per unit, joints 1-nj; None: the arm's default
     history: int = 8  # [decisions] in the identification window (0 = none)
     features: bool = True  # explicit identification features
     reward: RewardWeights = field(default_factory=lambda: RewardWeights(internal_wrench=3.0, pose=100.0, effort=1.0))
@@ -289,10 +308,18 @@ class ResidualEnvConfig:
             raise ConfigError("initial_offset_std: expected [position m, rotation rad]")
         for v in self.initial_offset_std:
             non_negative("initial_offset_std", v)
-        if len(self.torque_scale) != 6:
-            raise ConfigError(f"torque_scale: expected 6 numbers (N m per joint), got {len(self.torque_scale)}")
-        for v in self.torque_scale:
-            positive("torque_scale", v)
+        if self.arm_model not in ARM_MODELS or self.arm_model == "ideal":
+            names = [a for a in ARM_MODELS if a != "ideal"]
+            raise ConfigError(f"arm_model: expected one of {names}, got {self.arm_model!r}")
+        if self.torque_scale is not None:
+            nj = joint_count(self.arm_model)
+            if len(self.torque_scale) != nj:
+                raise ConfigError(
+                    f"torque_scale: expected {nj} numbers (N m per joint of arm_model {self.arm_model!r}), "
+                    f"got {len(self.torque_scale)}"
+                )
+            for v in self.torque_scale:
+                positive("torque_scale", v)
         non_negative("termination_penalty", self.termination_penalty)
         non_negative("history", self.history)
         for v in self.reward_floor:
@@ -303,6 +330,15 @@ class ResidualEnvConfig:
             raise ConfigError("base 'none' (from scratch) needs residual 'joint_torque' (the whole torque)")
         if self.base == "none" and self.reward_baseline == "counterfactual":
             raise ConfigError("base 'none' (from scratch) has no base rollout: expected reward_baseline 'none'")
+
+    def joint_torque_scale(self) -> Array:
+        """The ``joint_torque`` action's scale per joint of one arm [N m per unit]: ``torque_scale`` or
+        the arm's default (see the class docstring)."""
+        if self.torque_scale is not None:
+            return np.asarray(self.torque_scale, dtype=float)
+        if self.arm_model == "philips":
+            return np.array(PHILIPS_TORQUE_SCALE)
+        return URDF_TORQUE_SCALE_FRACTION * torque_limits(self.arm_model)
 
     @property
     def counterfactual(self) -> bool:
@@ -354,7 +390,9 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         mismatch: overrides ``config.mismatch``: a name, a YAML path or a :class:`MismatchConfig`.
         record: when True, ``info["trace"]`` holds the decision's per-physics-step series (for
             :mod:`coop_envs.agents.evaluate`).
-        controller: overrides the base controller config (``config.controller``, else the scenario's).
+        controller: overrides the base controller config (``config.controller``, else the scenario's);
+            either way the controller models this env's arms (``CascadeConfig.for_scene``).
+        arm_model: overrides ``config.arm_model`` (``gym.make(..., arm_model="panda")``).
         render_mode: None, ``"rgb_array"`` or ``"human"``: the plant env's, one frame per decision.
     """
 
@@ -369,24 +407,31 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         fast: bool = True,
         controller: CascadeConfig | None = None,
         render_mode: str | None = None,
+        arm_model: str | None = None,
     ) -> None:
         if render_mode not in (None, *self.metadata["render_modes"]):
             modes = self.metadata["render_modes"]
             raise ConfigError(f"render_mode: expected one of {modes} or None, got {render_mode!r}")
         self.render_mode = render_mode
         self.config = as_env_config(config)
+        if arm_model is not None:
+            self.config = dataclasses.replace(self.config, arm_model=arm_model)
         cfg = self.config
         source = cfg.mismatch if mismatch is None else mismatch
         self.mismatch: MismatchConfig = source if isinstance(source, MismatchConfig) else load_mismatch(source)
         self.record = record
         self.fast = fast
         self.scenario = residual_scenario(cfg)
+        scene = load_scene()
+        self.nominal_scene: SceneParams = replace_nested(
+            scene, layout_overrides(cfg.arm_model, scene.n_arms), "arm_model"
+        )
         self.controller_config: CascadeConfig = (
             controller if controller is not None else base_controller_config(cfg, self.scenario)
-        )
-        self.nominal_scene: SceneParams = load_scene()
+        ).for_scene(self.nominal_scene)
         n = self.nominal_scene.n_arms
         self.n_arms = n
+        self.nj = nj = joint_count(cfg.arm_model)
         self.plant: PlantMismatch = self.mismatch.plant
         self.inner = self._make_inner(self.plant)
         self.dt = self.inner.dt
@@ -400,31 +445,32 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         self._policy = CascadePolicy(self.controller_config, n) if cfg.base != "none" else None
         self._loop = FusedLoop(self._policy, self.controller_config, n, self.steps_per_decision) if fast else None
         self._limit = self.inner.action_scale
-        self._torque_scale = np.tile(np.asarray(cfg.torque_scale), n) if cfg.base != "none" else self._limit
+        self._torque_scale = np.tile(cfg.joint_torque_scale(), n) if cfg.base != "none" else self._limit
         self._wrench_scale = np.tile([cfg.force_scale] * 3 + [cfg.moment_scale] * 3, n)
         self._grasp_o = self.nominal_scene.grasp_points_object()
-        self.n_action = action_size(cfg, n)
-        self.obs_layout = residual_observation_layout(n, self.n_action, cfg.history, cfg.features)
-        parts = _observation_parts(n, self.n_action, cfg.history, cfg.features)
+        self.n_action = action_size(cfg, n, nj)
+        self.obs_layout = residual_observation_layout(n, self.n_action, cfg.history, cfg.features, nj)
+        parts = _observation_parts(n, self.n_action, cfg.history, cfg.features, nj)
         self._obs_scale = np.concatenate([scale for _, scale in parts])
-        self._entry_size = 3 + 12 * n + self.n_action
+        self._entry_size = sum(scale.size for _, scale in _history_entry_parts(n, self.n_action, nj))
         self._history = np.zeros((max(cfg.history, 1), self._entry_size))
         self._integral = np.zeros(self.obs_layout.size)
         self._refs = References.allocate(n)  # the commanded references, for record=True
         self.action_space = spaces.Box(-1.0, 1.0, (self.n_action,), np.float32)
         self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (self.obs_layout.size,), np.float32)
         self._residual = np.zeros(self.n_action)
-        self._no_torque = np.zeros(6 * n)
-        self._base = np.zeros(6 * n)
+        self._no_torque = np.zeros(nj * n)
+        self._base = np.zeros(nj * n)
         self._inner_obs = np.zeros(self.inner.obs_layout.size, np.float32)
         self._decisions = 0
         self._episodes = 0
         self._contact = False
         self._needs_reset = True
         # The controller's own model of the arms (Jacobian, gravity) for the torque channel and features.
-        g = np.asarray(self.controller_config.gravity)
-        self._model_arms = [ArmModel(self.controller_config.arm, np.asarray(b), g)
-                            for b in self.controller_config.base_positions[:n]]
+        cc = self.controller_config
+        g = np.asarray(cc.gravity)
+        self._model_arms = [ArmModel(cc.arm, np.asarray(b), g, cc.arm_model, cc.base_rotvec(i))
+                            for i, b in enumerate(cc.base_positions[:n])]
         self._twin: CoopImpedanceResidualEnv | None = None
         self._base_terms = np.zeros((self.decisions_per_episode, len(TRACKING_TERMS)))
         self._base_scale = np.ones((2, len(TRACKING_TERMS)))
@@ -453,7 +499,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
 
     def _apply_gear(self, env: CoopImpedanceEnv, plant: PlantMismatch) -> None:
         """The plant's motor gains into ``env``'s MuJoCo model (actuator_gear[:, 0])."""
-        gear = plant.motor_gear(self.n_arms)
+        gear = plant.motor_gear(self.nominal_scene)
         if gear is not None:
             env.physics.model.actuator_gear[:, 0] = gear
 
@@ -553,7 +599,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
     def _base_action(self, obs: NDArray[np.float32]) -> Array:
         """The cascade's normalised action for ``obs``, exactly as CascadePolicy.act gives it."""
         if self._policy is None:
-            return np.zeros(6 * self.n_arms)
+            return np.zeros(self._limit.size)
         return self._policy.act(obs).astype(float)
 
     def _residual_action(self) -> Array:
@@ -563,7 +609,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         if self.config.residual == "joint_torque":
             return self._residual * self._torque_scale / self._limit
         assert self._policy is not None
-        out = np.empty(6 * self.n_arms)
+        out = np.empty(self._limit.size)
         core.jt_wrench_into(self._policy.controller.jacobians, self._residual * self._wrench_scale, self._limit, out)
         return out
 
@@ -574,9 +620,9 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         return self._grasp_o @ quat_to_matrix(quat / np.linalg.norm(quat)).T
 
     def decode_setpoint(self, a: Array) -> tuple[Array, Array, Array, Array]:
-        """The modulation (d_pose (6,), d_h_int (6N,), gain_factors (4,), tau_res (6N,)) of a setpoint
+        """The modulation (d_pose (6,), d_h_int (6N,), gain_factors (4,), tau_res (nj N,)) of a setpoint
         action ``a`` at the current state, gating applied (see the module docstring)."""
-        n, sp = self.n_arms, self.config.setpoint
+        n, nj, sp = self.n_arms, self.nj, self.config.setpoint
         d_pose = a[:6] * np.array([sp.position] * 3 + [sp.rotation] * 3)
         gains_a = a[6 + 6 * n : 10 + 6 * n].copy()
         if self.config.gating and not self._contact:
@@ -584,13 +630,13 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             gains_a[GATED_GAIN] = 0.0
         r = self._grasp_world()
         d_h = internal_wrench(a[6 : 6 + 6 * n] * _per_arm(n, sp.internal_force, sp.internal_moment), r)
-        tau = np.zeros(6 * n)
+        tau = np.zeros(nj * n)
         if self.config.torque_channel:
             w = a[10 + 6 * n :] * _per_arm(n, sp.torque_force, sp.torque_moment)
             w_ext = w - internal_wrench(w, r)
-            q = self.inner.obs_layout.get(self._inner_obs.astype(float), "q").reshape(n, 6)
+            q = self.inner.obs_layout.get(self._inner_obs.astype(float), "q").reshape(n, nj)
             for i, arm in enumerate(self._model_arms):
-                tau[6 * i : 6 * i + 6] = arm.jacobian(q[i]).T @ w_ext[6 * i : 6 * i + 6]
+                tau[nj * i : nj * i + nj] = arm.jacobian(q[i]).T @ w_ext[6 * i : 6 * i + 6]
         return d_pose, d_h, 2.0 ** (sp.gain_log2 * gains_a), tau
 
     def step(
@@ -775,8 +821,8 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
                 out[s["history"]] = self._history.ravel()
             if cfg.features:
                 out[s["wall_stiffness_estimate"]] = f / (wall.stiffness * depth) if depth > 1e-4 else 0.0
-                n = self.n_arms
-                g = np.concatenate([arm.gravity(qi) for arm, qi in zip(self._model_arms, q.reshape(n, 6), strict=True)])
+                q_arms = q.reshape(self.n_arms, self.nj)
+                g = np.concatenate([arm.gravity(qi) for arm, qi in zip(self._model_arms, q_arms, strict=True)])
                 out[s["gravity_deficit"]] = self._base - g / self._limit
         return np.clip(out / self._obs_scale, -OBS_CLIP, OBS_CLIP).astype(np.float32)
 

@@ -175,7 +175,7 @@ class FusedLoop:
         self.controller: CascadeController = policy.controller if policy is not None else CascadeController(
             config, n_arms)
         self.n_arms = n_arms
-        self.ctrl_scale = np.tile(np.asarray(config.arm.torque_limit, dtype=float), n_arms)
+        self.ctrl_scale = np.tile(config.torque_limits(), n_arms)
         if policy is not None:
             self.ctrl_scale = np.asarray(policy._scale, dtype=float)  # what CascadePolicy.act divides by
         nu = self.ctrl_scale.size

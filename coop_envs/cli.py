@@ -239,13 +239,21 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if args.controller is not None:
         _check_controller(args.controller)
     if args.policy == "residual":
-        from coop_envs.agents.evaluate import check_mismatches, cmd_evaluate_agent, resolve_model
+        from coop_envs.agents.evaluate import (
+            ZERO_RESIDUAL,
+            agent_env_config,
+            check_mismatches,
+            cmd_evaluate_agent,
+            resolve_model,
+        )
 
         if args.model is None:
-            raise CoopEnvsError("--policy residual needs --model NAME or PATH (a shipped agent or a model.zip)")
-        if args.arm_model not in (None, "philips"):
-            raise CoopEnvsError(f"--arm-model: the residual agents expect 'philips', got {args.arm_model!r}")
-        args.model = str(resolve_model(args.model))
+            args.model = ZERO_RESIDUAL
+            print(f"--model not given: evaluating the zero residual ({ZERO_RESIDUAL!r}: the cascade through the "
+                  "residual env, no trained agent)")
+        elif args.model != ZERO_RESIDUAL:
+            args.model = str(resolve_model(args.model))
+        agent_env_config(args.model, args.arm_model)  # the agent's arms (raises for others)
         check_mismatches(args.mismatch)
         args.out = output_dir(args.out)
         return cmd_evaluate_agent(args)
@@ -364,8 +372,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policy", default="cascade", choices=["cascade", "residual"],
                    help="cascade (default), or residual: a trained agent (--model) against the cascade")
     p.add_argument("--model", default=None, metavar="NAME_OR_PATH",
-                   help="residual: a shipped agent's name (residual_ppo, scratch_ppo) or a model.zip of "
-                        "coop-envs train; its run's config.yaml sets the env")
+                   help="residual: a shipped agent's name (residual_ppo, scratch_ppo; trained on Philips arms) or "
+                        "a model.zip of coop-envs train, whose run's config.yaml sets the env; or 'zero' (default): "
+                        "the zero residual on the default residual env, for any --arm-model")
     p.add_argument("--mismatch", nargs="+", default=["randomized_heldout"], metavar="NAME",
                    help="residual: mismatch config name(s) or YAML path(s) (configs/mismatch/; default "
                         "randomized_heldout); held-out episodes")
@@ -400,7 +409,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="physics steps per row and repeat (default %(default)s)")
     p.add_argument("--repeats", type=positive_int, default=3, help="separate processes per path (default %(default)s)")
     p.add_argument("--arm-model", default=None, choices=ARM_MODELS_WITH_JOINTS,
-                   help="time this arm pair (default: the default scene's); no residual-env row for panda/ur5")
+                   help="time this arm pair (default: the default scene's)")
     p.add_argument("--path", choices=("both", "fast", "reference"), default="both",
                    help="which env path(s) to time: the compiled fast path, the reference, or both (default both)")
     p.add_argument("--json", default=None, metavar="FILE", help="also write the flat results to this JSON file")

@@ -120,9 +120,12 @@ def test_grasp_offset_moves_the_plant_grasp_not_the_commands() -> None:
 
 
 def test_bad_mismatch_fields_rejected() -> None:
-    """Wrong gain length, negative delay, one-sided friction ranges are errors naming the field."""
+    """Non-positive gain, gain length neither 1 nor nj (on the arms it is applied to), negative delay,
+    one-sided friction ranges are errors naming the field."""
     with pytest.raises(ConfigError, match="actuator_gain"):
-        PlantMismatch(actuator_gain=(1.0, 1.0))
+        PlantMismatch(actuator_gain=(1.0, 0.0))
+    with pytest.raises(ConfigError, match=r"actuator_gain: expected 1 factor \(every joint\) or 6 .* got 2"):
+        PlantMismatch(actuator_gain=(1.0, 1.0)).motor_gear(load_scene())
     with pytest.raises(ConfigError, match="sensor_delay_steps"):
         PlantMismatch(sensor_delay_steps=-1)
     with pytest.raises(ConfigError, match="joint_damping"):
@@ -131,14 +134,17 @@ def test_bad_mismatch_fields_rejected() -> None:
         SensorNoise(delay_steps=-2)
 
 
-@pytest.mark.parametrize("name", ["sensor_delay", "actuator_gain", "grasp_offset"])
-def test_fast_and_reference_paths_agree_on_the_new_types(name: str) -> None:
-    """The compiled env path and the reference path give bit-identical observations and rewards."""
-    envs = [CoopImpedanceResidualEnv(mismatch=name, fast=f) for f in (True, False)]
-    obs = [e.reset(seed=5)[0] for e in envs]
+@pytest.mark.parametrize(("name", "arm_model", "seed"), [
+    ("sensor_delay", "philips", 5), ("actuator_gain", "philips", 5), ("grasp_offset", "philips", 5),
+    ("randomized_heldout", "panda", 31),  # seed 31 draws 7 gain errors, a delay, grasp offsets, heavier links
+])
+def test_fast_and_reference_paths_agree_on_the_new_types(name: str, arm_model: str, seed: int) -> None:
+    """The compiled env path and the reference path give bit-identical observations and rewards (Philips, Panda)."""
+    envs = [CoopImpedanceResidualEnv({"arm_model": arm_model}, mismatch=name, fast=f) for f in (True, False)]
+    obs = [e.reset(seed=seed)[0] for e in envs]
     assert np.array_equal(obs[0], obs[1])
     rng = np.random.default_rng(1)
     for _ in range(4):
-        a = rng.uniform(-0.2, 0.2, 12).astype(np.float32)
+        a = rng.uniform(-0.2, 0.2, envs[0].action_space.shape).astype(np.float32)
         out = [e.step(a) for e in envs]
         assert np.array_equal(out[0][0], out[1][0]) and out[0][1] == out[1][1]

@@ -328,7 +328,7 @@ def test_six_joint_arms_ignore_the_nullspace_gains() -> None:
 
 
 def test_evaluate_cli_with_arm_model(tmp_path: Path) -> None:
-    """`coop-envs evaluate --scenario wall_all_loops --arm-model ur5` holds 5 N within 2 %; residual agents refuse."""
+    """`coop-envs evaluate --scenario wall_all_loops --arm-model ur5` holds 5 N within 2 % without clipping."""
     import json
 
     from coop_envs.cli import main
@@ -337,7 +337,6 @@ def test_evaluate_cli_with_arm_model(tmp_path: Path) -> None:
     doc = json.loads((tmp_path / "metrics.json").read_text())
     assert doc["metrics"]["contact_force_steady_state_error"] < 0.1
     assert doc["metrics"]["clipped_actions"] == 0
-    assert main(["evaluate", "--policy", "residual", "--arm-model", "panda", "--out", str(tmp_path)]) == 2
 
 
 def test_mismatch_suite_plant_on_panda_pair() -> None:
@@ -375,3 +374,125 @@ def test_z_up_gravity_scene_matches_pinocchio() -> None:
     for i, arm in enumerate(arms):
         np.testing.assert_allclose(d.qfrc_bias[7 * i : 7 * i + 7], arm.gravity(q[7 * i : 7 * i + 7]), rtol=0, atol=1e-9)
     assert abs(arms[0].gravity(q[:7])[1]) > 1.0  # the shoulder carries the arm's weight
+
+
+# --- the residual env and the mismatch suite on URDF arms ------------------------------------------
+@pytest.mark.parametrize(("arm_model", "residual"), [("panda", "joint_torque"), ("panda", "ee_wrench"),
+                                                     ("panda", "setpoint"), ("ur5", "joint_torque")])
+def test_zero_residual_equals_the_cascade_on_the_plain_env(arm_model: str, residual: str) -> None:
+    """A zero action of every action space on the URDF arms' residual env is bit-identical to the cascade alone."""
+    from coop_envs.agents.evaluate import episode
+    from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig, residual_scenario
+    from coop_envs.baselines.cascade import CascadePolicy
+    from coop_envs.baselines.config import load_controller_config
+    from coop_envs.baselines.evaluate import rollout
+
+    config = ResidualEnvConfig(arm_model=arm_model, residual=residual)
+    env = CoopImpedanceResidualEnv(config, record=True)
+    ours = episode(env, lambda obs: np.zeros(env.action_space.shape, np.float32), 7)
+    plant = CoopImpedanceEnv(scenario=residual_scenario(config), arm_model=arm_model)
+    theirs = rollout(plant, CascadePolicy(load_controller_config("all_loops").for_scene(plant.scene), 2), 7)
+    assert ours.torque.shape[1] == 2 * robots.joint_count(arm_model)
+    for name in ("torque", "internal_wrench", "contact_force", "object_position_error", "time"):
+        assert np.array_equal(getattr(ours, name), getattr(theirs, name)), name
+    assert ours.terminated == theirs.terminated is False
+
+
+@pytest.mark.parametrize(("arm_model", "residual", "torque_channel", "size"), [
+    ("panda", "joint_torque", False, 14), ("panda", "setpoint", False, 22), ("panda", "setpoint", True, 34),
+    ("panda", "ee_wrench", False, 12), ("ur5", "joint_torque", False, 12),
+])
+def test_residual_env_checkers_pass_and_sizes_follow_nj(
+    arm_model: str, residual: str, torque_channel: bool, size: int
+) -> None:
+    """Gymnasium's and SB3's checkers pass on gym.make(CoopImpedanceResidual-v0, arm_model=...); sizes follow nj."""
+    from coop_envs.agents.residual_env import action_size, residual_observation_layout
+
+    config = {"residual": residual, "torque_channel": torque_channel}
+    e = gym.make("CoopImpedanceResidual-v0", arm_model=arm_model, config=config).unwrapped
+    nj = robots.joint_count(arm_model)
+    assert e.action_space.shape == (action_size(e.config, 2, nj),) == (size,)
+    for part in ("q", "qd", "base_action", "gravity_deficit"):
+        assert e.obs_layout.slices[part].stop - e.obs_layout.slices[part].start == 2 * nj, part
+    assert e.observation_space.shape == (residual_observation_layout(2, e.action_space.shape[0], 8, True, nj).size,)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        gym_check_env(e, skip_render_check=True)
+        sb3_check_env(e, warn=True)
+    e.close()
+
+
+def test_residual_layout_sizes_of_the_panda_pair() -> None:
+    """The Panda pair's residual observation has the sizes the layout's docstring states (nj = 7)."""
+    from coop_envs.agents.residual_env import residual_observation_layout
+
+    assert residual_observation_layout(2, 22, 8, True, 7).size == 111 + 8 * 51 + 15 == 534
+    assert residual_observation_layout(2, 14, 8, True, 7).size == 103 + 8 * 43 + 15 == 462
+    assert residual_observation_layout(2, nj=7).size == 102
+    assert residual_observation_layout(2).size == 94  # Philips: unchanged
+
+
+@pytest.mark.parametrize("gain", [(1.1, 0.9, 1.1, 0.9, 1.1, 0.9, 1.1), (1.2,)])
+def test_actuator_gain_on_the_panda_pair_scales_the_applied_torque(gain: tuple[float, ...]) -> None:
+    """actuator_gain of 7 factors (or one, broadcast): the Panda plant applies gain x the commanded torque per joint."""
+    from coop_envs.agents.mismatch import MismatchConfig, PlantMismatch
+    from coop_envs.agents.residual_env import CoopImpedanceResidualEnv
+
+    mm = MismatchConfig(name="gain", plant=PlantMismatch(actuator_gain=gain))
+    env = CoopImpedanceResidualEnv({"arm_model": "panda"}, mismatch=mm, record=True)
+    env.reset(seed=0)
+    *_, info = env.step(np.zeros(14, np.float32))
+    ph = env.inner.physics
+    applied = ph.data.qfrc_actuator[ph.arm_dof.ravel()]
+    commanded = info["trace"]["torque"][-1]
+    expected = np.tile(np.broadcast_to(gain, 7), 2) * commanded
+    np.testing.assert_allclose(applied, expected, rtol=1e-12, atol=1e-12)
+    assert np.abs(applied - commanded).max() > 0.1  # N m: the gain error is visible
+
+
+def test_mismatch_suite_on_the_panda_pair_changes_the_plant_as_stated() -> None:
+    """heavy_links, joint_friction, randomized_heldout on the Panda residual env change the plant as their configs
+    state, never the controller's model; the 6-factor actuator_gain config is refused naming the 7 joints."""
+    from coop_envs.agents.residual_env import CoopImpedanceResidualEnv
+
+    nominal = CoopImpedanceResidualEnv({"arm_model": "panda"})
+    heavy = CoopImpedanceResidualEnv({"arm_model": "panda"}, mismatch="heavy_links")
+    m0, m1 = nominal.inner.physics.model, heavy.inner.physics.model
+    links = [m0.body(f"arm{i}_link{j}").id for i in range(2) for j in range(1, 8)]
+    np.testing.assert_allclose(m1.body_mass[links], 1.2 * m0.body_mass[links], rtol=1e-12)
+    np.testing.assert_allclose(m1.body_inertia[links], 1.2 * m0.body_inertia[links], rtol=1e-12)
+    assert heavy.controller_config == nominal.controller_config and heavy.controller_config.arm_model == "panda"
+    friction = CoopImpedanceResidualEnv({"arm_model": "panda"}, mismatch="joint_friction").inner.physics
+    np.testing.assert_array_equal(friction.model.dof_damping[friction.arm_dof.ravel()], 0.05)
+    np.testing.assert_array_equal(friction.model.dof_frictionloss[friction.arm_dof.ravel()], 0.005)
+    env = CoopImpedanceResidualEnv({"arm_model": "panda"}, mismatch="randomized_heldout")
+    plants = [env.reset(seed=s)[1]["plant"] for s in range(100_000, 100_020)]
+    gains = [p.actuator_gain for p in plants if p.actuator_gain]
+    assert gains and all(len(g) == 7 and all(0.02 <= abs(x - 1.0) <= 0.1 for x in g) for g in gains)
+    with pytest.raises(ConfigError, match=r"actuator_gain: expected 1 factor \(every joint\) or 7 .* got 6"):
+        CoopImpedanceResidualEnv({"arm_model": "panda"}, mismatch="actuator_gain")
+
+
+def test_residual_evaluate_cli_on_the_panda_pair(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`evaluate --policy residual --arm-model panda` runs the zero residual (= the cascade, improvement 0); a
+    Philips-trained agent is refused with one error line naming the observation sizes."""
+    import json
+
+    from coop_envs.cli import main
+
+    assert main(["evaluate", "--policy", "residual", "--arm-model", "panda", "--mismatch", "nominal", "stiff_wall",
+                 "--episodes", "1", "--out", str(tmp_path / "e")]) == 0
+    docs = json.loads((tmp_path / "e" / "evaluation.json").read_text())
+    assert set(docs) == {"nominal", "stiff_wall"}
+    for doc in docs.values():
+        assert doc["model"] == "zero" and doc["arm_model"] == "panda"
+        s = doc["summary"]["contact_force_error_rms"]
+        assert s["agent"]["mean"] == s["cascade"]["mean"] > 0 and s["improvement"] == 0.0
+    assert docs["stiff_wall"]["summary"]["contact_force_error_rms"]["cascade"]["mean"] > \
+        docs["nominal"]["summary"]["contact_force_error_rms"]["cascade"]["mean"]
+    capsys.readouterr()
+    assert main(["evaluate", "--policy", "residual", "--model", "residual_ppo", "--arm-model", "panda",
+                 "--out", str(tmp_path / "f")]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and "trained on arm_model 'philips': expected an observation of size 94, got 102" in err[0]
+    assert not (tmp_path / "f").exists()
