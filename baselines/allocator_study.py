@@ -39,13 +39,20 @@ import json
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from coop_envs.allocator import internal_wrench_gauss
+from coop_envs.errors import ConfigError
 from coop_envs.scenarios import ScenarioConfig, load_scenario
+
+if TYPE_CHECKING:
+    from coop_envs.baselines.fused import FusedLoop
+    from coop_envs.baselines.ideal import IdealImpedancePolicy
+
+    from coop_envs.env import CoopImpedanceEnv
 
 Array = NDArray[np.float64]
 
@@ -55,6 +62,7 @@ BAND = 0.02  # settling band, fraction of the largest desired internal force
 WARMUP = 0.05  # s: the squeeze-step response skipped at the start of a run
 SETTLED_MARGIN = 0.1  # s: a run must stay in the band this long before its end to count as settled
 N_HARMONICS = 20  # harmonics 2 f_0 .. N_HARMONICS f_0 enter the THD
+PATHS = ("fused", "python", "numpy")  # how a run is computed, see rollout
 
 
 @dataclass(frozen=True)
@@ -76,43 +84,105 @@ class Rollout:
     rotation_error: float
 
 
-def rollout(scenario: str, n_arms: int, approach: str, horizon: float | None, overrides: Mapping[str, Any]) -> Rollout:
-    """Run the ideal impedance controller ``ideal_<approach>`` on ``scenario`` for ``horizon`` s (None: all)."""
+def rollout(
+    scenario: str, n_arms: int, approach: str, horizon: float | None, overrides: Mapping[str, Any],
+    path: str = "fused",
+) -> Rollout:
+    """Run the ideal impedance controller ``ideal_<approach>`` on ``scenario`` for ``horizon`` s (None: all).
+
+    ``path`` (PATHS): ``fused``, the controller's compiled step inside the fused loop, the whole run in
+    one compiled call (:mod:`coop_envs.baselines.fused`; the Python loop where that is unavailable);
+    ``python``, the Python loop of ``env.step(policy.act(obs))`` with the same compiled step (equal to
+    ``fused`` bit for bit); ``numpy``, that loop with the controller's numpy implementation
+    (:meth:`IdealImpedanceController.compute_numpy`, the reference; equal to round-off).
+    """
+    if path not in PATHS:
+        raise ConfigError(f"path: expected one of {', '.join(PATHS)}, got {path!r}")
     import gymnasium as gym
+    from coop_envs.baselines.fused import FusedLoop
     from coop_envs.baselines.ideal import IdealImpedancePolicy, load_ideal_config
 
     from coop_envs.config import replace_nested
 
     config = replace_nested(load_ideal_config(f"ideal_{approach}"), dict(overrides), "config_overrides")
     env = gym.make("CoopImpedance-v0", n_arms=n_arms, arm_model="ideal", scenario=scenario).unwrapped
-    scene = env.scene
-    m_true = np.diag([scene.ideal_ee_mass] * 3 + [scene.ideal_ee_inertia] * 3)
-    m_blocks = np.repeat(m_true[None], n_arms, axis=0)
-    policy = IdealImpedancePolicy(config, n_arms)
-    obs, _ = env.reset(seed=0)
-    policy.reset()
-    lay = env.obs_layout
+    policy = IdealImpedancePolicy(config, n_arms, compiled=path != "numpy")
     duration = env.scenario.duration if horizon is None else min(horizon, env.scenario.duration)
     steps = max(round(duration / env.dt), 1)
+    loop = FusedLoop(policy, None, n_arms, steps) if path == "fused" else None
+    if loop is not None and loop.available(env):
+        run = _rollout_fused(env, policy, loop, steps)
+    else:
+        run = _rollout_python(env, policy, steps)
+    env.close()
+    return run
+
+
+def _plant_inertias(env: CoopImpedanceEnv) -> Array:
+    """The plant's EE inertias M_i (n, 6, 6) [kg, kg m^2] for definition 2."""
+    scene = env.scene
+    m_true = np.diag([scene.ideal_ee_mass] * 3 + [scene.ideal_ee_inertia] * 3)
+    return np.repeat(m_true[None], env.n_arms, axis=0)
+
+
+def _definition2(env: CoopImpedanceEnv, obs: Array, m_blocks: Array) -> Array:
+    """Definition 2 of one observation (float64): P_M h, R29 with h^Sigma = h (the velocity-product
+    term belongs to h^Sigma, not to h), from the measured wrenches and EE positions; (n, 6)."""
+    lay, n = env.obs_layout, env.n_arms
+    p = lay.get(obs, "ee_pos").reshape(n, 3)
+    return internal_wrench_gauss(lay.get(obs, "wrench"), p, np.zeros(3), m_blocks).reshape(n, 6)
+
+
+def _rollout_python(env: CoopImpedanceEnv, policy: IdealImpedancePolicy, steps: int) -> Rollout:
+    """:func:`rollout` as a Python loop of env steps."""
+    n_arms = env.n_arms
+    m_blocks = _plant_inertias(env)
+    obs, _ = env.reset(seed=0)
+    policy.reset()
     t, p_obj, r_obj = np.zeros(steps), np.zeros((steps, 3)), np.zeros((steps, 3, 3))
     h1, h2, hd = np.zeros((3, steps, n_arms, 6))
     info: dict[str, Any] = {}
     for k in range(steps):
         obs, _, terminated, truncated, info = env.step(policy.act(obs))
-        o = obs.astype(float)
-        p = lay.get(o, "ee_pos").reshape(n_arms, 3)
         t[k] = info["time"]
         h1[k] = info["internal_wrench"].reshape(n_arms, 6)
-        # P_M h: R29 with h^Sigma = h (the velocity-product term belongs to h^Sigma, not to h).
-        h2[k] = internal_wrench_gauss(lay.get(o, "wrench"), p, np.zeros(3), m_blocks).reshape(n_arms, 6)
+        h2[k] = _definition2(env, obs.astype(float), m_blocks)
         hd[k] = info["internal_wrench_desired"].reshape(n_arms, 6)
         p_obj[k] = env.physics.object_position()
         r_obj[k] = env.physics.object_rotation()
         if terminated or truncated:
             t, h1, h2, hd, p_obj, r_obj = (x[: k + 1] for x in (t, h1, h2, hd, p_obj, r_obj))
             break
-    env.close()
     return Rollout(t, h1, h2, hd, p_obj, r_obj, float(info["position_error"]), float(info["rotation_error"]))
+
+
+def _rollout_fused(env: CoopImpedanceEnv, policy: IdealImpedancePolicy, loop: FusedLoop, steps: int) -> Rollout:
+    """:func:`rollout` as one compiled call of every physics step (per-step info and state records)."""
+    from coop_envs.baselines.fused import record_series, record_state_width, record_width, reward_weight_vector
+
+    from coop_envs import core
+
+    n_arms = env.n_arms
+    obs, _ = env.reset(seed=0)
+    policy.reset()
+    base = policy.act(obs).astype(float)
+    rec = np.zeros((steps, record_width(n_arms, 6 * n_arms)))
+    states = np.zeros((steps, record_state_width(env)))
+    k, _code, info = loop.run(env, steps, base, None, None, reward_weight_vector(env.reward_weights), env._act, rec,
+                              states)
+    series = record_series(rec[:k], n_arms)
+    m_blocks = _plant_inertias(env)
+    size, oq = env.obs_layout.size, env.physics.object_qpos.start
+    obs_rows, qpos = states[:k, :size], states[:k, size:]
+    r_obj = np.zeros((k, 3, 3))
+    for j in range(k):  # as CoopPhysics.object_rotation(), from qpos's quaternion
+        core.quat_to_matrix_into(qpos[j, oq + 3 : oq + 7], r_obj[j].reshape(9))
+    return Rollout(
+        series["time"], series["internal_wrench"].reshape(k, n_arms, 6),
+        np.array([_definition2(env, o, m_blocks) for o in obs_rows]).reshape(k, n_arms, 6),
+        series["internal_wrench_desired"].reshape(k, n_arms, 6), qpos[:, oq : oq + 3].copy(), r_obj,
+        float(info["position_error"]), float(info["rotation_error"]),
+    )
 
 
 def analysis_start(config: ScenarioConfig, end: float) -> float:
@@ -192,23 +262,32 @@ def run_allocator_study(
     horizon: float | None = None,
     n_arms_list: tuple[int, ...] = (2, 4),
     config_overrides: Mapping[str, Any] | None = None,
+    path: str = "fused",
+    progress: bool = False,
 ) -> dict[str, Any]:
     """Run the study, write study.json, study.md and figures into ``out_dir``; return the JSON content.
 
     ``horizon`` (s) cuts every run short (None: each scenario's duration); ``config_overrides``
-    replaces fields of both controller configs (e.g. the rotational gains).
+    replaces fields of both controller configs (e.g. the rotational gains); ``path``: how the runs
+    are computed (see :func:`rollout`); ``progress``: a progress bar (tqdm, stderr) over the runs.
     """
+    from tqdm import tqdm
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     overrides = dict(config_overrides or {})
     runs: list[dict[str, Any]] = []
     series: dict[tuple[str, int, str], Rollout] = {}
+    bar = tqdm(total=len(REPORT_SCENARIOS) * len(n_arms_list) * len(APPROACHES), desc="allocator study",
+               unit="run", disable=not progress)
     for name in REPORT_SCENARIOS:
         config = load_scenario(name)
         f0 = motion_frequency(config)
         for n in n_arms_list:
             for approach in APPROACHES:
-                run = rollout(name, n, approach, horizon, overrides)
+                bar.set_postfix_str(f"{name}, N = {n}, {approach}")
+                run = rollout(name, n, approach, horizon, overrides, path)
+                bar.update()
                 series[name, n, approach] = run
                 t_start = analysis_start(config, float(run.t[-1]))
                 gap = np.linalg.norm(run.h_def1[..., :3] - run.h_def2[..., :3], axis=2).max()
@@ -227,9 +306,11 @@ def run_allocator_study(
                         "final_rotation_error_rad": run.rotation_error,
                     }
                 )
+    bar.close()
     figures = [_plot_scenario(out / f"fig_{name}.png", name, n_arms_list, series) for name in REPORT_SCENARIOS]
     result = {
         "horizon_s": horizon,
+        "path": path,
         "n_arms": list(n_arms_list),
         "config_overrides": overrides,
         "runs": runs,
@@ -307,7 +388,7 @@ def _plot_scenario(
 
 def run_study_command(args: argparse.Namespace) -> int:
     """Run the study selected by ``args.study`` and print its table; returns the exit status."""
-    result = run_allocator_study(args.out, args.horizon)
+    result = run_allocator_study(args.out, args.horizon, path=args.path, progress=True)
     print(markdown_table(result["runs"]), end="")
     print(f"wrote {Path(args.out) / 'study.json'}, study.md and {len(result['figures'])} figures")
     return 0

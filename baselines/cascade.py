@@ -87,7 +87,7 @@ from coop_envs.baselines.kernel import (
     pack,
     state_shapes,
 )
-from coop_envs.baselines.policy import ControllerPolicy
+from coop_envs.baselines.policy import ControllerPolicy, kernel_observation
 from numpy.typing import NDArray
 
 from coop_envs.arm_model import EE_FRAME, ArmModel
@@ -97,7 +97,6 @@ from coop_envs.errors import ConfigError
 
 Array = NDArray[np.float64]
 
-_OBS_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 _FORMS = {"model": FORM_MODEL, "measured": FORM_MEASURED, "corrected": FORM_CORRECTED}
 _FRAMES = {"hand": FRAME_HAND, "world": FRAME_WORLD, "retune": FRAME_RETUNE}
 _OBS_OFFSETS = {
@@ -265,12 +264,7 @@ class CascadeController:
 
     def compute(self, obs: NDArray[Any]) -> Array:
         """Joint torques (N m, shape (n nj,), not clipped) for one observation (float array)."""
-        o = obs
-        if type(o) is not np.ndarray or o.dtype not in _OBS_DTYPES or not o.flags.c_contiguous:
-            o = np.ascontiguousarray(o, dtype=float)
-        if o.shape != self._obs_shape:
-            raise ConfigError(f"observation: expected shape {self._obs_shape}, got {o.shape}")
-        controller_step(o, self.state, self.params, self.modulation, self.tau)
+        controller_step(kernel_observation(obs, self._obs_shape), self.state, self.params, self.modulation, self.tau)
         return self.tau
 
 

@@ -28,6 +28,7 @@ from typing import Any, Protocol
 import numpy as np
 from coop_envs.baselines.cascade import CascadePolicy
 from coop_envs.baselines.fused import DIVERGED, TERMINATED, FusedLoop, record_series, record_width, reward_weight_vector
+from coop_envs.baselines.ideal import IdealImpedancePolicy
 from numpy.typing import NDArray
 
 from coop_envs.env import CoopImpedanceEnv
@@ -70,12 +71,13 @@ class Rollout:
 def rollout(env: CoopImpedanceEnv, policy: Policy, seed: int | None) -> Rollout:
     """Run one episode of ``policy`` on ``env`` (a CoopImpedanceEnv, or one from ``gym.make``) and record it.
 
-    A cascade on a bare fast env runs the whole episode in one compiled call
-    (:mod:`coop_envs.baselines.fused`); other policies, a wrapped env or ``fast=False`` step through the
-    Gym API (physics and references read from ``env.unwrapped``). Both give the same series.
+    The cascade or the ideal manipulators' (compiled) impedance on a bare fast env runs the whole
+    episode in one compiled call (:mod:`coop_envs.baselines.fused`); other policies, a wrapped env or
+    ``fast=False`` step through the Gym API (physics and references read from ``env.unwrapped``).
+    Both give the same series.
     """
-    if isinstance(policy, CascadePolicy) and env.unwrapped is env:
-        loop = FusedLoop(policy, policy.config, env.n_arms, round(env.scenario.duration / env.dt) + 1)
+    if isinstance(policy, CascadePolicy | IdealImpedancePolicy) and env.unwrapped is env:
+        loop = FusedLoop(policy, None, env.n_arms, round(env.scenario.duration / env.dt) + 1)
         if loop.available(env):
             return _rollout_fused(env, policy, loop, seed)
     obs, _ = env.reset(seed=seed)
@@ -104,8 +106,9 @@ def rollout(env: CoopImpedanceEnv, policy: Policy, seed: int | None) -> Rollout:
     return Rollout(**arrays, clipped=clipped, terminated=bool(terminated))
 
 
-def _rollout_fused(env: CoopImpedanceEnv, policy: CascadePolicy, loop: FusedLoop, seed: int | None) -> Rollout:
-    """:func:`rollout` of the cascade as one compiled call of every physics step of the episode."""
+def _rollout_fused(env: CoopImpedanceEnv, policy: CascadePolicy | IdealImpedancePolicy, loop: FusedLoop,
+                   seed: int | None) -> Rollout:
+    """:func:`rollout` of the policy as one compiled call of every physics step of the episode."""
     obs, _ = env.reset(seed=seed)
     policy.reset(seed)
     base = policy.act(obs).astype(float)

@@ -1,8 +1,10 @@
-"""One compiled call for many physics steps: env core, ``mj_step`` and the cascade's controller_step.
+"""One compiled call for many physics steps: env core, ``mj_step`` and the controller's compiled step.
 
 :func:`run_steps` runs up to ``n`` physics steps of a fast :class:`coop_envs.env.CoopImpedanceEnv` with
-the cascade (``coop_envs.baselines.kernel.controller_step``) computing the base action from each
-observation, plus a residual held over the call, entirely in compiled code: per step the env's
+a controller computing the base action from each observation (the cascade's
+``coop_envs.baselines.kernel.controller_step``, or the ideal manipulators' impedance
+``coop_envs.baselines.ideal_kernel.ideal_step``), plus a residual held over the call, entirely in
+compiled code: per step the env's
 pre-step work, ``mj_step`` (called through its address, see :mod:`coop_envs.mjcall`), the env's
 post-step work (observation, info, reward terms, termination), optional per-step records, and the
 controller for the next step. It is what the residual env's decision and the CLI's cascade rollouts
@@ -19,9 +21,11 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from coop_envs.baselines import kernel, linalg, nullspace
+from coop_envs.baselines import ideal_kernel, kernel, linalg, nullspace
 from coop_envs.baselines.cascade import CascadeController, CascadePolicy
 from coop_envs.baselines.config import CascadeConfig
+from coop_envs.baselines.ideal import IdealImpedanceController, IdealImpedancePolicy
+from coop_envs.baselines.ideal_kernel import ideal_step
 from coop_envs.baselines.kernel import controller_step
 from numba import njit
 from numpy.typing import NDArray
@@ -35,6 +39,9 @@ Array = NDArray[np.float64]
 
 # Return codes of run_steps (with the number of steps done).
 RUNNING, TERMINATED, TRUNCATED, DIVERGED = 0, 1, 2, 3
+# The controller run_steps calls for the base action.
+NO_CONTROLLER, CASCADE, IDEAL = 0, 1, 2
+STEPS = {controller_step: CASCADE, ideal_step: IDEAL}  # compiled step -> its run_steps code
 # Columns of a record row (per physics step): see record_width.
 REC_TIME, REC_REWARD, REC_CLIPPED, REC_DRIFT = 0, 1, 2, 3  # drift: 2 columns; then the vectors
 
@@ -91,12 +98,12 @@ def run_steps(
     ii: np.ndarray, pp: np.ndarray, views: tuple, backup: tuple, table: np.ndarray, row0: int,
     noise: np.ndarray, use_noise: bool, h: np.ndarray, obs: np.ndarray, act: np.ndarray, info: np.ndarray,
     r_work: np.ndarray,
-    use_controller: bool, st: tuple, prm: tuple, mod: np.ndarray, tau: np.ndarray, ctrl_scale: np.ndarray,
+    controller: int, st: tuple, prm: tuple, mod: np.ndarray, tau: np.ndarray, ctrl_scale: np.ndarray,
     base: np.ndarray, residual: np.ndarray, res_mode: int, wrench: np.ndarray, limit: np.ndarray,
     jac: np.ndarray, action: np.ndarray,
     weights: np.ndarray, effort_action: np.ndarray, sums: np.ndarray,
     n: int, steps_done: int, max_steps: int, rec: np.ndarray, record: bool, clipped_out: np.ndarray,
-    measured: np.ndarray, delay_buf: np.ndarray, delay_pos: np.ndarray,
+    measured: np.ndarray, delay_buf: np.ndarray, delay_pos: np.ndarray, states: np.ndarray, record_states: bool,
 ) -> tuple[int, int]:
     """Up to ``n`` physics steps; returns (steps taken, code RUNNING/TERMINATED/TRUNCATED/DIVERGED).
 
@@ -105,9 +112,12 @@ def run_steps(
     step, tau_i = J_i^T w_i, divided by ``limit``); env pre-step, mj_step, post-step at reference row
     row0 + k + 1 with noise row k; reward terms with ``weights`` (RewardWeights order) on
     ``effort_action`` added to ``sums`` (4); optional record row; then, unless the episode ended, the
-    controller on the new observation: base = float32(tau / ctrl_scale). A sensor delay (``delay_buf``
-    rows > 0) shifts the observation's ``measured`` entries through the ring buffer first. On DIVERGED the step's post-
-    step work is left to the caller (state restore needs Python); ``sums`` and the record are not touched.
+    controller on the new observation (``controller``: NO_CONTROLLER, CASCADE or IDEAL, the kind of
+    step in (st, prm, mod, tau)): base = float32(tau / ctrl_scale). A sensor delay (``delay_buf``
+    rows > 0) shifts the observation's ``measured`` entries through the ring buffer first. With
+    ``record_states``, row k of ``states`` gets the step's observation (as float64) and then qpos.
+    On DIVERGED the step's post-step work is left to the caller (state restore needs Python);
+    ``sums`` and the records are not touched.
     """
     n_arms = ii[core.I_N]
     time_col = core.T_H + 6 * n_arms + 9
@@ -133,19 +143,39 @@ def run_steps(
         reward = core.accumulate_terms(weights, info, effort_action, n_arms, sums, terms)
         if record:
             _record(rec, k, info, table[row], qpos, oq, n_arms, reward, clipped)
+        if record_states:
+            record_state(states[k], obs, qpos)
         if code == 2:
             return k + 1, TERMINATED
         if steps_done + k + 1 >= max_steps:
             return k + 1, TRUNCATED
-        if use_controller:
-            controller_step(obs, st, prm, mod, tau)
+        if controller != NO_CONTROLLER:
+            if controller == CASCADE:
+                controller_step(obs, st, prm, mod, tau)
+            else:
+                ideal_step(obs, st, prm, mod, tau)
             for j in range(base.shape[0]):
                 base[j] = np.float64(np.float32(tau[j] / ctrl_scale[j]))
     return n, RUNNING
 
 
+@njit(cache=True)
+def record_state(row: np.ndarray, obs: np.ndarray, qpos: np.ndarray) -> None:
+    """row = [observation (float64), qpos] (see record_state_width)."""
+    m = obs.shape[0]
+    for j in range(m):
+        row[j] = obs[j]
+    for j in range(qpos.shape[0]):
+        row[m + j] = qpos[j]
+
+
+def record_state_width(env: CoopImpedanceEnv) -> int:
+    """Columns of a state record row of ``env``: its observation size plus nq."""
+    return env.obs_layout.size + env.physics.model.nq
+
+
 for _fn in (_record, run_steps):
-    cache_depends_on(_fn, core, mjcall, kernel, chain, linalg, nullspace)
+    cache_depends_on(_fn, core, mjcall, kernel, chain, linalg, nullspace, ideal_kernel)
 
 RESIDUAL_TERMS = ("internal_wrench", "contact_force", "pose", "residual")
 """Names of the residual env's reward terms summed over a decision (RewardWeights order, effort = residual)."""
@@ -157,27 +187,38 @@ def reward_weight_vector(w: RewardWeights) -> Array:
 
 
 class FusedLoop:
-    """Runs physics steps of a fast :class:`CoopImpedanceEnv` with the cascade in one compiled call.
+    """Runs physics steps of a fast :class:`CoopImpedanceEnv` with its controller in one compiled call.
 
     Works on the env's compiled-core buffers (its ``_ii``, ``_pp``, ``_views``, ... : this class is the
     env core's only other user) and on the controller's kernel state (``kernel_args()``).
 
     Args:
-        policy: the cascade supplying the base action, or None (no base: zero base action; a
-            controller of ``config`` is still built, only to give the compiled loop its types).
-        config: the controller config (its torque limits normalise the base action, as CascadePolicy).
+        policy: the cascade or the ideal manipulators' impedance supplying the base action, or None
+            (no base: zero base action; a cascade of ``config`` is still built, only to give the
+            compiled loop its types).
+        config: the cascade config when ``policy`` is None (its torque limits normalise the base action).
         n_arms: number of arms.
         max_steps: the most physics steps of one call (noise and record buffers).
     """
 
-    def __init__(self, policy: CascadePolicy | None, config: CascadeConfig, n_arms: int, max_steps: int) -> None:
+    def __init__(self, policy: CascadePolicy | IdealImpedancePolicy | None, config: CascadeConfig | None, n_arms: int,
+                 max_steps: int) -> None:
         self.policy = policy
-        self.controller: CascadeController = policy.controller if policy is not None else CascadeController(
-            config, n_arms)
-        self.n_arms = n_arms
-        self.ctrl_scale = np.tile(config.torque_limits(), n_arms)
-        if policy is not None:
-            self.ctrl_scale = np.asarray(policy._scale, dtype=float)  # what CascadePolicy.act divides by
+        self.controller: CascadeController | IdealImpedanceController
+        if policy is None:
+            if config is None:
+                raise ValueError("FusedLoop: expected a policy or a cascade config, got neither")
+            self.controller = CascadeController(config, n_arms)
+            self.ctrl_scale = np.tile(config.torque_limits(), n_arms)
+        else:
+            self.controller = policy.controller
+            self.ctrl_scale = np.asarray(policy._scale, dtype=float)  # what the policy's act divides by
+        fn = self.controller.kernel_args()[0]
+        self._kind = NO_CONTROLLER if policy is None else STEPS.get(fn, NO_CONTROLLER)
+        self._compiled = fn in STEPS
+        # The Jacobians an EE-wrench residual goes through (the cascade's; none for ideal EEs).
+        self._jacobians = (self.controller.jacobians if isinstance(self.controller, CascadeController)
+                           else np.zeros((n_arms, 6, 0)))
         nu = self.ctrl_scale.size
         self.n6 = 6 * n_arms
         self._zero_noise = np.zeros((max_steps, self.n6))
@@ -190,16 +231,20 @@ class FusedLoop:
         self._delay_pos = np.zeros(1, dtype=np.int64)
         self._no_record = np.zeros((1, record_width(n_arms, nu)))
         self._decision_record = np.zeros((max_steps, record_width(n_arms, nu)))
+        self._no_states = np.zeros((1, 1))
 
     def available(self, env: CoopImpedanceEnv) -> bool:
         """True when ``env`` can run compiled: fast path, no motion-capture noise, mj_step callable, and
-        the controller's compiled step is the cascade's ``controller_step`` (the one this loop calls)."""
-        return (env.fast and not env._mocap_noise and self.controller.kernel_args()[0] is controller_step
-                and mj_step_address() is not None)
+        the controller's step is one this loop calls (``controller_step`` or ``ideal_step``)."""
+        return env.fast and not env._mocap_noise and self._compiled and mj_step_address() is not None
 
     def run(self, env: CoopImpedanceEnv, n: int, base: Array, residual: Array | None, wrench: Array | None,
-            weights: Array, effort_action: Array, record: Array | None) -> tuple[int, int, dict[str, Any]]:
+            weights: Array, effort_action: Array, record: Array | None,
+            states: Array | None = None) -> tuple[int, int, dict[str, Any]]:
         """Up to ``n`` steps (see :func:`run_steps`); returns (steps, code, info of the last step).
+
+        ``record`` (n, record_width) and ``states`` (n, record_state_width) receive per-step rows
+        when given.
 
         ``base`` (6n,) is updated in place with the controller's next base action; ``residual`` (6n,,
         normalised) or ``wrench`` (6n, EE wrenches through the controller's Jacobians) is held;
@@ -222,17 +267,18 @@ class FusedLoop:
             mode = 1
         else:
             self._residual[:] = residual if residual is not None else 0.0
-        _fn, st, prm, mod, tau = self.controller.kernel_args()  # _fn is controller_step (see available)
+        _fn, st, prm, mod, tau = self.controller.kernel_args()  # _fn: the step self._kind names
         self._sums[:] = 0.0
         rec = record if record is not None else self._no_record
         k, code = run_steps(
             mj_step_address(), ph.model._address, ph.data._address,
             env._ii, env._pp, env._views, env._backup, env._table, env._row,
             noise, white, env._h, env._obs32, env._act, env._info_buf, env._r_work,
-            self.policy is not None, st, prm, mod, tau, self.ctrl_scale,
-            base, self._residual, mode, self._wrench, env.action_scale, self.controller.jacobians, self._action,
+            self._kind, st, prm, mod, tau, self.ctrl_scale,
+            base, self._residual, mode, self._wrench, env.action_scale, self._jacobians, self._action,
             weights, effort_action, self._sums, n, env._steps, env._max_steps, rec, record is not None, self._clipped,
             env._measured, env._delay_buffer, self._delay_pos,
+            states if states is not None else self._no_states, states is not None,
         )
         env._delay_pos = int(self._delay_pos[0])
         env._steps += k
@@ -250,6 +296,8 @@ class FusedLoop:
             if record is not None:
                 _record(rec, k, env._info_buf, env._table[env._row], ph.data.qpos, env._ii[core.I_OBJ_QPOS],
                         self.n_arms, reward, int(self._clipped[0]))
+            if states is not None:
+                record_state(states[k], env._obs32, ph.data.qpos)
             k += 1
         if white and k < n:
             rng.bit_generator.state = state

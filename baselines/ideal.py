@@ -37,8 +37,9 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+from coop_envs.baselines import ideal_kernel
 from coop_envs.baselines.config import CONTROLLER_DIR
-from coop_envs.baselines.policy import ControllerPolicy
+from coop_envs.baselines.policy import ControllerPolicy, kernel_observation
 from numpy.typing import NDArray
 
 from coop_envs.allocator import allocate, geometric_stiffness_wrench, nullspace_command
@@ -122,28 +123,62 @@ def _rotations(quats: Array) -> Array:
 
 
 class IdealImpedanceController:
-    """Stateful controller for one env instance; ``compute(obs)`` returns the EE wrenches u (6N,) (N, N m)."""
+    """Stateful controller for one env instance; ``compute(obs)`` returns the EE wrenches u (6N,) (N, N m).
 
-    def __init__(self, config: IdealImpedanceConfig, n_arms: int) -> None:
+    ``compiled`` (default): the step is :func:`coop_envs.baselines.ideal_kernel.ideal_step`, the
+    compiled function the fused loop (:mod:`coop_envs.baselines.fused`) also runs, from
+    :meth:`kernel_args`; ``compiled=False``: :meth:`compute_numpy`, the numpy implementation of the
+    same equations (the reference; it agrees to round-off, tests/test_ideal.py). Both keep the grasp
+    and h^x in the same arrays (``grasp_r``, ``grasp_rot``, ``motion_wrench``).
+    """
+
+    def __init__(self, config: IdealImpedanceConfig, n_arms: int, compiled: bool = True) -> None:
         self.config = config
         self.n = n_arms
+        self.compiled = compiled
         self.layout: ObservationLayout = observation_layout(n_arms, "ideal")
         self.m_blocks = config.ee_inertia_blocks(n_arms)
         self._m_diag = np.array([config.ee_mass] * 3 + [config.ee_inertia] * 3)
         self._d_diag = np.array([config.damping_translation] * 3 + [config.damping_rotation] * 3)
         self._g = np.asarray(config.gravity)
         self._gravity_wrench = np.tile(np.concatenate([config.ee_mass * self._g, np.zeros(3)]), n_arms)
-        self.grasp_r = np.zeros((n_arms, 3))  # r_i^o, object frame (m)
-        self.grasp_rot = np.zeros((n_arms, 3, 3))  # R_i^o, EE frame in the object frame
-        self.motion_wrench = np.zeros(6 * n_arms)  # last h^x (N, N m)
-        self._initialised = False
+        ip = np.zeros(ideal_kernel.II_SIZE, np.int64)
+        ip[ideal_kernel.II_N] = n_arms
+        ip[ideal_kernel.II_ALLOCATOR] = config.approach == "allocator"
+        ip[ideal_kernel.II_MEASURED] = config.ee_state == "measured"
+        for k, name in ideal_kernel.OBS_OFFSETS.items():
+            ip[k] = self.layout.slices[name].start
+        fp = np.array([config.stiffness_translation, config.stiffness_rotation, config.damping_translation,
+                       config.damping_rotation, config.ee_mass, config.ee_inertia, config.object_mass,
+                       config.object_inertia, *config.gravity])
+        self.state, self.params, self.views = ideal_kernel.pack_ideal(n_arms, self.layout.size, fp, ip)
+        self._initialised = self.views["ist"]  # [0]: 1 once the grasp is read
+        self.grasp_r = self.views["grasp_r"]  # (n, 3) r_i^o, object frame (m)
+        self.grasp_rot = self.views["grasp_rot"]  # (n, 3, 3) R_i^o, EE frame in the object frame
+        self.motion_wrench = self.views["motion"]  # (6n,) last h^x (N, N m)
+        self.modulation = np.zeros(0)  # the compiled signature's modulation slot (unused)
+        self.tau = np.zeros(6 * n_arms)
+        self._obs_shape = (self.layout.size,)
 
     def reset(self) -> None:
         """Forget the episode: the next ``compute`` re-reads the grasp from its observation."""
-        self._initialised = False
+        self._initialised[0] = 0
+
+    def kernel_args(self) -> tuple[Any, tuple, tuple, Array, Array]:
+        """(ideal_step, state, params, modulation, tau) for compiled callers (no copies); the step is
+        None when the controller runs its numpy implementation (``compiled=False``)."""
+        return ideal_kernel.ideal_step if self.compiled else None, self.state, self.params, self.modulation, self.tau
 
     def compute(self, obs: NDArray[Any]) -> Array:
         """The commanded EE wrenches u (6N,) (N, N m, world, not clipped) for one observation."""
+        if not self.compiled:
+            return self.compute_numpy(obs)
+        ideal_kernel.ideal_step(kernel_observation(obs, self._obs_shape), self.state, self.params, self.modulation,
+                                self.tau)
+        return self.tau
+
+    def compute_numpy(self, obs: NDArray[Any]) -> Array:
+        """:meth:`compute` in numpy (the reference implementation)."""
         cfg, lay, n = self.config, self.layout, self.n
         o = np.asarray(obs, dtype=float)
         p_o = lay.get(o, "object_pos")
@@ -151,10 +186,10 @@ class IdealImpedanceController:
         v_o, w_o = lay.get(o, "object_vel"), lay.get(o, "object_angvel")
         p_ee = lay.get(o, "ee_pos").reshape(n, 3)
         r_ee = _rotations(lay.get(o, "ee_quat").reshape(n, 4))
-        if not self._initialised:
+        if not self._initialised[0]:
             self.grasp_r[:] = (p_ee - p_o) @ r_o
             self.grasp_rot[:] = np.einsum("ji,njk->nik", r_o, r_ee)
-            self._initialised = True
+            self._initialised[0] = 1
         if cfg.ee_state == "measured":
             p, r = p_ee, r_ee
             twist = lay.get(o, "ee_twist").reshape(n, 6)
@@ -165,7 +200,7 @@ class IdealImpedanceController:
         p_d, r_d, twist_d, acc_d = _rigid_grasp(
             self.grasp_r, self.grasp_rot, p_c, r_c, lay.get(o, "ref_vel"), lay.get(o, "ref_angvel"), a_c, dw_c
         )
-        h_x = self.motion_wrench.reshape(n, 6)
+        h_x = self.motion_wrench.reshape(n, 6)  # a view: h^x is written into motion_wrench
         for i in range(n):
             h_k = geometric_stiffness_wrench(
                 p[i], r[i], p_d[i], r_d[i], cfg.stiffness_translation, cfg.stiffness_rotation
@@ -203,7 +238,8 @@ class IdealImpedancePolicy(ControllerPolicy[IdealImpedanceController]):
     """The ideal-manipulator impedance controller as a policy over the env's normalised actions
     (wrench / action scale); see :mod:`coop_envs.baselines.policy` for ``reset``, ``act`` and ``predict``."""
 
-    def __init__(self, config: IdealImpedanceConfig, n_arms: int = 2) -> None:
+    def __init__(self, config: IdealImpedanceConfig, n_arms: int = 2, compiled: bool = True) -> None:
         self.config = config
         self.n_arms = n_arms
-        super().__init__(functools.partial(IdealImpedanceController, config, n_arms), config.action_scale(n_arms))
+        super().__init__(functools.partial(IdealImpedanceController, config, n_arms, compiled),
+                         config.action_scale(n_arms))

@@ -182,25 +182,26 @@ class KernelState(NamedTuple):
 
 
 @njit(cache=True, inline="always")
-def _v1(buf: Array, tab: NDArray[np.int64], f: int) -> Array:
+def view1(buf: Array, tab: NDArray[np.int64], f: int) -> Array:
+    """Field f of a packed buffer (see :func:`pack`) as a 1-D view; view2 .. view4 likewise."""
     o = tab[f, 0]
     return buf[o : o + tab[f, 1]]
 
 
 @njit(cache=True, inline="always")
-def _v2(buf: Array, tab: NDArray[np.int64], f: int) -> Array:
+def view2(buf: Array, tab: NDArray[np.int64], f: int) -> Array:
     o, a, b = tab[f, 0], tab[f, 1], tab[f, 2]
     return buf[o : o + a * b].reshape((a, b))
 
 
 @njit(cache=True, inline="always")
-def _v3(buf: Array, tab: NDArray[np.int64], f: int) -> Array:
+def view3(buf: Array, tab: NDArray[np.int64], f: int) -> Array:
     o, a, b, c = tab[f, 0], tab[f, 1], tab[f, 2], tab[f, 3]
     return buf[o : o + a * b * c].reshape((a, b, c))
 
 
 @njit(cache=True, inline="always")
-def _v4(buf: Array, tab: NDArray[np.int64], f: int) -> Array:
+def view4(buf: Array, tab: NDArray[np.int64], f: int) -> Array:
     o, a, b, c, d = tab[f, 0], tab[f, 1], tab[f, 2], tab[f, 3], tab[f, 4]
     return buf[o : o + a * b * c * d].reshape((a, b, c, d))
 
@@ -213,23 +214,26 @@ def unpack(state: tuple, params: tuple) -> tuple[KernelState, KernelParams]:
     nj = ip[IP_NJ]
     k = max(6, nj)
     st = KernelState(
-        si[:4], si[4 : 4 + k], _v1(sf, tab, 0),
-        _v2(sf, tab, 1), _v3(sf, tab, 2), _v2(sf, tab, 3), _v2(sf, tab, 4), _v2(sf, tab, 5), _v2(sf, tab, 6),
-        _v2(sf, tab, 7), _v3(sf, tab, 8), _v3(sf, tab, 9), _v3(sf, tab, 10), _v3(sf, tab, 11), _v3(sf, tab, 12),
-        _v2(sf, tab, 13), _v2(sf, tab, 14), _v2(sf, tab, 15), _v2(sf, tab, 16), _v2(sf, tab, 17),
-        _v1(sf, tab, 18), _v2(sf, tab, 19), _v3(sf, tab, 20), _v3(sf, tab, 21), _v2(sf, tab, 22),
-        _v2(sf, tab, 23), _v3(sf, tab, 24), _v3(sf, tab, 25), _v2(sf, tab, 26),
-        ChainWork(_v4(sf, tab, 27), _v3(sf, tab, 28), _v3(sf, tab, 29), _v3(sf, tab, 30), _v3(sf, tab, 31),
-                  _v3(sf, tab, 32), _v3(sf, tab, 33), _v3(sf, tab, 34), _v3(sf, tab, 35), _v4(sf, tab, 36)),
-        _v2(sf, tab, 37),
-        NullspaceWork(_v2(sf, tab, 38), _v2(sf, tab, 39), _v2(sf, tab, 40), _v2(sf, tab, 41), _v1(sf, tab, 42),
-                      _v1(sf, tab, 43)),
+        si[:4], si[4 : 4 + k], view1(sf, tab, 0),
+        view2(sf, tab, 1), view3(sf, tab, 2), view2(sf, tab, 3), view2(sf, tab, 4), view2(sf, tab, 5),
+        view2(sf, tab, 6), view2(sf, tab, 7), view3(sf, tab, 8), view3(sf, tab, 9), view3(sf, tab, 10),
+        view3(sf, tab, 11), view3(sf, tab, 12), view2(sf, tab, 13), view2(sf, tab, 14), view2(sf, tab, 15),
+        view2(sf, tab, 16), view2(sf, tab, 17), view1(sf, tab, 18), view2(sf, tab, 19), view3(sf, tab, 20),
+        view3(sf, tab, 21), view2(sf, tab, 22), view2(sf, tab, 23), view3(sf, tab, 24), view3(sf, tab, 25),
+        view2(sf, tab, 26),
+        ChainWork(view4(sf, tab, 27), view3(sf, tab, 28), view3(sf, tab, 29), view3(sf, tab, 30),
+                  view3(sf, tab, 31), view3(sf, tab, 32), view3(sf, tab, 33), view3(sf, tab, 34),
+                  view3(sf, tab, 35), view4(sf, tab, 36)),
+        view2(sf, tab, 37),
+        NullspaceWork(view2(sf, tab, 38), view2(sf, tab, 39), view2(sf, tab, 40), view2(sf, tab, 41),
+                      view1(sf, tab, 42), view1(sf, tab, 43)),
     )
     q = 44  # first params row
-    chain = Chain(_v4(pf, tab, q + 2), _v3(pf, tab, q + 3), _v3(pf, tab, q + 4), _v2(pf, tab, q + 5),
-                  _v3(pf, tab, q + 6), _v4(pf, tab, q + 7), _v2(pf, tab, q + 8), _v3(pf, tab, q + 9),
-                  _v2(pf, tab, q + 10), _v2(pf, tab, q + 11))
-    prm = KernelParams(ip, _v1(pf, tab, q), _v2(pf, tab, q + 1), chain, _v1(pf, tab, q + 12), _v1(pf, tab, q + 13))
+    chain = Chain(view4(pf, tab, q + 2), view3(pf, tab, q + 3), view3(pf, tab, q + 4), view2(pf, tab, q + 5),
+                  view3(pf, tab, q + 6), view4(pf, tab, q + 7), view2(pf, tab, q + 8), view3(pf, tab, q + 9),
+                  view2(pf, tab, q + 10), view2(pf, tab, q + 11))
+    prm = KernelParams(ip, view1(pf, tab, q), view2(pf, tab, q + 1), chain, view1(pf, tab, q + 12),
+                       view1(pf, tab, q + 13))
     return st, prm
 
 
@@ -362,6 +366,16 @@ def _half_trace_minus(m: tuple) -> tuple:
 
 
 @njit(cache=True)
+def unit_quat_rot3(qw: float, qx: float, qy: float, qz: float) -> tuple:
+    """Rotation matrix (row-major 9-tuple) of the quaternion [w, x, y, z], renormalised first."""
+    qn = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    qw, qx, qy, qz = qw / qn, qx / qn, qy / qn, qz / qn
+    return (1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qz * qw), 2 * (qx * qz + qy * qw),
+            2 * (qx * qy + qz * qw), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qx * qw),
+            2 * (qx * qz - qy * qw), 2 * (qy * qz + qx * qw), 1 - 2 * (qx * qx + qy * qy))
+
+
+@njit(cache=True)
 def orientation_error3(r_a: tuple, r_b: tuple) -> tuple:
     """e(R_a, R_b) = 1/2 vee(R_b R_a^T - R_a R_b^T) (T3.13)."""
     m = mmt3(r_b, r_a)
@@ -464,12 +478,12 @@ def _integrate(st: KernelState, s: int, dt: float) -> None:
 
 
 @njit(cache=True)
-def _grasp_gram(st: KernelState, n: int, p_o: tuple, a: Array) -> None:
-    """a = G G^T (6x6) for the grasp vectors r_i = p_i - p_o (T3.9), then its Cholesky factor."""
+def grasp_gram(p: Array, n: int, p_o: tuple, a: Array) -> None:
+    """a = G G^T (6x6) for the grasp vectors r_i = p_i - p_o (T3.9), p (n, 3), then its Cholesky factor."""
     sr0 = sr1 = sr2 = 0.0
     q00 = q01 = q02 = q11 = q12 = q22 = 0.0
     for i in range(n):
-        r0, r1, r2 = st.p[i, 0] - p_o[0], st.p[i, 1] - p_o[1], st.p[i, 2] - p_o[2]
+        r0, r1, r2 = p[i, 0] - p_o[0], p[i, 1] - p_o[1], p[i, 2] - p_o[2]
         sr0 += r0
         sr1 += r1
         sr2 += r2
@@ -610,12 +624,7 @@ def controller_step(obs: Array, state: tuple, params: tuple, mod: Array, tau: Ar
     if first:
         # Grasp from FK and motion capture; x_od = x_oc; x_ir = x_id; tuning at q_i0 (T4.14-T4.17).
         o = ip[IP_OBJ_QUAT]
-        qw, qx, qy, qz = ob[o], ob[o + 1], ob[o + 2], ob[o + 3]
-        qn = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        qw, qx, qy, qz = qw / qn, qx / qn, qy / qn, qz / qn
-        r_o = (1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qz * qw), 2 * (qx * qz + qy * qw),
-               2 * (qx * qy + qz * qw), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qx * qw),
-               2 * (qx * qz - qy * qw), 2 * (qy * qz + qx * qw), 1 - 2 * (qx * qx + qy * qy))
+        r_o = unit_quat_rot3(ob[o], ob[o + 1], ob[o + 2], ob[o + 3])
         for i in range(n):
             _put(st.grasp_r, i, mtv3(r_o, sub3(_row(st.p, i), p_o)))
             _put_mat(st.grasp_rot[i], mtm3(r_o, _mat(st.r[i])))
@@ -635,7 +644,7 @@ def controller_step(obs: Array, state: tuple, params: tuple, mod: Array, tau: Ar
     for i in range(n):
         for k in range(6):
             h[i, k] = ob[owr + 6 * i + k]
-    _grasp_gram(st, n, p_o, gram)
+    grasp_gram(st.p, n, p_o, gram)
     _project_internal(st, n, p_o, gram, h, st.hint, st.sv[0])
     alpha = fp[FP_ALPHA]
     for i in range(n):

@@ -14,6 +14,21 @@ from typing import Any, Generic, Protocol, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
+from coop_envs.errors import ConfigError
+
+_OBS_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
+
+
+def kernel_observation(obs: NDArray[Any], shape: tuple[int, ...]) -> NDArray[Any]:
+    """``obs`` as a compiled controller step takes it: a C-contiguous float32 or float64 array (others
+    converted to float64, which is exact for float32); raises ConfigError unless its shape is ``shape``."""
+    o = obs
+    if type(o) is not np.ndarray or o.dtype not in _OBS_DTYPES or not o.flags.c_contiguous:
+        o = np.ascontiguousarray(o, dtype=float)
+    if o.shape != shape:
+        raise ConfigError(f"observation: expected shape {shape}, got {o.shape}")
+    return o
+
 
 class Controller(Protocol):
     """A stateful controller for one env instance."""

@@ -446,6 +446,10 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--out", default="out/allocator_study", metavar="DIR", help="output directory (default %(default)s)")
     a.add_argument("--horizon", type=positive_float, default=None, metavar="S",
                    help="seconds per run (default: each scenario's full duration)")
+    a.add_argument("--path", choices=("fused", "python", "numpy"), default="fused",
+                   help="fused: the compiled controller inside the compiled env loop (default); python: the "
+                   "Python loop of env.step with the same compiled controller (bit-identical); numpy: the "
+                   "Python loop with the controller's numpy implementation (the reference, equal to round-off)")
     a.set_defaults(func=_cmd_study)
 
     p = sub.add_parser(

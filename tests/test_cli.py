@@ -192,3 +192,30 @@ def test_cli_default_scenario_is_the_envs() -> None:
     from coop_envs.env import DEFAULT_SCENARIO as ENV_DEFAULT
 
     assert DEFAULT_SCENARIO == ENV_DEFAULT
+
+
+def test_compile_notice_on_cold_cache_only(tmp_path: Path) -> None:
+    """The CLI's one-line Numba notice prints once when this package's code compiles (cold cache), never on a warm one.
+
+    A full cold compile of the controller and env core takes minutes, so two small functions of the
+    env core stand in for it (the notice fires on Numba's first compile event of ``coop_envs`` code);
+    a compile outside the package prints nothing.
+    """
+    code = (
+        "import numba\n"
+        "from coop_envs.jit import announce_compilation\n"
+        "announce_compilation()\n"
+        "import sys\n"
+        "numba.njit(lambda x: x + 1)(1)\n"  # not this package's code: no notice
+        "print('foreign code compiled', file=sys.stderr, flush=True)\n"
+        "from coop_envs import core\n"
+        "assert core.norm3(3.0, 4.0, 0.0) == 5.0\n"
+        "assert core.wall_force_value(0.5, 0.0, 0.25, 0.5, 1e3, 0.0, 1.0, 0.0, True, True) == 250.0\n"
+    )
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}
+    cold, warm = (subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+                  for _ in range(2))
+    assert cold.stderr.count("coop-envs: compiling") == 1, cold.stderr
+    assert cold.stderr.index("foreign code compiled") < cold.stderr.index("coop-envs: compiling")
+    assert any((tmp_path / "numba-cache").rglob("*.nbi"))  # the cache the warm run loads
+    assert "compiling" not in warm.stderr, warm.stderr

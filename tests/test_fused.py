@@ -71,14 +71,35 @@ def test_from_scratch_learner_matches(assert_same_steps: Same) -> None:
     assert_same_steps(_decisions(True, 8, 2, 1.0, config=cfg), _decisions(False, 8, 2, 1.0, config=cfg))
 
 
-def test_fused_rollout_matches_python_rollout() -> None:
-    """The CLI's cascade rollout (baselines.evaluate.rollout) through the fused loop equals the Python loop."""
+def test_fused_ideal_rollout_matches_python_rollout() -> None:
+    """baselines.evaluate.rollout of an ideal controller (the CLI's ideal_* rollouts) through the fused loop
+    equals the Python loop on the reference env path: rewards bit-identical, every series to 1e-12."""
+    from coop_envs.baselines.ideal import IdealImpedancePolicy, load_ideal_config
+
+    runs = []
+    short = dataclasses.replace(load_scenario("report_rotation_step"), duration=0.2)
+    for fast in (True, False):
+        env = CoopImpedanceEnv(scenario=short, fast=fast, arm_model="ideal", n_arms=3)
+        runs.append(rollout(env, IdealImpedancePolicy(load_ideal_config("ideal_allocator"), 3), None))
+        env.close()
+    a, b = runs
+    assert a.clipped == b.clipped and a.terminated == b.terminated and len(a.time) == 200
+    for key, arr in a.arrays().items():
+        np.testing.assert_allclose(arr, getattr(b, key), rtol=0, atol=1e-12, err_msg=key)
+    np.testing.assert_array_equal(a.reward, b.reward)
+
+
+@pytest.mark.parametrize("arm_model", ["philips", "panda"])
+def test_fused_rollout_matches_python_rollout(arm_model: str) -> None:
+    """The CLI's cascade rollout (baselines.evaluate.rollout) through the fused loop equals the Python loop
+    on the reference env path, for the Philips pair and the 7-joint Panda pair (null-space posture PD)."""
     runs = []
     short = dataclasses.replace(load_scenario("wall_all_loops"), duration=0.4)
     for fast in (True, False):
-        env = CoopImpedanceEnv(scenario=short, fast=fast,
+        env = CoopImpedanceEnv(scenario=short, fast=fast, arm_model=arm_model,
                                sensor_noise={"force_std": 0.05, "torque_std": 0.005, "random_bias_std": 0.02})
-        policy = CascadePolicy(load_controller_config(env.scenario.controller), env.n_arms)
+        assert env.fast == fast
+        policy = CascadePolicy(load_controller_config(env.scenario.controller).for_scene(env.scene), env.n_arms)
         runs.append(rollout(env, policy, 7))
         env.close()
     a, b = runs

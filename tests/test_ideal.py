@@ -50,8 +50,9 @@ def test_pure_translation_approaches_agree(n_arms: int) -> None:
     b = rollout("report_translation", n_arms, "allocator", 0.7, {})
     assert np.abs(a.p_object - b.p_object).max() < 1e-9
     assert np.abs(a.r_object - b.r_object).max() < 1e-9
-    # Measured 2.7e-7 N (N = 2) and 6.7e-7 N (N = 4): MuJoCo's solver tolerance (1e-8) on the welds'
-    # 10 N constraint forces, see the next test and docs/allocator_study.md.
+    # Measured 2.4e-7 N (N = 2; 2.7e-7 N with the numpy controller) and 6.7e-7 N (N = 4): MuJoCo's
+    # solver tolerance (1e-8) on the welds' 10 N constraint forces, see the next test and
+    # docs/allocator_study.md.
     assert np.abs(a.h_def1 - b.h_def1).max() < 1e-6
 
 
@@ -107,9 +108,12 @@ def test_allocator_holds_internal_wrench_after_velocity_step() -> None:
     assert peaks["allocator"] < 0.1 * peaks["nullspace"]
 
 
-def test_study_runs_end_to_end(tmp_path: Path) -> None:
-    """The study on a 0.3 s horizon writes study.json, study.md and four figures with the documented keys."""
-    result = run_allocator_study(tmp_path, horizon=0.3)
+def test_study_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The study on a 0.3 s horizon writes study.json, study.md and four figures with the documented keys,
+    with a progress bar over its 16 runs on stderr."""
+    result = run_allocator_study(tmp_path, horizon=0.3, progress=True)
+    err = capsys.readouterr().err
+    assert "allocator study" in err and "16/16" in err
     data = json.loads((tmp_path / "study.json").read_text())
     assert data == json.loads(json.dumps(result))
     assert len(data["runs"]) == 4 * 2 * 2
@@ -148,3 +152,37 @@ def test_env_reports_three_internal_wrench_definitions() -> None:
     # of the sphere's weight along +x (gravity is -x), on top of the squeeze.
     f3 = d["reduced"].reshape(4, 6)[:, :3] - d["nullspace"].reshape(4, 6)[:, :3]
     np.testing.assert_allclose(f3[:, 0], 0.1 * 9.81 / 4, rtol=0.02)
+
+
+@pytest.mark.parametrize("approach", ["nullspace", "allocator"])
+def test_study_fused_run_is_bit_identical_to_python_loop(approach: str) -> None:
+    """A study run (N = 4, time-variant rotation, 0.3 s): the compiled step in the fused loop gives exactly
+    the Python loop's series; the numpy controller agrees to round-off (measured <= 3.5e-8 N over 0.5 s)."""
+    runs = {path: rollout("report_rotation_timevariant", 4, approach, 0.3, {}, path)
+            for path in ("fused", "python", "numpy")}
+    fused, python, numpy_ = runs["fused"], runs["python"], runs["numpy"]
+    assert len(fused.t) == 300
+    for field in ("t", "h_def1", "h_def2", "h_desired", "p_object", "r_object"):
+        np.testing.assert_array_equal(getattr(fused, field), getattr(python, field), err_msg=field)
+        np.testing.assert_allclose(getattr(fused, field), getattr(numpy_, field), rtol=0, atol=1e-6, err_msg=field)
+    assert (fused.position_error, fused.rotation_error) == (python.position_error, python.rotation_error)
+    np.testing.assert_allclose(fused.p_object, numpy_.p_object, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("ee_state", ["rigid_grasp", "measured"])
+def test_compiled_step_matches_numpy_controller(ee_state: str) -> None:
+    """On the observations of a rotating 4-arm run, the compiled ideal_step's EE wrenches equal the numpy
+    implementation's to 1e-12 relative (measured <= 1.7e-15), for both approaches and EE-state feedbacks."""
+    import dataclasses
+
+    from coop_envs.env import CoopImpedanceEnv
+
+    env = CoopImpedanceEnv(n_arms=4, arm_model="ideal", scenario="report_rotation_timevariant")
+    for approach in ("nullspace", "allocator"):
+        cfg = dataclasses.replace(load_ideal_config(f"ideal_{approach}"), ee_state=ee_state)
+        compiled, reference = IdealImpedancePolicy(cfg, 4), IdealImpedancePolicy(cfg, 4, compiled=False)
+        obs, _ = env.reset(seed=0)
+        for _ in range(200):
+            u, u_ref = compiled.controller.compute(obs).copy(), reference.controller.compute(obs)
+            assert np.abs(u - u_ref).max() <= 1e-12 * np.abs(u_ref).max()
+            obs, *_ = env.step((u / compiled._scale).astype(np.float32))
