@@ -93,6 +93,11 @@ DEFAULT_BASELINES = ("cascade",)  # + "cascade_pi" once CascadeConfig.adaptation
 
 def episode(env: CoopImpedanceResidualEnv, act: Act, seed: int) -> Rollout:
     """One episode of ``act`` on ``env`` (constructed with ``record=True``) as a Rollout."""
+    return episode_with_info(env, act, seed)[0]
+
+
+def episode_with_info(env: CoopImpedanceResidualEnv, act: Act, seed: int) -> tuple[Rollout, dict[str, Any]]:
+    """:func:`episode`, and the last decision's ``info`` (e.g. its ``termination_reason``)."""
     obs, _ = env.reset(seed=seed)
     traces: list[dict[str, NDArray[np.float64]]] = []
     while True:
@@ -102,7 +107,7 @@ def episode(env: CoopImpedanceResidualEnv, act: Act, seed: int) -> Rollout:
             break
     series = {k: np.concatenate([t[k] for t in traces]) for k in traces[0] if k != "clipped"}
     clipped = int(sum(t["clipped"].sum() for t in traces))
-    return Rollout(**series, clipped=clipped, terminated=bool(terminated))
+    return Rollout(**series, clipped=clipped, terminated=bool(terminated)), info
 
 
 def tracking_metrics(r: Rollout, contact_start: float | None = None) -> dict[str, float]:

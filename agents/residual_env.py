@@ -229,8 +229,11 @@ class SetpointScales:
     gain_log2: float = 1.0  # [-], gain factor 2 ** (gain_log2 a): [0.5, 2] for 1
     torque_force: float = 0.5  # [N], torque channel: EE force per arm
     torque_moment: float = 0.05  # [N m], torque channel: EE moment per arm
+    deadband: float = 0.0  # [-]: |a| <= deadband decodes to exactly zero, then (|a| - deadband) / (1 - deadband)
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.deadband < 1.0:
+            raise ConfigError(f"setpoint.deadband: expected a number in [0, 1), got {self.deadband}")
         for name in ("position", "rotation", "internal_force", "internal_moment", "torque_force", "torque_moment"):
             non_negative(f"setpoint.{name}", getattr(self, name))
         non_negative("setpoint.gain_log2", self.gain_log2)
@@ -283,7 +286,7 @@ class ResidualEnvConfig:
     initial_offset_std: tuple[float, float] = (0.002, 0.01)  # [m], [rad]
     decision_hz: float = 50.0
     base: Literal["cascade", "cascade_pi", "none"] = "cascade"
-    residual: Literal["setpoint", "ee_wrench", "joint_torque"] = "joint_torque"
+    residual: Literal["setpoint", "ee_wrench", "joint_torque"] = "setpoint"
     setpoint: SetpointScales = field(default_factory=SetpointScales)
     torque_channel: bool = False  # setpoint: add the projected torque channel
     gating: bool = True  # setpoint: wall channels zero until contact is commanded
@@ -474,10 +477,6 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         self._twin: CoopImpedanceResidualEnv | None = None
         self._base_terms = np.zeros((self.decisions_per_episode, len(TRACKING_TERMS)))
         self._base_scale = np.ones((2, len(TRACKING_TERMS)))
-        if cfg.residual == "setpoint" and self._policy is not None and not hasattr(
-            self._policy.controller, "set_modulation"
-        ):
-            raise ConfigError("residual 'setpoint' needs CascadeController.set_modulation (the compiled controller)")
 
     def _make_inner(self, plant: PlantMismatch) -> CoopImpedanceEnv:
         """The plant env for ``plant``: its scene, sensor model and motor gains; the commands (the
@@ -621,8 +620,10 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
 
     def decode_setpoint(self, a: Array) -> tuple[Array, Array, Array, Array]:
         """The modulation (d_pose (6,), d_h_int (6N,), gain_factors (4,), tau_res (nj N,)) of a setpoint
-        action ``a`` at the current state, gating applied (see the module docstring)."""
+        action ``a`` at the current state, dead band and gating applied (see the module docstring)."""
         n, nj, sp = self.n_arms, self.nj, self.config.setpoint
+        if sp.deadband > 0.0:  # a policy output that is small (noise of a do-nothing policy) acts not at all
+            a = np.sign(a) * np.maximum(np.abs(a) - sp.deadband, 0.0) / (1.0 - sp.deadband)
         d_pose = a[:6] * np.array([sp.position] * 3 + [sp.rotation] * 3)
         gains_a = a[6 + 6 * n : 10 + 6 * n].copy()
         if self.config.gating and not self._contact:

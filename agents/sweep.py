@@ -58,6 +58,7 @@ SWEEP_DIR = CONFIG_ROOT / "sweep"
 TRAIN_DIR = CONFIG_ROOT / "train"
 EXPERIMENT = "tune"  # Tune's experiment directory inside the sweep's --out
 IMPROVEMENTS = {"contact_force": "contact_force_error_rms", "internal_wrench": "internal_wrench_error_rms"}
+VARIANT = "variant"  # the trial parameter that names one of SweepConfig.variants
 MANAGED = ("torch_threads", "progress_bar")  # set by the sweep (resources), not by grid/space/overrides
 
 
@@ -144,12 +145,15 @@ class SweepConfig:
     ``num_samples`` trials chosen by Optuna's sampler, no grid). ``metric``/``mode``: the objective
     (``score`` or any reported metric, e.g. ``randomized/contact_force_improvement``).
     ``report_every`` [decisions]: learning-curve report and Tune checkpoint interval.
-    ``max_failures``: restarts of a trial that dies (from its last checkpoint)."""
+    ``max_failures``: restarts of a trial that dies (from its last checkpoint). ``variants``: named
+    sets of dotted overrides (e.g. the ablations ``{joint_torque: {env.residual: joint_torque}}``),
+    crossed with the grid as the trial parameter ``variant``; each is one configuration of the table."""
 
     name: str
     description: str = ""
     train: str = "residual_ppo"  # configs/train/NAME.yaml or a YAML path
     overrides: dict[str, Any] = field(default_factory=dict)
+    variants: dict[str, dict[str, Any]] = field(default_factory=dict)
     grid: dict[str, tuple[Any, ...]] = field(default_factory=dict)
     space: dict[str, Distribution] = field(default_factory=dict)
     search: Literal["grid", "random", "optuna"] = "grid"
@@ -172,7 +176,13 @@ class SweepConfig:
         both = sorted(set(self.grid) & set(self.space))
         if both:
             raise ConfigError(f"{both[0]!r}: expected in grid or in space, got both")
-        for where, keys in (("overrides", self.overrides), ("grid", self.grid), ("space", self.space)):
+        if VARIANT in self.grid or VARIANT in self.space:
+            raise ConfigError(f"{VARIANT!r}: expected under variants, got it in grid or space")
+        if self.search == "optuna" and self.variants:
+            raise ConfigError("search 'optuna' takes no variants (Optuna searches the space only)")
+        keyed = [("overrides", self.overrides), ("grid", self.grid), ("space", self.space)]
+        keyed += [(f"variants.{name}", v) for name, v in self.variants.items()]
+        for where, keys in keyed:
             managed = sorted(set(keys) & set(MANAGED))
             if managed:
                 raise ConfigError(f"{where}.{managed[0]}: set by the sweep (resources.torch_threads, no progress bar)")
@@ -217,14 +227,19 @@ def base_train_config(config: SweepConfig) -> TrainConfig:
     return replace(base, torch_threads=config.resources.torch_threads, progress_bar=False)
 
 
-def trial_train_config(base: TrainConfig, params: dict[str, Any]) -> TrainConfig:
-    """The TrainConfig of one trial: ``base`` with the trial's dotted parameters applied."""
-    return replace_nested(base, _nested(params), "trial")
+def trial_train_config(config: SweepConfig, base: TrainConfig, params: dict[str, Any]) -> TrainConfig:
+    """The TrainConfig of one trial: ``base``, then the overrides of its ``variant`` (if the sweep has
+    variants), then the trial's other dotted parameters."""
+    rest = dict(params)
+    if VARIANT in rest:
+        name = rest.pop(VARIANT)
+        base = replace_nested(base, _nested(config.variants[name]), f"variants.{name}")
+    return replace_nested(base, _nested(rest), "trial")
 
 
 def _validation_points(config: SweepConfig) -> list[dict[str, Any]]:
     """Parameter sets covering every grid value and every space bound (checked before Ray starts)."""
-    points: list[dict[str, Any]] = [{}]
+    points: list[dict[str, Any]] = [{VARIANT: name} for name in config.variants] or [{}]
     for key, values in config.grid.items():
         points = [{**p, key: v} for p in points for v in values]
     for key, dist in config.space.items():
@@ -238,7 +253,7 @@ def validate(config: SweepConfig) -> TrainConfig:
     base = base_train_config(config)
     training_mismatches = set()
     for params in _validation_points(config):
-        training_mismatches.add(load_mismatch(trial_train_config(base, params).env.mismatch).name)
+        training_mismatches.add(load_mismatch(trial_train_config(config, base, params).env.mismatch).name)
     for name in config.evaluation.mismatches:
         if load_mismatch(name).name in training_mismatches:
             raise ConfigError(
@@ -342,7 +357,7 @@ def run_trial(params: dict[str, Any], sweep: SweepConfig, base: TrainConfig, exp
     torch.set_num_threads(sweep.resources.torch_threads)
     trial_dir = Path(experiment) / trial_dirname(tune.get_context().get_trial_id())
     trial_dir.mkdir(parents=True, exist_ok=True)
-    config = trial_train_config(base, params)
+    config = trial_train_config(sweep, base, params)
     run_dir = trial_dir / "run"
     staging = trial_dir / "staging"
     resume: Path | None = None
@@ -394,6 +409,8 @@ def _param_space(config: SweepConfig) -> dict[str, Any]:
 
     space: dict[str, Any] = {k: tune.grid_search([to_dict(v) for v in vs]) for k, vs in config.grid.items()}
     space.update({k: d.tune_domain() for k, d in config.space.items()})
+    if config.variants:
+        space[VARIANT] = tune.grid_search(list(config.variants))
     return space
 
 
@@ -462,7 +479,7 @@ def collect(results: Any, config: SweepConfig, base: TrainConfig) -> list[dict[s
     trials = []
     for result in results:
         trial_config = result.config or {}  # None for a trial that never started
-        params = {k: trial_config[k] for k in (*config.grid, *config.space) if k in trial_config}
+        params = {k: trial_config[k] for k in (VARIANT, *config.grid, *config.space) if k in trial_config}
         metrics = dict(result.metrics or {})
         finished = bool(metrics.get("finished")) and result.error is None
         curve: list[list[float]] = []
@@ -478,7 +495,7 @@ def collect(results: Any, config: SweepConfig, base: TrainConfig) -> list[dict[s
             "trial_id": metrics.get("trial_id", Path(result.path or "").name.removeprefix("trial_")),
             "status": "finished" if finished else ("errored" if result.error is not None else "unfinished"),
             "params": params,
-            "config": to_dict(trial_train_config(base, params)),
+            "config": to_dict(trial_train_config(config, base, params)),
             "metrics": evaluated,
             "finite": finished and all(_finite(v) for v in evaluated.values()),
             "decisions": metrics.get("decisions"),

@@ -4,6 +4,7 @@ smoke sweep on embedded Ray, retries of a killed trial, and interrupt + --resume
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -120,6 +121,30 @@ def test_aggregate_groups_seeds_and_ranks_configurations() -> None:
         assert min(values) - eps <= cell["ci95"][0] <= cell["mean"] <= cell["ci95"][1] <= max(values) + eps
 
 
+def test_variants_apply_their_overrides_and_form_configurations() -> None:
+    """configs/sweep/residual_ablations.yaml: each variant's trial config differs from the full design
+    in exactly the ablated fields, and a variant is its own configuration of the table."""
+    from coop_envs.agents.sweep import _param_space, trial_train_config
+
+    config = load_sweep_config("residual_ablations")
+    base = validate(config)
+    full = trial_train_config(config, base, {"variant": "full", "seed": 0})
+    assert full.env.residual == "setpoint" and full.env.history == 8 and full.env.gating
+    jt = trial_train_config(config, base, {"variant": "joint_torque", "seed": 0})
+    assert jt.env.residual == "joint_torque" and jt.env.action_penalty == 226.0
+    assert trial_train_config(config, base, {"variant": "no_history", "seed": 0}).env.history == 0
+    assert not trial_train_config(config, base, {"variant": "no_gating", "seed": 0}).env.gating
+    raw = trial_train_config(config, base, {"variant": "raw_reward", "seed": 0})
+    assert raw.env.reward_baseline == "none" and not raw.env.counterfactual
+    assert dataclasses.replace(jt, env=full.env) == full  # nothing else changed
+    assert _param_space(config)["variant"] == {"grid_search": list(config.variants)}
+    assert configuration_key({"variant": "joint_torque", "seed": 1}) != configuration_key({"variant": "full"})
+    with pytest.raises(CoopEnvsError, match="unknown key 'residul'"):
+        validate(_sweep(variants={"bad": {"env.residul": "joint_torque"}}))
+    with pytest.raises(CoopEnvsError, match="expected under variants"):
+        validate(_sweep(grid={"variant": ["x"]}))
+
+
 def test_optuna_search_suggests_valid_trials_in_the_space() -> None:
     """Tune's OptunaSearch over the sweep's space suggests parameters inside the bounds/choices, and
     each suggestion is a valid trial TrainConfig."""
@@ -136,7 +161,7 @@ def test_optuna_search_suggests_valid_trials_in_the_space() -> None:
         params = searcher.suggest(f"t{k}")
         assert 1e-4 <= params["learning_rate"] <= 1e-3 and params["seed"] in (0, 1, 2)
         assert 25.0 <= params["env.decision_hz"] <= 50.0 and params["n_epochs"] in (1, 2, 3)
-        trial = trial_train_config(base, params)
+        trial = trial_train_config(config, base, params)
         assert trial.env.decision_hz == params["env.decision_hz"] and trial.n_epochs == params["n_epochs"]
         searcher.on_trial_complete(f"t{k}", {config.metric: float(k), "training_iteration": 1})
 

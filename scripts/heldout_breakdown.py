@@ -1,0 +1,115 @@
+"""Where the held-out error comes from, and whether the set-point residual can reach it.
+
+Three experiments on ``wall_all_loops`` (zero residual = the base controller alone), seeds
+``HELD_OUT_SEED_BASE + 9000 + k``:
+
+1. ``types``: the cascade and cascade_pi on each single held-out mismatch type (and on the two
+   randomized mixes): RMS contact-force and internal-wrench errors, and the fraction of episodes
+   that end early with their termination reasons.
+2. ``friction``: the joint-friction config split into its two parts (viscous damping alone, dry
+   friction alone, both), to show which one ends the episodes.
+3. ``authority``: the largest constant set-point action on each gain channel (factor 0.5 and 2 on
+   S_env, S_o, B_o, S_i) on ``joint_friction``, and the object position error under ``heavy_links``
+   against the set-point channel's +-1 mm bound.
+
+Run: ``python scripts/heldout_breakdown.py [types|friction|authority] [--episodes N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from coop_envs.agents.evaluate import episode, episode_with_info, evaluation_config, tracking_metrics
+from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
+from coop_envs.agents.train import HELD_OUT_SEED_BASE
+
+TYPES = ("nominal", "very_stiff_wall", "heavy_object", "heavy_links", "joint_friction", "sensor_noise_bias",
+         "actuator_gain", "sensor_delay", "grasp_offset", "randomized", "randomized_heldout")
+SEED0 = HELD_OUT_SEED_BASE + 9000
+
+
+def _env(mismatch: str, base: str, residual: str = "joint_torque") -> CoopImpedanceResidualEnv:
+    cfg = evaluation_config(ResidualEnvConfig(scenario="wall_all_loops", base=base, residual=residual))
+    return CoopImpedanceResidualEnv(cfg, mismatch=mismatch, record=True)
+
+
+def _run(env: CoopImpedanceResidualEnv, action: np.ndarray, episodes: int) -> tuple[dict[str, float], list[str]]:
+    """Mean tracking metrics over ``episodes`` and each episode's termination reason."""
+    start = env.scenario.contact.ramp.start if env.scenario.contact is not None else None
+    metrics, reasons = [], []
+    for k in range(episodes):
+        r, info = episode_with_info(env, lambda obs: action, SEED0 + k)
+        metrics.append(tracking_metrics(r, start))
+        reasons.append(str(info["termination_reason"]))
+    mean = {key: float(np.mean([m[key] for m in metrics])) for key in metrics[0]}
+    return mean, reasons
+
+
+def _row(label: str, m: dict[str, float], reasons: list[str]) -> str:
+    counts = collections.Counter(reasons)
+    ended = ", ".join(f"{n} {r}" for r, n in sorted(counts.items()) if r not in ("time_limit", ""))
+    return (f"| {label} | {m['contact_force_error_rms']:.3f} | {m['internal_wrench_error_rms']:.4f} | "
+            f"{m['terminated']:.2f} | {ended or '-'} |")
+
+
+def types(episodes: int) -> None:
+    print("| mismatch / base | contact-force RMS [N] | internal-wrench RMS [N-eq] | ended early | reasons |")
+    print("|---|---|---|---|---|")
+    for name in TYPES:
+        for base in ("cascade", "cascade_pi"):
+            env = _env(name, base)
+            m, reasons = _run(env, np.zeros(env.action_space.shape, np.float32), episodes)
+            print(_row(f"{name} / {base}", m, reasons), flush=True)
+
+
+def friction(episodes: int) -> None:
+    print("| plant joint friction (cascade) | contact-force RMS [N] | internal-wrench RMS [N-eq] | ended early "
+          "| reasons |")
+    print("|---|---|---|---|---|")
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, plant in (("damping 0.05 N m s/rad alone", "{joint_damping: 0.05}"),
+                             ("dry friction 0.005 N m alone", "{joint_frictionloss: 0.005}"),
+                             ("both (joint_friction)", "{joint_damping: 0.05, joint_frictionloss: 0.005}")):
+            path = Path(tmp) / "friction.yaml"
+            path.write_text(f'name: friction_part\ndescription: "{label}"\nplant: {plant}\n')
+            env = _env(str(path), "cascade")
+            m, reasons = _run(env, np.zeros(env.action_space.shape, np.float32), episodes)
+            print(_row(label, m, reasons), flush=True)
+
+
+def authority(episodes: int) -> None:
+    env = _env("joint_friction", "cascade_pi", residual="setpoint")
+    na = env.action_space.shape[0]
+    print("| joint_friction, cascade_pi + constant set-point action | contact-force RMS [N] | "
+          "internal-wrench RMS [N-eq] | ended early | reasons |")
+    print("|---|---|---|---|---|")
+    for j, gain in enumerate(("S_env", "S_o", "B_o", "S_i")):
+        for v in (0.0, 1.0, -1.0) if j == 0 else (1.0, -1.0):
+            a = np.zeros(na, np.float32)
+            a[na - 4 + j] = v
+            label = "zero" if v == 0.0 else f"{gain} x{2.0 ** v:g}"
+            m, reasons = _run(env, a, episodes)
+            print(_row(label, m, reasons), flush=True)
+    env = _env("heavy_links", "cascade_pi")
+    r = episode(env, lambda obs: np.zeros(env.action_space.shape, np.float32), SEED0)
+    late = r.time > 1.0
+    err = np.abs(r.object_position_error[late]).mean(axis=0) * 1e3
+    print(f"\nheavy_links, cascade_pi, t > 1 s: mean |object position error| per axis (x, y, z) = "
+          f"{err.round(2).tolist()} mm; set-point bound {env.config.setpoint.position * 1e3:g} mm; "
+          f"mean contact force {float(np.mean(r.contact_force[late, 2])):.2f} N (commanded 5 N)")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("experiment", choices=("types", "friction", "authority"))
+    parser.add_argument("--episodes", type=int, default=3)
+    args = parser.parse_args()
+    {"types": types, "friction": friction, "authority": authority}[args.experiment](args.episodes)
+
+
+if __name__ == "__main__":
+    main()
