@@ -44,7 +44,9 @@ terminates. With ``reward_baseline="counterfactual"`` the three tracking terms a
 rollout run at reset): (term_agent - term_base) / scale, per decision, with scale the base's mean
 |term| over the same phase (before / after the contact command) of that episode, at least
 ``reward_floor``; so 1 per term and decision means the base's error removed, 0 the base's
-behaviour, and the sum over terms is comparable across plants. ``info["reward_terms"]`` holds
+behaviour, and the sum over terms is comparable across plants; a negative (harmful) term is
+multiplied by ``harm_weight``, so that trading one term's harm for another's equal gain scores
+below the base. ``info["reward_terms"]`` holds
 the terms and the reward is their sum. Termination and truncation are the inner env's.
 
 The commanded object trajectory couples the commanded wall penetration to the commanded contact
@@ -100,13 +102,33 @@ def _const(value: float, size: int) -> Array:
     return np.full(size, value)
 
 
+SETPOINT_CHANNELS = ("pose", "internal", "gains", "wall")
+
+
+def setpoint_indices(config: ResidualEnvConfig, n_arms: int) -> NDArray[np.intp]:
+    """Where a ``setpoint`` action's entries go in the full modulation vector [d_pose (6), internal
+    wrench (6N), gain factors (4), torque channel (6N, with ``torque_channel``)]: the groups of
+    ``setpoint_channels`` in that order; ``wall`` is the two gated wall channels alone (d_pose z and
+    the S_env factor)."""
+    groups = {
+        "pose": np.arange(6),
+        "internal": np.arange(6, 6 + 6 * n_arms),
+        "gains": np.arange(6 + 6 * n_arms, 10 + 6 * n_arms),
+        "wall": np.array([GATED_POSE, 6 + 6 * n_arms + GATED_GAIN]),
+    }
+    parts = [groups[c] for c in SETPOINT_CHANNELS if c in config.setpoint_channels]
+    if config.torque_channel:
+        parts.append(np.arange(10 + 6 * n_arms, 10 + 12 * n_arms))
+    return np.concatenate(parts)
+
+
 def action_size(config: ResidualEnvConfig, n_arms: int, nj: int) -> int:
     """Size of the action for ``config``'s action space, ``n_arms`` arms of ``nj`` joints each."""
     if config.residual == "joint_torque":
         return nj * n_arms
     if config.residual == "ee_wrench":
         return 6 * n_arms
-    return 6 + 6 * n_arms + 4 + (6 * n_arms if config.torque_channel else 0)
+    return len(setpoint_indices(config, n_arms))
 
 
 def _history_entry_parts(n_arms: int, n_action: int, nj: int) -> list[tuple[str, Array]]:
@@ -273,7 +295,9 @@ class ResidualEnvConfig:
     its ``effort`` weight is the action penalty (term ``residual``, per unit mean squared action).
     ``termination_penalty``: per decision left in the episode when the inner env terminates.
     ``reward_floor``: the counterfactual normalisation's minimum scale per tracking term
-    (internal wrench, contact force, pose; weighted reward units per physics step).
+    (internal wrench, contact force, pose; weighted reward units per physics step). ``harm_weight``:
+    the factor on a counterfactual term that is negative (worse than the base), so that trading one
+    term's harm for another's equal gain scores below the base (do no harm; 1 = symmetric).
     ``action_penalty``: when set, the ``residual`` term is -action_penalty * mean(|a|) per decision
     (L1) instead of reward.effort * mean(a^2); calibrated in docs/residual_rl.md so that an unneeded
     residual on the nominal plant costs about what it harms there.
@@ -288,6 +312,7 @@ class ResidualEnvConfig:
     base: Literal["cascade", "cascade_pi", "none"] = "cascade"
     residual: Literal["setpoint", "ee_wrench", "joint_torque"] = "setpoint"
     setpoint: SetpointScales = field(default_factory=SetpointScales)
+    setpoint_channels: tuple[str, ...] = ("pose", "internal", "gains")  # setpoint: the groups the action holds
     torque_channel: bool = False  # setpoint: add the projected torque channel
     gating: bool = True  # setpoint: wall channels zero until contact is commanded
     force_scale: float = 1.0  # [N] per unit action (ee_wrench)
@@ -298,6 +323,7 @@ class ResidualEnvConfig:
     reward: RewardWeights = field(default_factory=lambda: RewardWeights(internal_wrench=3.0, pose=100.0, effort=1.0))
     reward_baseline: Literal["counterfactual", "none"] | None = None  # None: counterfactual unless base "none"
     reward_floor: tuple[float, float, float] = (0.1, 0.1, 0.1)
+    harm_weight: float = 1.0  # counterfactual: a term worse than the base's counts harm_weight times
     action_penalty: float | None = None  # per unit mean |a| per decision (L1, replaces reward.effort's term)
     termination_penalty: float = 10.0
     limits: TerminationLimits = field(default_factory=TerminationLimits)
@@ -327,8 +353,15 @@ class ResidualEnvConfig:
         non_negative("history", self.history)
         for v in self.reward_floor:
             positive("reward_floor", v)
+        positive("harm_weight", self.harm_weight)
         if self.action_penalty is not None:
             non_negative("action_penalty", self.action_penalty)
+        unknown = sorted(set(self.setpoint_channels) - set(SETPOINT_CHANNELS))
+        if unknown or not self.setpoint_channels or len(set(self.setpoint_channels)) < len(self.setpoint_channels):
+            raise ConfigError(f"setpoint_channels: expected distinct names from {list(SETPOINT_CHANNELS)}, "
+                              f"got {list(self.setpoint_channels)}")
+        if "wall" in self.setpoint_channels and {"pose", "gains"} & set(self.setpoint_channels):
+            raise ConfigError("setpoint_channels: 'wall' is part of 'pose' and 'gains'; expected it without them")
         if self.base == "none" and self.residual != "joint_torque":
             raise ConfigError("base 'none' (from scratch) needs residual 'joint_torque' (the whole torque)")
         if self.base == "none" and self.reward_baseline == "counterfactual":
@@ -452,6 +485,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         self._wrench_scale = np.tile([cfg.force_scale] * 3 + [cfg.moment_scale] * 3, n)
         self._grasp_o = self.nominal_scene.grasp_points_object()
         self.n_action = action_size(cfg, n, nj)
+        self._setpoint_idx = setpoint_indices(cfg, n) if cfg.residual == "setpoint" else np.zeros(0, np.intp)
         self.obs_layout = residual_observation_layout(n, self.n_action, cfg.history, cfg.features, nj)
         parts = _observation_parts(n, self.n_action, cfg.history, cfg.features, nj)
         self._obs_scale = np.concatenate([scale for _, scale in parts])
@@ -624,6 +658,9 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         n, nj, sp = self.n_arms, self.nj, self.config.setpoint
         if sp.deadband > 0.0:  # a policy output that is small (noise of a do-nothing policy) acts not at all
             a = np.sign(a) * np.maximum(np.abs(a) - sp.deadband, 0.0) / (1.0 - sp.deadband)
+        full = np.zeros(10 + 12 * n)
+        full[self._setpoint_idx] = a
+        a = full
         d_pose = a[:6] * np.array([sp.position] * 3 + [sp.rotation] * 3)
         gains_a = a[6 + 6 * n : 10 + 6 * n].copy()
         if self.config.gating and not self._contact:
@@ -704,7 +741,8 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         contact_end = float(self.inner.obs_layout.get(self._inner_obs, "ref_contact_force")[2]) > 0.0
         scale = self._base_scale[int(contact_end)]
         for j, name in enumerate(TRACKING_TERMS):
-            terms[name] = (terms[name] - self._base_terms[k, j]) / scale[j]
+            gain = (terms[name] - self._base_terms[k, j]) / scale[j]
+            terms[name] = gain if gain >= 0.0 else self.config.harm_weight * gain
 
     def _python_decision(self, trace: dict[str, list[Any]]) -> tuple[dict[str, float], bool, bool, dict[str, Any]]:
         """The decision as a Python loop of inner env steps: reward-term sums, terminated, truncated, last info."""

@@ -48,7 +48,7 @@ def test_zero_residual_equals_cascade(residual: str) -> None:
     """A zero residual gives exactly the cascade's rollout on CoopImpedance-v0 (torques, wrenches, forces)."""
     config = ResidualEnvConfig(residual=residual)
     env = CoopImpedanceResidualEnv(config, record=True)
-    ours = episode(env, lambda obs: np.zeros(12, np.float32), 7)
+    ours = episode(env, lambda obs: np.zeros(env.action_space.shape, np.float32), 7)
     plant = CoopImpedanceEnv(scenario=residual_scenario(config))
     theirs = rollout(plant, CascadePolicy(load_controller_config("all_loops")), 7)
     for name in ("torque", "internal_wrench", "contact_force", "object_position_error", "time"):
@@ -71,7 +71,7 @@ def test_reward_is_sum_of_named_terms_and_layout_tiles() -> None:
     obs, _ = env.reset(seed=1)
     rng = np.random.default_rng(0)
     for _ in range(10):
-        obs, reward, *_, info = env.step(rng.uniform(-1, 1, 12).astype(np.float32))
+        obs, reward, *_, info = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
         assert reward == sum(info["reward_terms"].values())
         assert set(info["reward_terms"]) == {"internal_wrench", "contact_force", "pose", "residual", "termination"}
     covered = sorted((s.start, s.stop) for s in env.obs_layout.slices.values())
@@ -194,7 +194,7 @@ def test_smoke_training_saves_a_model_that_loads_and_predicts(smoke_runs: tuple[
     model = load_model(run / "model.zip", run_config(run / "model.zip"))
     env = CoopImpedanceResidualEnv()
     action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
-    assert action.shape == (12,) and np.all(np.abs(action) <= 1)
+    assert action.shape == env.action_space.shape and np.all(np.abs(action) <= 1)
 
 
 def test_same_seed_same_first_checkpoint(smoke_runs: tuple[Path, Path]) -> None:

@@ -70,7 +70,7 @@ def test_actuator_gain_scales_the_applied_joint_torque() -> None:
     gain = (1.1, 0.9, 1.1, 0.9, 1.1, 0.9)
     env = CoopImpedanceResidualEnv(mismatch="actuator_gain", record=True)
     env.reset(seed=0)
-    *_, info = env.step(np.zeros(12, np.float32))
+    *_, info = env.step(np.zeros(env.action_space.shape, np.float32))
     ph = env.inner.physics
     applied = ph.data.qfrc_actuator[ph.arm_dof.ravel()]
     commanded = info["trace"]["torque"][-1]

@@ -16,6 +16,7 @@ from coop_envs.agents.residual_env import (
     CoopImpedanceResidualEnv,
     CurriculumConfig,
     ResidualEnvConfig,
+    SetpointScales,
     residual_observation_layout,
 )
 from coop_envs.agents.train import TrainConfig, train
@@ -41,10 +42,69 @@ def test_counterfactual_reward_is_zero_for_the_base_and_negative_for_harm() -> N
     env = CoopImpedanceResidualEnv(ResidualEnvConfig(mismatch="randomized"))
     for _, info in _rollout(env, 3, 30)[1:]:
         assert all(info["reward_terms"][t] == 0.0 for t in ("internal_wrench", "contact_force", "pose"))
-    harm = np.full(12, 0.3, np.float32)
+    harm = np.full(env.action_space.shape, 0.3, np.float32)
     total = sum(info["reward_terms"]["internal_wrench"] + info["reward_terms"]["pose"]
                 for _, info in _rollout(env, 3, 30, harm)[1:])
     assert total < 0.0
+
+
+def test_setpoint_dead_band_zeroes_small_actions_and_rescales_the_rest() -> None:
+    """setpoint.deadband 0.05: an action of 0.04 on every channel leaves the plant exactly on the base's
+    rollout (every counterfactual tracking term 0.0); 0.5 decodes to (0.5 - 0.05) / 0.95 of the bound."""
+    env = CoopImpedanceResidualEnv(ResidualEnvConfig(setpoint=SetpointScales(deadband=0.05)))
+    small = np.full(env.action_space.shape, 0.04, np.float32)
+    for _, info in _rollout(env, 2, 20, small)[1:]:
+        assert all(info["reward_terms"][t] == 0.0 for t in ("internal_wrench", "contact_force", "pose"))
+    env.reset(seed=2)
+    d_pose, _, gains, _ = env.decode_setpoint(np.full(env.action_space.shape, 0.5))
+    assert d_pose[0] == pytest.approx(0.001 * 0.45 / 0.95, rel=1e-12)
+    assert gains[1] == pytest.approx(2.0 ** (0.45 / 0.95), rel=1e-12)
+    with pytest.raises(ConfigError, match="deadband"):
+        SetpointScales(deadband=1.0)
+
+
+def test_wall_channels_hold_only_the_gated_wall_set_points() -> None:
+    """setpoint_channels ['wall']: a 2-float action that moves only d_pose z and the S_env factor, both
+    zero until contact is commanded (free phase exactly the base's); bad channel sets are rejected."""
+    env = CoopImpedanceResidualEnv(ResidualEnvConfig(setpoint_channels=("wall",)))
+    assert env.action_space.shape == (2,)
+    a = np.array([0.5, -1.0], np.float32)
+    for _, info in _rollout(env, 4, 10, a)[1:]:  # wall_all_loops commands contact after 0.5 s
+        assert not env._contact
+        assert all(info["reward_terms"][t] == 0.0 for t in ("internal_wrench", "contact_force", "pose"))
+    env._contact = True
+    d_pose, d_h, gains, tau = env.decode_setpoint(a)
+    assert np.array_equal(d_pose, [0.0, 0.0, 0.0005, 0.0, 0.0, 0.0]) and not d_h.any() and not tau.any()
+    assert np.array_equal(gains, [0.5, 1.0, 1.0, 1.0])
+    for bad in (("wall", "pose"), ("nope",), ()):
+        with pytest.raises(ConfigError, match="setpoint_channels"):
+            ResidualEnvConfig(setpoint_channels=bad)
+
+
+def test_harm_weight_scales_only_the_harmful_terms() -> None:
+    """harm_weight 3: on the same plant, seed and actions, every negative counterfactual term is
+    exactly 3 times the symmetric one, every positive term unchanged."""
+    envs = [CoopImpedanceResidualEnv(ResidualEnvConfig(mismatch="stiff_wall", harm_weight=w)) for w in (1.0, 3.0)]
+    rng = np.random.default_rng(2)
+    actions = rng.uniform(-0.5, 0.5, (40, *envs[0].action_space.shape)).astype(np.float32)
+    signs = set()
+    runs = [[info["reward_terms"] for _, info in _rollout_actions(e, 6, actions)] for e in envs]
+    for sym, asym in zip(*runs, strict=True):
+        for t in ("internal_wrench", "contact_force", "pose"):
+            assert asym[t] == (3.0 * sym[t] if sym[t] < 0.0 else sym[t])
+            signs.add(np.sign(sym[t]))
+    assert {-1.0, 1.0} <= signs  # both branches were exercised
+
+
+def _rollout_actions(env: CoopImpedanceResidualEnv, seed: int, actions: np.ndarray) -> list:
+    env.reset(seed=seed)
+    out = []
+    for a in actions:
+        *_, term, trunc, info = env.step(a)
+        out.append((None, info))
+        if term or trunc:
+            break
+    return out
 
 
 def test_layout_sizes_follow_the_documented_formula() -> None:
@@ -52,15 +112,15 @@ def test_layout_sizes_follow_the_documented_formula() -> None:
     assert residual_observation_layout(2, 12).size == 94
     for a, k in ((12, 8), (22, 8), (34, 3)):
         assert residual_observation_layout(2, a, k, True).size == 83 + a + k * (3 + 24 + a) + 13
-    env = CoopImpedanceResidualEnv()
-    assert env.observation_space.shape == (env.obs_layout.size,) == (420,)
+    env = CoopImpedanceResidualEnv()  # the default action space: setpoint, A = 22
+    assert env.observation_space.shape == (env.obs_layout.size,) == (510,)
 
 
 def test_history_window_shifts_by_one_decision() -> None:
     """The window's newest entry becomes the second newest at the next decision (oldest dropped)."""
     env = CoopImpedanceResidualEnv(ResidualEnvConfig(reward_baseline="none"))
     lay, e = env.obs_layout, env._entry_size
-    obs = [o for o, _ in _rollout(env, 1, 6, np.full(12, 0.1, np.float32))]
+    obs = [o for o, _ in _rollout(env, 1, 6, np.full(env.action_space.shape, 0.1, np.float32))]
     for prev, cur in itertools.pairwise(obs[1:]):
         h0, h1 = lay.get(prev, "history"), lay.get(cur, "history")
         assert np.array_equal(h1[:-e], h0[e:])
@@ -120,9 +180,10 @@ def test_from_scratch_cannot_have_a_counterfactual() -> None:
 def test_validator_admits_the_base_with_score_zero() -> None:
     """The zero-residual policy is admissible on nominal and scores exactly 0 on the training mix."""
     v = Validator((ResidualEnvConfig(),), "randomized", 1, 0.02)
-    res = v.run(lambda obs: np.zeros(12, np.float32))
+    shape = CoopImpedanceResidualEnv().action_space.shape
+    res = v.run(lambda obs: np.zeros(shape, np.float32))
     assert res["admissible"] and res["score"] == 0.0
-    bad = v.run(lambda obs: np.full(12, 0.5, np.float32))
+    bad = v.run(lambda obs: np.full(shape, 0.5, np.float32))
     assert not bad["admissible"]
 
 
@@ -142,7 +203,7 @@ def test_do_no_harm_training_with_vecnormalize(tmp_path: Path) -> None:
     assert (tmp_path / "model_vecnormalize.pkl").exists() and (tmp_path / "final_model.zip").exists()
     config, act = load_policy(path)
     assert config.normalize
-    obs = CoopImpedanceResidualEnv(dataclasses.replace(config.env, reward_baseline="none")).reset(seed=0)[0]
-    assert act(obs).shape == (12,)
+    env = CoopImpedanceResidualEnv(dataclasses.replace(config.env, reward_baseline="none"))
+    assert act(env.reset(seed=0)[0]).shape == env.action_space.shape
     run = json.loads((tmp_path / "run.json").read_text())
     assert run["env_decisions"] >= 128 and run["gradient_steps"] > 0

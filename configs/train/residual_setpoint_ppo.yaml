@@ -1,38 +1,42 @@
 # The committed residual agent (agents/trained/residual_setpoint_ppo): PPO on CoopImpedanceResidual-v0
-# with the setpoint action space (commanded-pose offset +-1 mm / 0.01 rad, internal-wrench offset in
-# Ker G +-0.5 N / 0.05 N m, gain factors [0.5, 2] on S_env, S_o, B_o, S_i; wall channels gated until
-# contact is commanded) over cascade_pi, the identification observation (8-decision history,
-# wall-stiffness and gravity-deficit features), the counterfactual reward (improvement over the base
-# alone on the same plant and seed, per-phase normalised), the calibrated L1 action penalty,
-# VecNormalize, a curriculum (30% nominal, single mismatches first) on the TRAINING ranges
-# (randomized), two scenarios (wall_all_loops, free_motion_internal; one per worker), and do-no-harm
-# checkpoint selection on nominal. Budget: 25 min of wall time on the shared 2-core machine.
+# over cascade_pi, with the set-point action restricted to the two wall channels (commanded object z
+# +-1 mm and the factor on the controller's wall stiffness S_env in [0.5, 2]; both gated: zero until
+# contact is commanded), the identification observation (8-decision history, wall-stiffness and
+# gravity-deficit features), the counterfactual reward (improvement over cascade_pi alone on the same
+# plant and seed, per-phase normalised), the L1 action penalty calibrated for these channels (harm
+# on nominal ~19 per unit |a| and decision: scripts in docs/residual_rl.md), VecNormalize, a
+# curriculum (30% nominal, single mismatches first) on the TRAINING ranges (randomized), two
+# scenarios (wall_all_loops, free_motion_internal; one per worker) and do-no-harm checkpoint
+# selection on nominal. Budget: 20 min of wall time on this 2-core machine.
+# Why the wall channels alone: with all 22 set-point channels the same PPO raised the nominal
+# internal-wrench error above the 2% band at every evaluation (docs/residual_rl.md, "Action space").
 name: residual_setpoint_ppo
-description: "Residual PPO, setpoint action over cascade_pi, identification obs, counterfactual reward, 2 scenarios, 25 min"
+description: "Residual PPO over cascade_pi: gated wall set-point channels, identification obs, counterfactual reward, 2 scenarios, 20 min"
 algorithm: PPO
 env:
   mismatch: randomized
   base: cascade_pi
   residual: setpoint
+  setpoint_channels: [wall]
   gating: true
   history: 8
   features: true
   reward_baseline: counterfactual
-  action_penalty: 100.0
+  action_penalty: 20.0
   curriculum: {nominal_fraction: 0.3, single_episodes: 30}
 scenarios: [wall_all_loops, free_motion_internal]
 total_timesteps: 3000000
-time_limit_s: 1500.0
+time_limit_s: 1200.0
 n_envs: 2
 vec_env: dummy
 seed: 0
 torch_threads: 1
 net_arch: [64, 64]
-learning_rate: 0.0003
+learning_rate: 5.0e-05
 gamma: 0.97
-n_steps: 128
-batch_size: 64
-n_epochs: 5
+n_steps: 512
+batch_size: 256
+n_epochs: 4
 log_std_init: -3.0
 normalize: true
 eval_every: 4000

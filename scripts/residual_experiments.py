@@ -1,7 +1,9 @@
-"""Where the held-out error comes from, and whether the set-point residual can reach it.
+"""The experiments behind docs/residual_rl.md: where the held-out error comes from, whether the
+set-point residual can reach it, the contact-force / internal-wrench trade-off of the wall channels
+on the nominal plant, and the calibration of the L1 action penalty.
 
-Three experiments on ``wall_all_loops`` (zero residual = the base controller alone), seeds
-``HELD_OUT_SEED_BASE + 9000 + k``:
+Experiments on ``wall_all_loops`` (zero residual = the base controller alone), seeds
+``HELD_OUT_SEED_BASE + 9000 + k`` (1-3) and validation seeds 95000 + k (4, 5; never evaluation seeds):
 
 1. ``types``: the cascade and cascade_pi on each single held-out mismatch type (and on the two
    randomized mixes): RMS contact-force and internal-wrench errors, and the fraction of episodes
@@ -11,8 +13,13 @@ Three experiments on ``wall_all_loops`` (zero residual = the base controller alo
 3. ``authority``: the largest constant set-point action on each gain channel (factor 0.5 and 2 on
    S_env, S_o, B_o, S_i) on ``joint_friction``, and the object position error under ``heavy_links``
    against the set-point channel's +-1 mm bound.
+4. ``tradeoff``: constant wall-channel actions (commanded z offset, S_env factor) over cascade_pi on
+   the nominal plant: contact-phase RMS contact-force and internal-wrench errors.
+5. ``calibrate``: the harm on the nominal plant (counterfactual tracking terms per decision) of a
+   constant action of random sign and magnitude m = 0.1, 0.3 on every channel, per action space;
+   harm / m is the L1 penalty per unit mean |a| at which an unneeded residual costs what it harms.
 
-Run: ``python scripts/heldout_breakdown.py [types|friction|authority] [--episodes N]``.
+Run: ``python scripts/residual_experiments.py EXPERIMENT [--episodes N]``.
 """
 
 from __future__ import annotations
@@ -30,6 +37,7 @@ from coop_envs.agents.train import HELD_OUT_SEED_BASE
 TYPES = ("nominal", "very_stiff_wall", "heavy_object", "heavy_links", "joint_friction", "sensor_noise_bias",
          "actuator_gain", "sensor_delay", "grasp_offset", "randomized", "randomized_heldout")
 SEED0 = HELD_OUT_SEED_BASE + 9000
+VALIDATION = 95000  # tuning seeds: neither training (< 90000) nor evaluation seeds
 
 
 def _env(mismatch: str, base: str, residual: str = "joint_torque") -> CoopImpedanceResidualEnv:
@@ -103,13 +111,56 @@ def authority(episodes: int) -> None:
           f"mean contact force {float(np.mean(r.contact_force[late, 2])):.2f} N (commanded 5 N)")
 
 
+def tradeoff(episodes: int) -> None:
+    cfg = evaluation_config(ResidualEnvConfig(base="cascade_pi", setpoint_channels=("wall",)))
+    env = CoopImpedanceResidualEnv(cfg, mismatch="nominal", record=True)
+    start = env.scenario.contact.ramp.start
+    print("| wall action (z offset, S_env factor) | contact-phase contact-force RMS [N] | "
+          "contact-phase internal-wrench RMS [N-eq] |")
+    print("|---|---|---|")
+    for z, s in ((0.0, 0.0), (0.25, 0.0), (0.5, 0.0), (-0.5, 0.0), (1.0, 0.0), (0.0, -0.5), (0.0, -1.0), (0.0, 0.5)):
+        a = np.array([z, s], np.float32)
+        ms = [tracking_metrics(episode(env, lambda obs, a=a: a, VALIDATION + k), start) for k in range(episodes)]
+        cf = np.mean([m["contact_force_error_rms_contact"] for m in ms])
+        iw = np.mean([m["internal_wrench_error_rms_contact"] for m in ms])
+        label = f"{z * cfg.setpoint.position * 1e3:+.2f} mm, x{2.0 ** (cfg.setpoint.gain_log2 * s):.2f}"
+        print(f"| {label} | {cf:.3f} | {iw:.4f} |", flush=True)
+
+
+def calibrate(episodes: int) -> None:
+    print("| action space | m | harm per decision | harm / m |")
+    print("|---|---|---|---|")
+    for label, cfg in (("setpoint, all channels", ResidualEnvConfig(base="cascade_pi")),
+                       ("setpoint, wall channels", ResidualEnvConfig(base="cascade_pi", setpoint_channels=("wall",))),
+                       ("joint_torque", ResidualEnvConfig(base="cascade_pi", residual="joint_torque"))):
+        env = CoopImpedanceResidualEnv(cfg, mismatch="nominal")
+        rng = np.random.default_rng(0)
+        for m in (0.1, 0.3):
+            harms = []
+            for k in range(episodes):
+                a = (m * np.sign(rng.uniform(-1.0, 1.0, env.action_space.shape))).astype(np.float32)
+                env.reset(seed=VALIDATION + k)
+                total, n, done = 0.0, 0, False
+                while not done:
+                    _, _, terminated, truncated, info = env.step(a)
+                    total += sum(info["reward_terms"][t] for t in ("internal_wrench", "contact_force", "pose"))
+                    n += 1
+                    done = terminated or truncated
+                harms.append(-total / n)
+            harm = float(np.mean(harms))
+            print(f"| {label} | {m} | {harm:.2f} | {harm / m:.0f} |", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("experiment", choices=("types", "friction", "authority"))
+    parser.add_argument("experiment", choices=EXPERIMENTS)
     parser.add_argument("--episodes", type=int, default=3)
     args = parser.parse_args()
-    {"types": types, "friction": friction, "authority": authority}[args.experiment](args.episodes)
+    EXPERIMENTS[args.experiment](args.episodes)
 
+
+EXPERIMENTS = {"types": types, "friction": friction, "authority": authority, "tradeoff": tradeoff,
+               "calibrate": calibrate}
 
 if __name__ == "__main__":
     main()
