@@ -88,7 +88,7 @@ MOMENT_WEIGHT = 10.0  # [N / (N m)], as RewardWeights.moment_scale
 BOOTSTRAP_SAMPLES = 10_000
 VALIDATION_METRICS = ("contact_force_error_rms", "internal_wrench_error_rms")
 ZERO_RESIDUAL = "zero"  # --model zero: the zero residual (no trained agent)
-DEFAULT_BASELINES = ("cascade",)  # + "cascade_pi" once CascadeConfig.adaptation exists
+DEFAULT_BASELINES = ("cascade", "cascade_pi")  # evaluated beside the agent on the same episodes
 
 
 def episode(env: CoopImpedanceResidualEnv, act: Act, seed: int) -> Rollout:

@@ -8,6 +8,7 @@ import os
 import pickle
 import subprocess
 import sys
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -158,3 +159,22 @@ def test_rollout_accepts_an_env_from_gym_make() -> None:
     a = rollout(wrapped, CascadePolicy(config, 2), seed=0)
     b = rollout(bare, CascadePolicy(config, 2), seed=0)
     assert len(a.time) == len(b.time) > 0 and np.array_equal(a.internal_wrench, b.internal_wrench)
+
+
+def test_atomic_write_keeps_old_content_on_error_and_uses_the_umask(tmp_path: Path) -> None:
+    """atomic_path: a failed write leaves the old file and no temporary; a finished one has the mode
+    a plain open() gives under the process umask (not mkstemp's 0600)."""
+    from coop_envs.paths import atomic_path, atomic_write_text
+
+    target = tmp_path / "run.json"
+    atomic_write_text(target, "old")
+    with pytest.raises(RuntimeError), atomic_path(target) as tmp:
+        tmp.write_text("partial")
+        raise RuntimeError("interrupted")
+    assert target.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["run.json"]
+    old = os.umask(0o022)
+    try:
+        atomic_write_text(target, "new")
+    finally:
+        os.umask(old)
+    assert target.read_text() == "new" and (target.stat().st_mode & 0o777) == 0o644

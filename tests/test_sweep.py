@@ -131,7 +131,7 @@ def test_variants_apply_their_overrides_and_form_configurations() -> None:
     full = trial_train_config(config, base, {"variant": "full", "seed": 0})
     assert full.env.residual == "setpoint" and full.env.history == 8 and full.env.gating
     jt = trial_train_config(config, base, {"variant": "joint_torque", "seed": 0})
-    assert jt.env.residual == "joint_torque" and jt.env.action_penalty == 226.0
+    assert jt.env.residual == "joint_torque" and jt.env.action_penalty == 50.0
     assert trial_train_config(config, base, {"variant": "no_history", "seed": 0}).env.history == 0
     assert not trial_train_config(config, base, {"variant": "no_gating", "seed": 0}).env.gating
     raw = trial_train_config(config, base, {"variant": "raw_reward", "seed": 0})

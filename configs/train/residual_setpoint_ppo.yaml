@@ -4,7 +4,7 @@
 # contact is commanded), the identification observation (8-decision history, wall-stiffness and
 # gravity-deficit features), the counterfactual reward (improvement over cascade_pi alone on the same
 # plant and seed, per-phase normalised), the L1 action penalty calibrated for these channels (harm
-# on nominal ~19 per unit |a| and decision: scripts in docs/residual_rl.md), VecNormalize, a
+# on nominal 20 per unit |a| and decision at |a| = 0.3: `python scripts/residual_experiments.py calibrate`), VecNormalize, a
 # curriculum (30% nominal, single mismatches first) on the TRAINING ranges (randomized), two
 # scenarios (wall_all_loops, free_motion_internal; one per worker) and do-no-harm checkpoint
 # selection on nominal. Budget: 20 min of wall time on this 2-core machine.
