@@ -171,10 +171,10 @@ def test_curriculum_draws_nominal_and_single_mismatches() -> None:
 
 def test_from_scratch_cannot_have_a_counterfactual() -> None:
     """base 'none' defaults to the raw reward; asking it for a counterfactual is an error."""
-    assert not ResidualEnvConfig(base="none").counterfactual
+    assert not ResidualEnvConfig(base="none", residual="joint_torque").counterfactual
     assert ResidualEnvConfig().counterfactual
     with pytest.raises(ConfigError, match="no base rollout"):
-        ResidualEnvConfig(base="none", reward_baseline="counterfactual")
+        ResidualEnvConfig(base="none", residual="joint_torque", reward_baseline="counterfactual")
 
 
 def test_validator_admits_the_base_with_score_zero() -> None:

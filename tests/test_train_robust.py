@@ -24,11 +24,12 @@ from coop_envs.config import to_dict
 
 # One PPO update per episode: wall_all_loops lasts 1.5 s = 75 decisions at 50 Hz; the nominal plant
 # with no random initial offset makes every episode start alike, so a resumed run sees what the
-# uninterrupted one saw after its first update.
+# uninterrupted one saw after its first update. Joint-torque residuals of this size never end an
+# episode early (set-point ones at log_std -1 can, which would split a rollout across episodes).
 PPO = TrainConfig(
     name="resume_ppo",
     algorithm="PPO",
-    env=ResidualEnvConfig(mismatch="nominal", initial_offset_std=(0.0, 0.0)),
+    env=ResidualEnvConfig(mismatch="nominal", initial_offset_std=(0.0, 0.0), residual="joint_torque"),
     total_timesteps=150,
     n_envs=1,
     net_arch=(16, 16),
