@@ -1,0 +1,42 @@
+"""Pool the episodes of several ``coop-envs evaluate --policy residual`` runs (e.g. two seed sets) per
+mismatch and print the agent against every baseline, with 95% bootstrap CIs over the pooled episodes.
+
+Run: ``python scripts/pool_evaluations.py OUT_A/evaluation.json OUT_B/evaluation.json [...]``. The
+runs must evaluate the same model and scenario on disjoint seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from coop_envs.agents.evaluate import print_summary, summarize
+
+
+def pooled(paths: list[Path]) -> dict[str, dict[str, Any]]:
+    """Mismatch name -> the summary of all runs' episodes of it (checked: same model and scenario,
+    no seed twice)."""
+    docs = [json.loads(p.read_text()) for p in paths]
+    out: dict[str, dict[str, Any]] = {}
+    for name in docs[0]:
+        runs = [d[name] for d in docs if name in d]
+        keys = {(r["model"], r["scenario"]) for r in runs}
+        seeds = [s for r in runs for s in r["seeds"]]
+        if len(keys) != 1 or len(set(seeds)) != len(seeds):
+            raise SystemExit(f"{name}: expected one model and scenario on disjoint seeds, got {sorted(keys)}")
+        episodes = {policy: [ep for r in runs for ep in r["per_episode"][policy]] for policy in runs[0]["per_episode"]}
+        out[name] = {"scenario": runs[0]["scenario"], "episodes": len(seeds), "summary": summarize(episodes)}
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("evaluations", nargs="+", type=Path)
+    for name, doc in pooled(parser.parse_args().evaluations).items():
+        print_summary(f"{name} / {doc['scenario']}: {doc['episodes']} episodes", doc["summary"])
+
+
+if __name__ == "__main__":
+    main()
