@@ -120,15 +120,17 @@ def test_wheel_installs_only_coop_envs_at_top_level(wheel: Path) -> None:
 
 
 def test_wheel_ships_every_config_and_trained_agent(wheel: Path) -> None:
-    """Every configs/**.yaml and every agents/trained/NAME/{model.zip, config.yaml} is package data."""
+    """Every configs/**.yaml and every file of every agents/trained/NAME/ (model, VecNormalize statistics,
+    config, run records) is package data."""
     names = set(zipfile.ZipFile(wheel).namelist())
     configs = {f"coop_envs/configs/{p.relative_to(REPO / 'configs')}" for p in (REPO / "configs").rglob("*.yaml")}
     agents = {
-        f"coop_envs/agents/trained/{p.parent.name}/{f}"
-        for p in (REPO / "agents" / "trained").glob("*/model.zip")
-        for f in ("model.zip", "config.yaml")
+        f"coop_envs/agents/trained/{p.parent.name}/{p.name}"
+        for p in (REPO / "agents" / "trained").glob("*/*")
+        if p.is_file()
     }
-    assert len(configs) > 30 and len(agents) >= 4
+    assert len(configs) > 30 and {f"coop_envs/agents/trained/residual_setpoint_ppo/{f}" for f in
+                                  ("model.zip", "model_vecnormalize.pkl", "config.yaml")} <= agents
     assert configs <= names and agents <= names, sorted((configs | agents) - names)
 
 
