@@ -441,7 +441,7 @@ def test_actuator_gain_on_the_panda_pair_scales_the_applied_torque(gain: tuple[f
     mm = MismatchConfig(name="gain", plant=PlantMismatch(actuator_gain=gain))
     env = CoopImpedanceResidualEnv({"arm_model": "panda"}, mismatch=mm, record=True)
     env.reset(seed=0)
-    *_, info = env.step(np.zeros(14, np.float32))
+    *_, info = env.step(np.zeros(env.action_space.shape, np.float32))
     ph = env.inner.physics
     applied = ph.data.qfrc_actuator[ph.arm_dof.ravel()]
     commanded = info["trace"]["torque"][-1]
