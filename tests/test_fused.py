@@ -67,7 +67,7 @@ def test_recorded_decisions_match(assert_same_steps: Same) -> None:
 
 def test_from_scratch_learner_matches(assert_same_steps: Same) -> None:
     """base='none' (no cascade): the learner's action is the whole torque; large actions diverge or terminate."""
-    cfg = {"base": "none"}
+    cfg = {"base": "none", "residual": "joint_torque"}
     assert_same_steps(_decisions(True, 8, 2, 1.0, config=cfg), _decisions(False, 8, 2, 1.0, config=cfg))
 
 
