@@ -97,7 +97,7 @@ def run_steps(
     step_addr: int, m_addr: int, d_addr: int,
     ii: np.ndarray, pp: np.ndarray, views: tuple, backup: tuple, table: np.ndarray, row0: int,
     noise: np.ndarray, use_noise: bool, h: np.ndarray, obs: np.ndarray, act: np.ndarray, info: np.ndarray,
-    r_work: np.ndarray,
+    work: tuple,
     controller: int, st: tuple, prm: tuple, mod: np.ndarray, tau: np.ndarray, ctrl_scale: np.ndarray,
     base: np.ndarray, residual: np.ndarray, res_mode: int, wrench: np.ndarray, limit: np.ndarray,
     jac: np.ndarray, action: np.ndarray,
@@ -133,7 +133,7 @@ def run_steps(
         clipped = core.pre_step(action, ii, pp, views, table, row, act, backup)
         call_mj_step(step_addr, m_addr, d_addr)
         code = core.post_step(ii, pp, views, backup, table, row + 1, row, table[row + 1, time_col], True,
-                              noise[k], use_noise, h, obs, act, info, r_work)
+                              noise[k], use_noise, h, obs, act, info, work)
         clipped_out[0] = clipped
         if code == 1:
             return k, DIVERGED
@@ -273,7 +273,7 @@ class FusedLoop:
         k, code = run_steps(
             mj_step_address(), ph.model._address, ph.data._address,
             env._ii, env._pp, env._views, env._backup, env._table, env._row,
-            noise, white, env._h, env._obs32, env._act, env._info_buf, env._r_work,
+            noise, white, env._h, env._obs32, env._act, env._info_buf, env._work,
             self._kind, st, prm, mod, tau, self.ctrl_scale,
             base, self._residual, mode, self._wrench, env.action_scale, self._jacobians, self._action,
             weights, effort_action, self._sums, n, env._steps, env._max_steps, rec, record is not None, self._clipped,

@@ -127,14 +127,18 @@ def norm3(x: float, y: float, z: float) -> float:
 
 
 @njit(cache=True)
-def internal_wrench_into(h: np.ndarray, r: np.ndarray, out: np.ndarray) -> None:
+def internal_wrench_into(h: np.ndarray, r: np.ndarray, work: np.ndarray, out: np.ndarray) -> None:
     """h_I = (I - G^+ G) h (T3.43) into ``out`` (6n,); h (6n,) stacked wrenches, r (n, 3) grasp vectors.
 
     G G^T y = G h is solved by Gaussian elimination with partial pivoting on the 6x6 system
-    (G G^T is symmetric positive definite for n >= 1); then h_I = h - G^T y.
+    (G G^T is symmetric positive definite for n >= 1); then h_I = h - G^T y. ``work`` (6, 8) float64
+    scratch (overwritten, no allocation): columns 0-6 the augmented system [G G^T | G h], column 7 y.
     """
     n = r.shape[0]
-    a = np.zeros((6, 7))
+    a = work
+    for j in range(6):
+        for k in range(7):
+            a[j, k] = 0.0
     # G G^T = [[n I, -sum S(r_i)], [sum S(r_i), sum (I - S(r_i)^2)]]; G h = [sum f_i; sum (mu_i + r_i x f_i)]
     for i in range(n):
         x, y, z = r[i, 0], r[i, 1], r[i, 2]
@@ -185,7 +189,7 @@ def internal_wrench_into(h: np.ndarray, r: np.ndarray, out: np.ndarray) -> None:
             f = a[rrow, c] / a[c, c]
             for k in range(c, 7):
                 a[rrow, k] -= f * a[c, k]
-    yv = np.empty(6)
+    yv = a[:, 7]
     for c in range(5, -1, -1):
         s = a[c, 6]
         for k in range(c + 1, 6):
@@ -407,9 +411,10 @@ def observe(ii: np.ndarray, pp: np.ndarray, views: tuple, table: np.ndarray, row
 
 @njit(cache=True)
 def step_info(ii: np.ndarray, pp: np.ndarray, views: tuple, table: np.ndarray, row: int, row_d: int,
-              h: np.ndarray, f_ext: float, act: np.ndarray, info: np.ndarray, r_work: np.ndarray) -> bool:
+              h: np.ndarray, f_ext: float, act: np.ndarray, info: np.ndarray, work: tuple) -> bool:
     """The step's info scalars/vectors into ``info`` (see the ``K_*`` constants); returns terminated
-    (without the divergence flag, which the caller adds).
+    (without the divergence flag, which the caller adds). ``work``: scratch (grasp vectors (n, 3),
+    :func:`internal_wrench_into`'s (6, 8)), overwritten.
 
     Same-instant pairing: the internal wrench is that of the sensor instant (after mj_step: t_k,
     sensors, site and body positions), paired with the desired one of reference row ``row_d`` (the
@@ -419,11 +424,12 @@ def step_info(ii: np.ndarray, pp: np.ndarray, views: tuple, table: np.ndarray, r
     oq, ob = ii[I_OBJ_QPOS], ii[I_OBJ_BODY]
     arm_sites = ii[ii[I_ARM_SITES]:ii[I_ARM_SITES] + n]
     obj_sites = ii[ii[I_OBJ_SITES]:ii[I_OBJ_SITES] + n]
+    r_work, solve_work = work
     for i in range(n):
         for k in range(3):
             r_work[i, k] = sxpos[arm_sites[i], k] - xpos[ob, k]
     h_int = info[K_VECTORS:K_VECTORS + 6 * n]
-    internal_wrench_into(h, r_work, h_int)
+    internal_wrench_into(h, r_work, solve_work, h_int)
     h_d = info[K_VECTORS + 6 * n:K_VECTORS + 12 * n]
     for k in range(6 * n):
         h_d[k] = table[row_d, T_H + k]
@@ -433,10 +439,12 @@ def step_info(ii: np.ndarray, pp: np.ndarray, views: tuple, table: np.ndarray, r
     pos_err = norm3(table[row, T_P] - qpos[oq], table[row, T_P + 1] - qpos[oq + 1],
                     table[row, T_P + 2] - qpos[oq + 2])
     rot_err = orientation_error_norm(quat_to_rot(qpos[oq + 3:oq + 7]), table[row, T_R:T_R + 9])
-    f_vec = np.zeros(3)
-    f_vec[2] = f_ext
+    fv = info[K_VECTORS + 12 * n + 3:K_VECTORS + 12 * n + 6]  # the contact force [0, 0, f_ext] (N)
+    fv[0] = 0.0
+    fv[1] = 0.0
+    fv[2] = f_ext
     reward_terms_into(pp[P_W_INT], pp[P_W_CONTACT], pp[P_W_POSE], pp[P_W_EFFORT], pp[P_MOMENT_SCALE],
-                      pp[P_ROT_SCALE], h_int, h_d, f_vec, fc, pos_err, rot_err, act, info[K_TERMS:K_TERMS + 4])
+                      pp[P_ROT_SCALE], h_int, h_d, fv, fc, pos_err, rot_err, act, info[K_TERMS:K_TERMS + 4])
     s = 0.0
     for k in range(4):
         s += info[K_TERMS + k]
@@ -444,10 +452,6 @@ def step_info(ii: np.ndarray, pp: np.ndarray, views: tuple, table: np.ndarray, r
     dp, dr = grasp_drift_max(sxpos, sxmat, arm_sites, obj_sites)
     info[K_POS_ERR], info[K_ROT_ERR], info[K_DRIFT_POS], info[K_DRIFT_ROT] = pos_err, rot_err, dp, dr
     info[K_CONTACT] = f_ext
-    fv = info[K_VECTORS + 12 * n + 3:K_VECTORS + 12 * n + 6]
-    fv[0] = 0.0
-    fv[1] = 0.0
-    fv[2] = f_ext
     dmg = damage_value(h_int, pp[P_MAX_F], pp[P_MAX_M])
     info[K_DAMAGE] = 1.0 if dmg else 0.0
     nu = ii[I_NU]
@@ -516,15 +520,15 @@ def pack_floats(wall: WallParams, radius: float, limits: TerminationLimits, weig
 @njit(cache=True)
 def post_step(ii: np.ndarray, pp: np.ndarray, views: tuple, backup: tuple, table: np.ndarray, row: int,
               row_d: int, time: float, check: bool, noise: np.ndarray, use_noise: bool, h: np.ndarray, obs: np.ndarray,
-              act: np.ndarray, info: np.ndarray, r_work: np.ndarray) -> int:
+              act: np.ndarray, info: np.ndarray, work: tuple) -> int:
     """After mj_step: if ``check`` and the step diverged, return 1 and compute nothing (the caller
     restores the state and calls again with ``check=False``); else the observation (:func:`observe`)
     and info (:func:`step_info`) at reference rows ``row`` (qpos's instant) and ``row_d`` (the
-    sensors' instant); returns 2 if terminated (damage, pose error), else 0."""
+    sensors' instant); returns 2 if terminated (damage, pose error), else 0. ``work``: see :func:`step_info`."""
     if check and diverged(ii, views, backup):
         return 1
     f_ext = observe(ii, pp, views, table, row, time, noise, use_noise, h, obs)
-    return 2 if step_info(ii, pp, views, table, row, row_d, h, f_ext, act, info, r_work) else 0
+    return 2 if step_info(ii, pp, views, table, row, row_d, h, f_ext, act, info, work) else 0
 
 
 @njit(cache=True)

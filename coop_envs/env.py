@@ -255,7 +255,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._h = np.zeros(6 * n)
         self._noise = np.zeros(6 * n)
         self._info_buf = np.zeros(core.K_VECTORS + 12 * n + 6 + nu)
-        self._r_work = np.zeros((n, 3))
+        self._work = (np.zeros((n, 3)), np.zeros((6, 8)))  # core.step_info's scratch
         self._table = np.zeros((1, 34 + 6 * n))
         self._row = 0
 
@@ -491,7 +491,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         ``row_d`` (sensors)."""
         return int(core.post_step(self._ii, self._pp, self._views, self._backup, self._table, row, row_d,
                                   self.physics.data.time, check, self._noise, self._white_noise, self._h,
-                                  self._obs32, self._act, self._info_buf, self._r_work))
+                                  self._obs32, self._act, self._info_buf, self._work))
 
     def _mocap(self) -> None:
         """Motion-capture noise on the observed object pose (drawn after the wrench noise, as the reference)."""
@@ -599,7 +599,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         h = ph.ee_wrenches().ravel() if h is None else h
         out = np.empty(6 * self.n_arms)
         r = ph.grasp_points() - ph.object_position_at_sensors()  # the sensors' instant (t_k after a step)
-        core.internal_wrench_into(np.asarray(h, dtype=float), r, out)
+        core.internal_wrench_into(np.asarray(h, dtype=float), r, self._work[1], out)
         return out
 
     def internal_wrench_definitions(self, command: Array) -> dict[str, Array]:

@@ -125,7 +125,7 @@ def test_compiled_primitives_match_numpy_definitions() -> None:
         r = rng.normal(0.0, 0.1, (n, 3))
         h = rng.normal(0.0, 5.0, 6 * n)
         out = np.empty(6 * n)
-        core.internal_wrench_into(h, r, out)
+        core.internal_wrench_into(h, r, np.full((6, 8), np.nan), out)  # stale scratch must not leak in
         np.testing.assert_allclose(out, internal_wrench(h, r), rtol=0, atol=1e-12)
     for _ in range(20):
         ra, rb = rotvec_to_matrix(rng.normal(0, 1, 3)), rotvec_to_matrix(rng.normal(0, 1, 3))
