@@ -18,6 +18,7 @@ Experiments on ``wall_all_loops`` (zero residual = the base controller alone), s
 5. ``calibrate``: the harm on the nominal plant (counterfactual tracking terms per decision) of a
    constant action of random sign and magnitude m = 0.1, 0.3 on every channel, per action space;
    harm / m is the L1 penalty per unit mean |a| at which an unneeded residual costs what it harms.
+6. ``throughput``: decisions per thread-CPU second with and without the counterfactual twin.
 
 Run: ``python scripts/residual_experiments.py EXPERIMENT [--episodes N]``.
 """
@@ -26,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import dataclasses
 import tempfile
 from pathlib import Path
 
@@ -151,6 +153,31 @@ def calibrate(episodes: int) -> None:
             print(f"| {label} | {m} | {harm:.2f} | {harm / m:.0f} |", flush=True)
 
 
+def throughput(episodes: int) -> None:
+    """Decisions per thread-CPU second of the committed design's env (zero action, wall_all_loops),
+    with and without the counterfactual twin, alternating, 15 s each (``episodes`` rounds)."""
+    import time
+
+    from coop_envs.agents.train import load_train_config, worker_env_config
+
+    env_config = worker_env_config(load_train_config("residual_setpoint_ppo"), 0)
+    variants = {"counterfactual": env_config,
+                "raw": dataclasses.replace(env_config, reward_baseline="none", action_penalty=None)}
+    for _ in range(episodes):
+        for label, cfg in variants.items():
+            env = CoopImpedanceResidualEnv(cfg)
+            env.reset(seed=VALIDATION)
+            zero = np.zeros(env.action_space.shape, np.float32)
+            n, k, t0 = 0, 0, time.thread_time()
+            while time.thread_time() - t0 < 15.0:
+                *_, terminated, truncated, _ = env.step(zero)
+                n += 1
+                if terminated or truncated:
+                    k += 1
+                    env.reset(seed=VALIDATION + k)
+            print(f"{label}: {n / (time.thread_time() - t0):.0f} decisions per thread-CPU second", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("experiment", choices=EXPERIMENTS)
@@ -160,7 +187,7 @@ def main() -> None:
 
 
 EXPERIMENTS = {"types": types, "friction": friction, "authority": authority, "tradeoff": tradeoff,
-               "calibrate": calibrate}
+               "calibrate": calibrate, "throughput": throughput}
 
 if __name__ == "__main__":
     main()
