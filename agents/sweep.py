@@ -1,7 +1,8 @@
 """Sweeps of training + held-out evaluation runs on Ray Tune (``coop-envs sweep``).
 
 A sweep is described by a :class:`SweepConfig` (``configs/sweep/NAME.yaml``, strict YAML): a base
-training config (``configs/train/NAME.yaml``), fixed ``overrides``, a ``grid`` and/or a search
+training config (``configs/train/NAME.yaml``), fixed ``overrides``, named ``variants`` (override sets,
+e.g. ablations, crossed with the grid), a ``grid`` and/or a search
 ``space`` over any :class:`~coop_envs.agents.train.TrainConfig` field, written as dotted paths
 (``seed``, ``algorithm``, ``learning_rate``, ``env.mismatch``, ``env.decision_hz``, ``env.reward.pose``
 ...), the search algorithm (``grid``, ``random`` or ``optuna`` through Tune's ``OptunaSearch``), the
