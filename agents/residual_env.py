@@ -486,6 +486,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         self._grasp_o = self.nominal_scene.grasp_points_object()
         self.n_action = action_size(cfg, n, nj)
         self._setpoint_idx = setpoint_indices(cfg, n) if cfg.residual == "setpoint" else np.zeros(0, np.intp)
+        self._setpoint_full = np.zeros(10 + 12 * n)
         self.obs_layout = residual_observation_layout(n, self.n_action, cfg.history, cfg.features, nj)
         parts = _observation_parts(n, self.n_action, cfg.history, cfg.features, nj)
         self._obs_scale = np.concatenate([scale for _, scale in parts])
@@ -658,7 +659,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         n, nj, sp = self.n_arms, self.nj, self.config.setpoint
         if sp.deadband > 0.0:  # a policy output that is small (noise of a do-nothing policy) acts not at all
             a = np.sign(a) * np.maximum(np.abs(a) - sp.deadband, 0.0) / (1.0 - sp.deadband)
-        full = np.zeros(10 + 12 * n)
+        full = self._setpoint_full  # the whole modulation vector; channels outside the action stay 0
         full[self._setpoint_idx] = a
         a = full
         d_pose = a[:6] * np.array([sp.position] * 3 + [sp.rotation] * 3)
