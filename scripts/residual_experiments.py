@@ -19,6 +19,14 @@ Experiments on ``wall_all_loops`` (zero residual = the base controller alone), s
    constant action of random sign and magnitude m = 0.1, 0.3 on every channel, per action space;
    harm / m is the L1 penalty per unit mean |a| at which an unneeded residual costs what it harms.
 6. ``throughput``: decisions per thread-CPU second with and without the counterfactual twin.
+7. ``attribution``: ``randomized_heldout`` draws (cascade): for every draw that ends early, the
+   episode re-run with each active mismatch group removed alone (same plant otherwise, same seed),
+   to show which group the early end follows.
+8. ``compensation``: the cascade with a joint-friction compensation tau += b qd + c tanh(qd / eps)
+   added at every physics step (1 kHz, through the controller's torque modulation), with (b, c) the
+   plant's true values, half of them, a constant guess, or identified online by recursive least
+   squares from tau - RNEA_model(q, qd, qdd) - J^T h (the unmodelled joint torque; regressors
+   RNEA_model, qd, tanh(qd / eps); forgetting 0.999). Seeds ``HELD_OUT_SEED_BASE + 9100 + k``.
 
 Run: ``python scripts/residual_experiments.py EXPERIMENT [--episodes N]``.
 """
@@ -32,9 +40,12 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from coop_envs.agents.evaluate import episode, episode_with_info, evaluation_config, tracking_metrics
+from coop_envs.agents.evaluate import MOMENT_WEIGHT, episode, episode_with_info, evaluation_config, tracking_metrics
+from coop_envs.agents.mismatch import MismatchConfig, PlantMismatch
 from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
 from coop_envs.agents.train import HELD_OUT_SEED_BASE
+
+from coop_envs.task import wrench_error
 
 TYPES = ("nominal", "very_stiff_wall", "heavy_object", "heavy_links", "joint_friction", "sensor_noise_bias",
          "actuator_gain", "sensor_delay", "grasp_offset", "randomized", "randomized_heldout")
@@ -42,7 +53,7 @@ SEED0 = HELD_OUT_SEED_BASE + 9000
 VALIDATION = 95000  # tuning seeds: neither training (< 90000) nor evaluation seeds
 
 
-def _env(mismatch: str, base: str, residual: str = "joint_torque") -> CoopImpedanceResidualEnv:
+def _env(mismatch: str | MismatchConfig, base: str, residual: str = "joint_torque") -> CoopImpedanceResidualEnv:
     cfg = evaluation_config(ResidualEnvConfig(scenario="wall_all_loops", base=base, residual=residual))
     return CoopImpedanceResidualEnv(cfg, mismatch=mismatch, record=True)
 
@@ -178,6 +189,111 @@ def throughput(episodes: int) -> None:
             print(f"{label}: {n / (time.thread_time() - t0):.0f} decisions per thread-CPU second", flush=True)
 
 
+GROUPS = {"object_mass": ("object_mass",), "link_mass_factor": ("link_mass_factor",),
+          "friction": ("joint_damping", "joint_frictionloss"), "sensor_noise": ("sensor_noise",),
+          "wall_stiffness": ("wall_stiffness",), "actuator_gain": ("actuator_gain",),
+          "sensor_delay": ("sensor_delay_steps",), "grasp_offset": ("grasp_offset",)}
+
+
+def attribution(episodes: int) -> None:
+    env = _env("randomized_heldout", "cascade")
+    zero = np.zeros(env.action_space.shape, np.float32)
+    nominal = PlantMismatch()
+    print("| seed | active groups | reason | without ... (reason, one re-run per active group) |")
+    print("|---|---|---|---|")
+    for k in range(episodes):
+        seed = SEED0 + 100 + k
+        _, info = episode_with_info(env, lambda obs: zero, seed)
+        plant = env.plant
+        active = [g for g, fields in GROUPS.items() if any(getattr(plant, f) != getattr(nominal, f) for f in fields)]
+        reason = str(info["termination_reason"])
+        removed = []
+        if reason != "time_limit":
+            for g in active:
+                single = dataclasses.replace(plant, **{f: getattr(nominal, f) for f in GROUPS[g]})
+                e2 = _env(MismatchConfig(name=f"without_{g}", plant=single), "cascade")
+                _, info2 = episode_with_info(e2, lambda obs: zero, seed)
+                removed.append(f"{g}: {info2['termination_reason']}")
+                e2.close()
+        print(f"| {seed} | {', '.join(active) or '-'} | {reason} | {'; '.join(removed) or '-'} |", flush=True)
+
+
+class FrictionRLS:
+    """Recursive least squares for theta = (mass factor - 1, b [N m s/rad], c [N m]) in
+    tau - RNEA_model(q, qd, qdd) - J^T h = theta_0 RNEA_model + theta_1 qd + theta_2 tanh(qd / eps),
+    one scalar equation per joint and step; qdd by the backward difference of qd over one step."""
+
+    def __init__(self, env: CoopImpedanceResidualEnv, eps: float, forgetting: float = 0.999) -> None:
+        self.arms, self.eps, self.lam = env._model_arms, eps, forgetting
+        self.theta = np.zeros(3)
+        self.p = np.eye(3) * 100.0
+        self.prev: tuple[np.ndarray, ...] | None = None
+
+    def update(self, q: np.ndarray, qd: np.ndarray, h: np.ndarray, tau: np.ndarray, dt: float) -> None:
+        if self.prev is not None:
+            q0, qd0, h0, tau0 = self.prev
+            for i, arm in enumerate(self.arms):
+                rnea = arm.inverse_dynamics(q0[i], qd0[i], (qd[i] - qd0[i]) / dt)
+                d = tau0[i] - rnea - arm.jacobian(q0[i]).T @ h0[i]
+                phis = np.stack([rnea, qd0[i], np.tanh(qd0[i] / self.eps)], axis=1)
+                for phi, dj in zip(phis, d, strict=True):
+                    pphi = self.p @ phi
+                    gain = pphi / (self.lam + phi @ pphi)
+                    self.theta = self.theta + gain * (dj - phi @ self.theta)
+                    self.p = (self.p - np.outer(gain, pphi)) / self.lam
+        self.prev = (q.copy(), qd.copy(), h.copy(), tau.copy())
+
+
+def _compensated(env: CoopImpedanceResidualEnv, seed: int, mode: str, eps: float) -> tuple[str, float, float]:
+    """One episode of the base cascade with 1 kHz friction compensation ``mode``: termination reason,
+    RMS contact-force and internal-wrench errors over the steps run (as tracking_metrics)."""
+    env.reset(seed=seed)
+    inner, policy = env.inner, env.base_policy
+    assert policy is not None
+    lay, n, nj, dt = inner.obs_layout, env.n_arms, env.nj, float(inner.physics.model.opt.timestep)  # dt [s]
+    truth = {"true": (env.plant.joint_damping, env.plant.joint_frictionloss),
+             "half": (0.5 * env.plant.joint_damping, 0.5 * env.plant.joint_frictionloss),
+             "guess": (0.03, 0.003), "none": (0.0, 0.0)}
+    rls = FrictionRLS(env, eps) if mode == "identified" else None
+    obs = env._inner_obs
+    cf, iw = [], []
+    while True:
+        o = obs.astype(float)
+        q, qd = lay.get(o, "q").reshape(n, nj), lay.get(o, "qd").reshape(n, nj)
+        if rls is not None:
+            rls.update(q, qd, lay.get(o, "wrench").reshape(n, 6), policy.controller.tau.reshape(n, nj), dt)
+            b, c = np.clip(rls.theta[1:], 0.0, None)
+        else:
+            b, c = truth[mode]
+        policy.controller.set_modulation(tau_res=(b * qd + c * np.tanh(qd / eps)).ravel())
+        obs, _, terminated, truncated, info = inner.step(policy.act(obs))
+        cf.append(float(np.linalg.norm(np.asarray(info["contact_force"]) - info["contact_force_commanded"])))
+        iw.append(wrench_error(info["internal_wrench"], info["internal_wrench_desired"], MOMENT_WEIGHT))
+        if terminated or truncated:
+            break
+    reason = inner._termination_reason(bool(info["diverged"]), info) or "time_limit"
+    return reason, float(np.sqrt(np.mean(np.square(cf)))), float(np.sqrt(np.mean(np.square(iw))))
+
+
+def compensation(episodes: int) -> None:
+    eps = 0.01  # [rad/s], the tanh's velocity scale
+    print("| plant | compensation (b, c) | ended early | reasons | contact-force RMS [N] | "
+          "internal-wrench RMS [N-eq] |")
+    print("|---|---|---|---|---|---|")
+    for mismatch, modes in (("nominal", ("none", "guess", "identified")),
+                            ("joint_friction", ("none", "true", "half", "identified")),
+                            ("randomized_heldout", ("none", "true", "identified"))):
+        env = _env(mismatch, "cascade")
+        for mode in modes:
+            runs = [_compensated(env, SEED0 + 100 + k, mode, eps) for k in range(episodes)]
+            counts = collections.Counter(r for r, _, _ in runs if r != "time_limit")
+            label = {"none": "none", "true": "the plant's (b, c)", "half": "half the plant's", "guess": "0.03, 0.003",
+                     "identified": "identified (RLS)"}[mode]
+            print(f"| {mismatch} | {label} | {sum(counts.values())}/{episodes} | "
+                  f"{', '.join(f'{v} {r}' for r, v in sorted(counts.items())) or '-'} | "
+                  f"{np.mean([x for _, x, _ in runs]):.3f} | {np.mean([x for _, _, x in runs]):.4f} |", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("experiment", choices=EXPERIMENTS)
@@ -187,7 +303,8 @@ def main() -> None:
 
 
 EXPERIMENTS = {"types": types, "friction": friction, "authority": authority, "tradeoff": tradeoff,
-               "calibrate": calibrate, "throughput": throughput}
+               "calibrate": calibrate, "throughput": throughput, "attribution": attribution,
+               "compensation": compensation}
 
 if __name__ == "__main__":
     main()
