@@ -27,6 +27,8 @@ Experiments on ``wall_all_loops`` (zero residual = the base controller alone), s
    plant's true values, half of them, a constant guess, or identified online by recursive least
    squares from tau - RNEA_model(q, qd, qdd) - J^T h (the unmodelled joint torque; regressors
    RNEA_model, qd, tanh(qd / eps); forgetting 0.999). Seeds ``HELD_OUT_SEED_BASE + 9100 + k``.
+9. ``solver``: ``joint_friction`` (cascade) with MuJoCo's default solver settings and with 1000
+   iterations, tolerance 1e-14 and 200 line-search iterations: whether the damage follows the solver.
 
 Run: ``python scripts/residual_experiments.py EXPERIMENT [--episodes N]``.
 """
@@ -294,6 +296,25 @@ def compensation(episodes: int) -> None:
                   f"{np.mean([x for _, x, _ in runs]):.3f} | {np.mean([x for _, _, x in runs]):.4f} |", flush=True)
 
 
+def solver(episodes: int) -> None:
+    print("| joint_friction (cascade), solver | per episode: reason, contact-force RMS [N], "
+          "internal-wrench RMS [N-eq] |")
+    print("|---|---|")
+    for label, settings in (("default", {}), ("1000 iterations, tol 1e-14", {"iterations": 1000, "tolerance": 1e-14,
+                                                                             "ls_iterations": 200})):
+        env = _env("joint_friction", "cascade")
+        opt = env.inner.physics.model.opt
+        for name, value in settings.items():
+            setattr(opt, name, value)
+        zero, rows = np.zeros(env.action_space.shape, np.float32), []
+        for k in range(episodes):
+            r, info = episode_with_info(env, lambda obs, zero=zero: zero, SEED0 + k)
+            m = tracking_metrics(r, env.scenario.contact.ramp.start)
+            rows.append(f"{info['termination_reason']} {m['contact_force_error_rms']:.6f} "
+                        f"{m['internal_wrench_error_rms']:.6f}")
+        print(f"| {label} (iterations {opt.iterations}, tol {opt.tolerance:g}) | {'; '.join(rows)} |", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("experiment", choices=EXPERIMENTS)
@@ -304,7 +325,7 @@ def main() -> None:
 
 EXPERIMENTS = {"types": types, "friction": friction, "authority": authority, "tradeoff": tradeoff,
                "calibrate": calibrate, "throughput": throughput, "attribution": attribution,
-               "compensation": compensation}
+               "compensation": compensation, "solver": solver}
 
 if __name__ == "__main__":
     main()
