@@ -18,7 +18,10 @@ decides at ``decision_hz`` (default 50 Hz = 20 physics steps per decision); its 
   internal stiffness S_i; with ``torque_channel`` also an EE wrench per arm w = a * [torque_force_scale;
   torque_moment_scale], projected out of the internal subspace, w_ext = (I - P) w, and applied as the
   joint torques tau_res = J^T w_ext (controller's model Jacobian at the decision), so that it can
-  compensate gravity and friction deficits but cannot feed the internal wrench.
+  compensate gravity and friction deficits but cannot feed the internal wrench. The ``friction``
+  channel (2 entries) sets the controller's joint-friction compensation, applied at every physics
+  step inside the controller (tau += b qd + c tanh(qd / eps), every joint):
+  b = friction_viscous max(a, 0) [N m s/rad], c = friction_coulomb max(a, 0) [N m].
   **Gating** (``gating``): the wall channels (d_pose z, the S_env factor) are zero until contact is
   commanded (the commanded contact force is > 0).
 - ``"joint_torque"``: tau = torque_scale * a (N m per joint, nj N entries), added to the base torques;
@@ -102,23 +105,26 @@ def _const(value: float, size: int) -> Array:
     return np.full(size, value)
 
 
-SETPOINT_CHANNELS = ("pose", "internal", "gains", "wall")
+SETPOINT_CHANNELS = ("pose", "internal", "gains", "wall", "friction")
+SETPOINT_FULL_EXTRA = 2  # the friction channel's (b, c), after the torque channel's 6N
 
 
 def setpoint_indices(config: ResidualEnvConfig, n_arms: int) -> NDArray[np.intp]:
     """Where a ``setpoint`` action's entries go in the full modulation vector [d_pose (6), internal
-    wrench (6N), gain factors (4), torque channel (6N, with ``torque_channel``)]: the groups of
-    ``setpoint_channels`` in that order; ``wall`` is the two gated wall channels alone (d_pose z and
-    the S_env factor)."""
+    wrench (6N), gain factors (4), torque channel (6N), friction (2)]: the groups of
+    ``setpoint_channels`` in that order (the torque channel, with ``torque_channel``, before
+    ``friction``); ``wall`` is the two gated wall channels alone (d_pose z and the S_env factor)."""
     groups = {
         "pose": np.arange(6),
         "internal": np.arange(6, 6 + 6 * n_arms),
         "gains": np.arange(6 + 6 * n_arms, 10 + 6 * n_arms),
         "wall": np.array([GATED_POSE, 6 + 6 * n_arms + GATED_GAIN]),
     }
-    parts = [groups[c] for c in SETPOINT_CHANNELS if c in config.setpoint_channels]
+    parts = [groups[c] for c in SETPOINT_CHANNELS[:-1] if c in config.setpoint_channels]
     if config.torque_channel:
         parts.append(np.arange(10 + 6 * n_arms, 10 + 12 * n_arms))
+    if "friction" in config.setpoint_channels:
+        parts.append(np.arange(10 + 12 * n_arms, 10 + 12 * n_arms + SETPOINT_FULL_EXTRA))
     return np.concatenate(parts)
 
 
@@ -251,12 +257,15 @@ class SetpointScales:
     gain_log2: float = 1.0  # [-], gain factor 2 ** (gain_log2 a): [0.5, 2] for 1
     torque_force: float = 0.5  # [N], torque channel: EE force per arm
     torque_moment: float = 0.05  # [N m], torque channel: EE moment per arm
+    friction_viscous: float = 0.08  # [N m s/rad], friction channel: compensated viscous friction b
+    friction_coulomb: float = 0.008  # [N m], friction channel: compensated Coulomb friction c
     deadband: float = 0.0  # [-]: |a| <= deadband decodes to exactly zero, then (|a| - deadband) / (1 - deadband)
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.deadband < 1.0:
             raise ConfigError(f"setpoint.deadband: expected a number in [0, 1), got {self.deadband}")
-        for name in ("position", "rotation", "internal_force", "internal_moment", "torque_force", "torque_moment"):
+        for name in ("position", "rotation", "internal_force", "internal_moment", "torque_force", "torque_moment",
+                     "friction_viscous", "friction_coulomb"):
             non_negative(f"setpoint.{name}", getattr(self, name))
         non_negative("setpoint.gain_log2", self.gain_log2)
 
@@ -486,7 +495,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         self._grasp_o = self.nominal_scene.grasp_points_object()
         self.n_action = action_size(cfg, n, nj)
         self._setpoint_idx = setpoint_indices(cfg, n) if cfg.residual == "setpoint" else np.zeros(0, np.intp)
-        self._setpoint_full = np.zeros(10 + 12 * n)
+        self._setpoint_full = np.zeros(10 + 12 * n + SETPOINT_FULL_EXTRA)
         self.obs_layout = residual_observation_layout(n, self.n_action, cfg.history, cfg.features, nj)
         parts = _observation_parts(n, self.n_action, cfg.history, cfg.features, nj)
         self._obs_scale = np.concatenate([scale for _, scale in parts])
@@ -653,9 +662,10 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         quat = lay.get(self._inner_obs.astype(float), "object_quat")
         return self._grasp_o @ quat_to_matrix(quat / np.linalg.norm(quat)).T
 
-    def decode_setpoint(self, a: Array) -> tuple[Array, Array, Array, Array]:
-        """The modulation (d_pose (6,), d_h_int (6N,), gain_factors (4,), tau_res (nj N,)) of a setpoint
-        action ``a`` at the current state, dead band and gating applied (see the module docstring)."""
+    def decode_setpoint(self, a: Array) -> tuple[Array, Array, Array, Array, Array]:
+        """The modulation (d_pose (6,), d_h_int (6N,), gain_factors (4,), tau_res (nj N,), friction (2,))
+        of a setpoint action ``a`` at the current state, dead band and gating applied (see the module
+        docstring)."""
         n, nj, sp = self.n_arms, self.nj, self.config.setpoint
         if sp.deadband > 0.0:  # a policy output that is small (noise of a do-nothing policy) acts not at all
             a = np.sign(a) * np.maximum(np.abs(a) - sp.deadband, 0.0) / (1.0 - sp.deadband)
@@ -671,12 +681,13 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         d_h = internal_wrench(a[6 : 6 + 6 * n] * _per_arm(n, sp.internal_force, sp.internal_moment), r)
         tau = np.zeros(nj * n)
         if self.config.torque_channel:
-            w = a[10 + 6 * n :] * _per_arm(n, sp.torque_force, sp.torque_moment)
+            w = a[10 + 6 * n : 10 + 12 * n] * _per_arm(n, sp.torque_force, sp.torque_moment)
             w_ext = w - internal_wrench(w, r)
             q = self.inner.obs_layout.get(self._inner_obs.astype(float), "q").reshape(n, nj)
             for i, arm in enumerate(self._model_arms):
                 tau[nj * i : nj * i + nj] = arm.jacobian(q[i]).T @ w_ext[6 * i : 6 * i + 6]
-        return d_pose, d_h, 2.0 ** (sp.gain_log2 * gains_a), tau
+        friction = np.maximum(a[10 + 12 * n :], 0.0) * (sp.friction_viscous, sp.friction_coulomb)
+        return d_pose, d_h, 2.0 ** (sp.gain_log2 * gains_a), tau, friction
 
     def step(
         self, action: NDArray[np.float32]

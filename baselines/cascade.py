@@ -37,6 +37,9 @@ from coop_envs.baselines.kernel import (
     FP_B_ENV,
     FP_CMAX,
     FP_DT,
+    FP_FRIC_B,
+    FP_FRIC_C,
+    FP_FRIC_EPS,
     FP_KC,
     FP_KI_FORCE,
     FP_KI_INT,
@@ -171,7 +174,7 @@ class CascadeController:
         self.state = (self._sf, self._si)
         self.params = (pf, self._int_params(), tab)
         self._obs_shape = (self.layout.size,)
-        self.modulation = np.zeros(10 + 6 * n + n * nj)
+        self.modulation = np.zeros(10 + 6 * n + n * nj + 2)
         self.tau = np.zeros(n * nj)
         self.reset()
 
@@ -199,6 +202,8 @@ class CascadeController:
         fp[FP_SCALE] = cfg.internal.scale
         fp[FP_KC], fp[FP_CMAX] = cfg.object.correction_gain, cfg.object.correction_bound
         fp[FP_KI_INT], fp[FP_KI_FORCE], fp[FP_ZBOUND] = ad.ki_internal, ad.ki_force, ad.force_bound
+        fp[FP_FRIC_B], fp[FP_FRIC_C] = cfg.arm.joint_damping, cfg.arm.joint_frictionloss
+        fp[FP_FRIC_EPS] = cfg.friction_velocity_scale
         return fp
 
     def _gain_rows(self) -> Array:
@@ -227,17 +232,19 @@ class CascadeController:
         d_h_int: Array | None = None,
         gain_factors: Array | None = None,
         tau_res: Array | None = None,
+        friction: Array | None = None,
     ) -> None:
         """Set-point/gain/torque modulation, held until changed (INTERFACES.md); None = neutral.
 
         d_pose (6,): x_oc <- (p_c + d_pose[:3] [m], exp(d_pose[3:]) R_c) (world axes); d_h_int (n, 6) or
         (6n,): added to the desired internal wrench [N; N m] (the caller keeps it in Ker G);
         gain_factors (4,): factors on [S_env (wall model), S_o, B_o, S_i] (1 = nominal);
-        tau_res (n nj,): added to the joint torques [N m].
+        tau_res (n nj,): added to the joint torques [N m]; friction (2,): [b (N m s/rad), c (N m)] added
+        to the model's joint friction, compensated at every step as tau += b qd + c tanh(qd / eps).
         """
         n, m = self.n, self.modulation
         parts = ((d_pose, 0, 6, 0.0), (d_h_int, 6, 6 * n, 0.0), (gain_factors, 6 + 6 * n, 4, 1.0),
-                 (tau_res, 10 + 6 * n, n * self.nj, 0.0))
+                 (tau_res, 10 + 6 * n, n * self.nj, 0.0), (friction, 10 + 6 * n + n * self.nj, 2, 0.0))
         for value, start, size, neutral in parts:
             if value is None:
                 m[start : start + size] = neutral

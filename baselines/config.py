@@ -180,6 +180,9 @@ class CascadeConfig:
     arm_model: str = "philips"
     base_rotations: tuple[tuple[float, float, float], ...] = ()
     nullspace: NullspaceConfig = field(default_factory=NullspaceConfig)
+    # Joint friction compensation tau += b qd + c tanh(qd / friction_velocity_scale) with the model's
+    # (arm.joint_damping, arm.joint_frictionloss) plus the friction modulation; [rad/s].
+    friction_velocity_scale: float = 0.01
 
     def __post_init__(self) -> None:
         if self.arm_model not in ARM_MODELS or self.arm_model == "ideal":
@@ -188,6 +191,7 @@ class CascadeConfig:
         positive("timestep", self.timestep)
         positive("singular_det", self.singular_det)
         positive("damping_lambda", self.damping_lambda)
+        positive("friction_velocity_scale", self.friction_velocity_scale)
 
     def s_o(self) -> np.ndarray:
         """S_o = (S_o - Sigma S_env) + Sigma S_env, diagonal (6,)."""

@@ -68,7 +68,8 @@ FRAME_HAND, FRAME_WORLD, FRAME_RETUNE = 0, 1, 2
 # --- Float parameters (KernelParams.fp). ---
 FP_WALL_Z, FP_RADIUS, FP_S_ENV, FP_B_ENV, FP_DT, FP_ALPHA, FP_SING_DET, FP_LAM2 = 0, 1, 2, 3, 4, 5, 6, 7
 FP_SCALE, FP_KC, FP_CMAX, FP_KI_INT, FP_KI_FORCE, FP_ZBOUND = 8, 9, 10, 11, 12, 13
-FP_SIZE = 14
+FP_FRIC_B, FP_FRIC_C, FP_FRIC_EPS = 14, 15, 16  # model joint friction b [N m s/rad], c [N m], eps [rad/s]
+FP_SIZE = 17
 
 # --- Rows of KernelParams.g6 (diagonals of 6x6 gains). ---
 G_KP, G_KV, G_SEL, G_SO, G_BO, G_DOINV, G_S0, G_B0 = 0, 1, 2, 3, 4, 5, 6, 7
@@ -570,8 +571,8 @@ def controller_step(obs: Array, state: tuple, params: tuple, mod: Array, tau: Ar
     obs: the env observation (float32 or float64, read as float64); state = (sf, si): float64 and
     int64 buffers, updated in place; params = (pf, ip, tab): constant float64 buffer, int64
     switches/offsets, int64 field table; mod: [d_pose (6) | d_h_int (6n) | gain_factors (4) |
-    tau_res (n nj)] (see CascadeController.set_modulation). Returns 1 if a damped inverse of J was
-    used, else 0.
+    tau_res (n nj) | friction (2)] (see CascadeController.set_modulation). Returns 1 if a damped
+    inverse of J was used, else 0.
     """
     st, prm = unpack(state, params)
     ip, fp, g6 = prm.ip, prm.fp, prm.g6
@@ -582,6 +583,9 @@ def controller_step(obs: Array, state: tuple, params: tuple, mod: Array, tau: Ar
     first = st.ist[IS_INIT] == 0
     oq, oqd, owr = ip[IP_Q], ip[IP_QD], ip[IP_WRENCH]
     m_hint, m_gain, m_tau = 6, 6 + 6 * n, 10 + 6 * n
+    # Joint friction compensation b qd + c tanh(qd / eps): the model's (b, c) plus the modulation's.
+    fric_b, fric_c = fp[FP_FRIC_B] + mod[m_tau + n * nj], fp[FP_FRIC_C] + mod[m_tau + n * nj + 1]
+    fric = fric_b != 0.0 or fric_c != 0.0
     g_env, g_so, g_bo, g_si = mod[m_gain], mod[m_gain + 1], mod[m_gain + 2], mod[m_gain + 3]
     retune = ip[IP_FRAME] == FRAME_RETUNE
 
@@ -781,7 +785,7 @@ def controller_step(obs: Array, state: tuple, params: tuple, mod: Array, tau: Ar
             # docs/nullspace.md): qdd = qdd_0 + M^-1 J^T (J M^-1 J^T)^-1 (rhs - J qdd_0).
             singular |= nullspace_qdd(jac, st.mm[i], rhs6, ob[oq + i * nj : oq + (i + 1) * nj], qd, st.qpost[i],
                                       prm.nskp, prm.nskd, fp[FP_SING_DET], fp[FP_LAM2], st.ns, qdd)
-        # RNEA and the measured-wrench feedforward J^T h; then the torque residual.
+        # RNEA and the measured-wrench feedforward J^T h; then the torque residual and the friction model.
         ch, wk = _chain(prm, i), _work(st, i)
         tq = tau[i * nj : (i + 1) * nj]
         chain_rnea(ch, wk, qd, qdd, tq)
@@ -790,6 +794,8 @@ def controller_step(obs: Array, state: tuple, params: tuple, mod: Array, tau: Ar
             for r in range(6):
                 acc += jac[r, a] * ob[owr + 6 * i + r]
             tq[a] += acc + mod[m_tau + i * nj + a]
+            if fric:
+                tq[a] += fric_b * qd[a] + fric_c * math.tanh(qd[a] / fp[FP_FRIC_EPS])
 
     # 7. Advance the loop states and the adaptation to the next control instant.
     dt = fp[FP_DT]

@@ -348,6 +348,26 @@ def test_modulation_semantics() -> None:
         c.set_modulation(d_pose=np.zeros(5))
 
 
+def test_friction_compensation_model_and_modulation() -> None:
+    """The friction modulation (b, c) adds b qd + c tanh(qd / eps) to every joint torque (to 1e-12 N m
+    on recorded observations) and equals the same (b, c) as the controller's own arm model bit for bit."""
+    obs = recorded("wall_all_loops").astype(np.float64)
+    qd = obs[:, CoopImpedanceEnv().obs_layout.slices["qd"]]
+    cfg = load_controller_config("all_loops")
+    b, c, eps = 0.04, 0.003, cfg.friction_velocity_scale
+
+    def run(ctrl: CascadeController) -> np.ndarray:
+        return np.array([ctrl.compute(o).copy() for o in obs])
+
+    base = run(CascadeController(cfg, 2))
+    mod = CascadeController(cfg, 2)
+    mod.set_modulation(friction=np.array([b, c]))
+    modulated = run(mod)
+    np.testing.assert_allclose(modulated - base, b * qd + c * np.tanh(qd / eps), rtol=0.0, atol=1e-12)
+    model = dataclasses.replace(cfg, arm=dataclasses.replace(cfg.arm, joint_damping=b, joint_frictionloss=c))
+    assert np.array_equal(run(CascadeController(model, 2)), modulated)
+
+
 def _wall_force_error(controller: CascadeConfig, wall_stiffness: float) -> tuple[float, CascadeController]:
     """|mean contact force - 5 N| over the last 0.3 s of wall_all_loops on a wall of the given stiffness."""
     env = CoopImpedanceEnv(scenario="wall_all_loops", scene_overrides={"wall": {"stiffness": wall_stiffness}})

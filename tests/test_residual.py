@@ -56,7 +56,7 @@ def test_setpoint_dead_band_zeroes_small_actions_and_rescales_the_rest() -> None
     for _, info in _rollout(env, 2, 20, small)[1:]:
         assert all(info["reward_terms"][t] == 0.0 for t in ("internal_wrench", "contact_force", "pose"))
     env.reset(seed=2)
-    d_pose, _, gains, _ = env.decode_setpoint(np.full(env.action_space.shape, 0.5))
+    d_pose, _, gains, _, _ = env.decode_setpoint(np.full(env.action_space.shape, 0.5))
     assert d_pose[0] == pytest.approx(0.001 * 0.45 / 0.95, rel=1e-12)
     assert gains[1] == pytest.approx(2.0 ** (0.45 / 0.95), rel=1e-12)
     with pytest.raises(ConfigError, match="deadband"):
@@ -73,12 +73,34 @@ def test_wall_channels_hold_only_the_gated_wall_set_points() -> None:
         assert not env._contact
         assert all(info["reward_terms"][t] == 0.0 for t in ("internal_wrench", "contact_force", "pose"))
     env._contact = True
-    d_pose, d_h, gains, tau = env.decode_setpoint(a)
+    d_pose, d_h, gains, tau, friction = env.decode_setpoint(a)
     assert np.array_equal(d_pose, [0.0, 0.0, 0.0005, 0.0, 0.0, 0.0]) and not d_h.any() and not tau.any()
+    assert not friction.any()
     assert np.array_equal(gains, [0.5, 1.0, 1.0, 1.0])
     for bad in (("wall", "pose"), ("nope",), ()):
         with pytest.raises(ConfigError, match="setpoint_channels"):
             ResidualEnvConfig(setpoint_channels=bad)
+
+
+def test_friction_channel_stops_the_joint_friction_damage() -> None:
+    """setpoint_channels ['friction'] on joint_friction: the zero action is the cascade and ends the
+    episode in "damage"; the constant action that compensates the plant's friction (0.05 N m s/rad,
+    0.005 N m) runs to the time limit (docs/residual_rl.md, compensation); negative a decodes to 0."""
+    cfg = ResidualEnvConfig(base="cascade", setpoint_channels=("friction",), reward_baseline="none")
+    env = CoopImpedanceResidualEnv(cfg, mismatch="joint_friction")
+    assert env.action_space.shape == (2,)
+    env.reset(seed=0)
+    assert np.array_equal(env.decode_setpoint(np.array([-0.5, -1.0]))[4], [0.0, 0.0])
+    exact = np.array([0.05 / cfg.setpoint.friction_viscous, 0.005 / cfg.setpoint.friction_coulomb], np.float32)
+    np.testing.assert_allclose(env.decode_setpoint(exact.astype(float))[4], [0.05, 0.005], rtol=1e-6)
+    for seed in (109001, 109002):  # two seeds on which the cascade alone is damaged (compensation table)
+        for action, reason in ((np.zeros(2, np.float32), "damage"), (exact, "time_limit")):
+            env.reset(seed=seed)
+            done, info = False, {}
+            while not done:
+                _, _, terminated, truncated, info = env.step(action)
+                done = terminated or truncated
+            assert info["termination_reason"] == reason, (seed, action)
 
 
 def test_harm_weight_scales_only_the_harmful_terms() -> None:
