@@ -5,8 +5,10 @@
 ``HELD_OUT_SEED_BASE + S + k`` (training never uses seeds that high, see :mod:`coop_envs.agents.train`;
 for a randomized mismatch the seed also fixes the plant draw) once with the agent and once with each
 baseline: ``cascade`` (the agent's base controller with a zero residual, bit-identical to the cascade
-alone on that plant) and ``cascade_pi`` (the same controller with the integral set-point adaptation
-of ``configs/controllers/cascade_pi.yaml``, :func:`with_adaptation`). The env config is the one the
+alone on that plant), ``cascade_pi`` (the same controller with the integral set-point adaptation
+of ``configs/controllers/cascade_pi.yaml``, :func:`with_adaptation`), ``cascade_fid`` (with the
+online friction identification of ``configs/controllers/cascade_fid.yaml``) and ``cascade_pi_fid``
+(both). The env config is the one the
 agent was trained with (``config.yaml`` of its run directory); ``--scenario`` / ``--controller``
 replace its scenario / base controller for agent and baselines alike.
 
@@ -26,6 +28,11 @@ Metrics per episode (N, m, rad; RMS over the whole episode, which starts in stat
 (``*_rms_contact``: from the contact command's start, scenarios with contact) and over the phase
 before it (``*_rms_free``); ``episode_return`` (the env's reward); ``duration`` (s, simulated time
 until the episode ended); ``terminated``. A phase the episode never reached is NaN and left out of its mean.
+These RMS cover the steps an episode ran, so an episode that ends early (e.g. "damage" before the
+contact phase) scores no contact-force error for the contact it never made. The ``*_rms_horizon``
+pair scores every episode over the scenario's whole duration instead: after an early end the
+contact-force error is the commanded force (none delivered) and the internal-wrench error holds
+its last value (equal to the run RMS for an episode that ran to the end).
 Reported: mean and 95% bootstrap CI over episodes per policy, and the relative improvement of the
 agent over each baseline, 1 - mean(agent) / mean(baseline) (for the return: (R_agent - R_base) /
 |R_base|), with a paired bootstrap CI; ``improvement`` is the one over ``cascade``.
@@ -45,6 +52,7 @@ import numpy as np
 import yaml
 from coop_envs.agents.mismatch import MismatchConfig, load_mismatch
 from coop_envs.agents.residual_env import (
+    ADAPTIVE_BASES,
     CoopImpedanceResidualEnv,
     ResidualEnvConfig,
     action_size,
@@ -80,6 +88,8 @@ METRICS = (
     "internal_wrench_error_rms_contact",
     "contact_force_error_rms_free",
     "internal_wrench_error_rms_free",
+    "contact_force_error_rms_horizon",
+    "internal_wrench_error_rms_horizon",
     "episode_return",
     "duration",
     "terminated",
@@ -88,7 +98,8 @@ MOMENT_WEIGHT = 10.0  # [N / (N m)], as RewardWeights.moment_scale
 BOOTSTRAP_SAMPLES = 10_000
 VALIDATION_METRICS = ("contact_force_error_rms", "internal_wrench_error_rms")
 ZERO_RESIDUAL = "zero"  # --model zero: the zero residual (no trained agent)
-DEFAULT_BASELINES = ("cascade", "cascade_pi")  # evaluated beside the agent on the same episodes
+# The baselines evaluated beside the agent on the same episodes.
+DEFAULT_BASELINES = ("cascade", "cascade_pi", "cascade_fid", "cascade_pi_fid")
 
 
 def episode(env: CoopImpedanceResidualEnv, act: Act, seed: int) -> Rollout:
@@ -110,9 +121,25 @@ def episode_with_info(env: CoopImpedanceResidualEnv, act: Act, seed: int) -> tup
     return Rollout(**series, clipped=clipped, terminated=bool(terminated)), info
 
 
-def tracking_metrics(r: Rollout, contact_start: float | None = None) -> dict[str, float]:
+def commanded_force_profile(env: CoopImpedanceResidualEnv) -> NDArray[np.float64]:
+    """||f_ext,c|| [N] at every physics step of ``env``'s scenario (times dt, 2 dt, ..., duration), as
+    the rollouts record it: the ``*_rms_horizon`` metrics' contact-force error after an early end."""
+    ref, refs, dt = env.inner.reference, env._refs, env.dt
+    out, t = np.empty(round(env.scenario.duration / dt)), 0.0
+    for k in range(out.size):
+        t += dt  # accumulated as MuJoCo accumulates its time
+        ref.evaluate(t, refs)
+        out[k] = np.linalg.norm(refs.f_contact)
+    return out
+
+
+def tracking_metrics(
+    r: Rollout, contact_start: float | None = None, horizon_force: NDArray[np.float64] | None = None
+) -> dict[str, float]:
     """The module's metrics of one rollout (see the module docstring); ``contact_start`` [s] of the
-    scenario's contact command (None: no contact phase, the ``*_contact`` / ``*_free`` metrics are NaN)."""
+    scenario's contact command (None: no contact phase, the ``*_contact`` / ``*_free`` metrics are NaN);
+    ``horizon_force``: :func:`commanded_force_profile` of the scenario (None: the ``*_rms_horizon``
+    metrics are NaN)."""
     run = np.ones(len(r.time), bool)
 
     def rms(x: NDArray[np.float64], mask: NDArray[np.bool_] = run) -> float:
@@ -135,6 +162,14 @@ def tracking_metrics(r: Rollout, contact_start: float | None = None) -> dict[str
     for name, err in (("contact_force_error", force_err), ("internal_wrench_error", wrench_err)):
         out[f"{name}_rms_contact"] = rms(err, contact) if contact_start is not None else float("nan")
         out[f"{name}_rms_free"] = rms(err, free)
+    if horizon_force is not None:
+        rest = max(horizon_force.size - len(r.time), 0)
+        force_h = np.concatenate([force_err, horizon_force[len(r.time) :]])
+        wrench_h = np.concatenate([wrench_err, np.full(rest, wrench_err[-1])])
+        out["contact_force_error_rms_horizon"] = float(np.sqrt(np.mean(force_h**2)))
+        out["internal_wrench_error_rms_horizon"] = float(np.sqrt(np.mean(wrench_h**2)))
+    else:
+        out["contact_force_error_rms_horizon"] = out["internal_wrench_error_rms_horizon"] = float("nan")
     return out | {
         "episode_return": float(r.reward.sum()),
         "duration": float(r.time[-1]),
@@ -288,12 +323,11 @@ def observation_normalizer(
 
 
 def baseline_controller(name: str, base: CascadeConfig) -> CascadeConfig:
-    """The controller of baseline ``name``: ``cascade`` = ``base``; ``cascade_pi`` = ``base`` with the
-    adaptation of configs/controllers/cascade_pi.yaml; any other name is a controller config."""
-    if name == "cascade":
-        return base
-    if name == "cascade_pi":
-        return with_adaptation(base, load_controller_config("cascade_pi"))
+    """The controller of baseline ``name``: ``cascade`` = ``base``; an adaptive baseline
+    (``cascade_pi``, ``cascade_fid``, ``cascade_pi_fid``; ADAPTIVE_BASES) = ``base`` with its adaptive
+    parts; any other name is a controller config."""
+    if name in ADAPTIVE_BASES:
+        return with_adaptation(base, name)
     return load_controller_config(name)
 
 
@@ -425,7 +459,8 @@ def evaluate_agent(
         rollouts[name] = [episode(env, zero, s) for s in tqdm(seeds, desc=f"{label} / {name}", unit="ep")]
     contact = agent_env.scenario.contact
     start = contact.ramp.start if contact is not None else None
-    per_ep = {k: [tracking_metrics(r, start) for r in v] for k, v in rollouts.items()}
+    horizon = commanded_force_profile(agent_env)
+    per_ep = {k: [tracking_metrics(r, start, horizon) for r in v] for k, v in rollouts.items()}
     doc = {
         "model": str(model_path),
         "name": mm.name,

@@ -31,7 +31,9 @@ decides at ``decision_hz`` (default 50 Hz = 20 physics steps per decision); its 
 
 ``base="none"`` drops the cascade (the from-scratch learner): the ``joint_torque`` action is then
 the whole torque, torque_scale = the torque limits. ``base="cascade_pi"`` is the cascade with the
-integral set-point adaptation of ``configs/controllers/cascade_pi.yaml``. With ``a = 0`` the
+integral set-point adaptation of ``configs/controllers/cascade_pi.yaml``, ``"cascade_fid"`` with the
+online friction identification of ``configs/controllers/cascade_fid.yaml``, ``"cascade_pi_fid"``
+with both (:data:`ADAPTIVE_BASES`). With ``a = 0`` the
 rollout is bit-identical to the base controller alone on the same plant.
 
 Observation: see :func:`residual_observation_layout` (``env.obs_layout`` maps names to slices): the
@@ -318,7 +320,7 @@ class ResidualEnvConfig:
     mismatch: str = "nominal"  # configs/mismatch/NAME.yaml or a path
     initial_offset_std: tuple[float, float] = (0.002, 0.01)  # [m], [rad]
     decision_hz: float = 50.0
-    base: Literal["cascade", "cascade_pi", "none"] = "cascade"
+    base: Literal["cascade", "cascade_pi", "cascade_fid", "cascade_pi_fid", "none"] = "cascade"
     residual: Literal["setpoint", "ee_wrench", "joint_torque"] = "setpoint"
     setpoint: SetpointScales = field(default_factory=SetpointScales)
     setpoint_channels: tuple[str, ...] = ("pose", "internal", "gains")  # setpoint: the groups the action holds
@@ -413,18 +415,30 @@ def residual_scenario(config: ResidualEnvConfig) -> ScenarioConfig:
     return dataclasses.replace(scenario, initial_offset=offset)
 
 
-def with_adaptation(base: CascadeConfig, pi: CascadeConfig) -> CascadeConfig:
-    """``base`` with the integral set-point adaptation of ``pi`` (cascade_pi on any base controller)."""
-    return dataclasses.replace(base, name=f"{base.name}+pi", adaptation=pi.adaptation)
+# The classical adaptive baselines: the controller configs whose adaptive parts (the integral
+# set-point adaptation, the friction identification) are added to the base controller.
+ADAPTIVE_BASES: dict[str, tuple[str, ...]] = {
+    "cascade": (), "cascade_pi": ("cascade_pi",), "cascade_fid": ("cascade_fid",),
+    "cascade_pi_fid": ("cascade_pi", "cascade_fid"),
+}
+_ADAPTIVE_FIELDS = {"cascade_pi": "adaptation", "cascade_fid": "friction_identification"}
+
+
+def with_adaptation(base: CascadeConfig, name: str) -> CascadeConfig:
+    """``base`` with the adaptive parts of the adaptive baseline ``name`` (:data:`ADAPTIVE_BASES`):
+    cascade_pi's ``adaptation``, cascade_fid's ``friction_identification``, on any base controller."""
+    out = base
+    for part in ADAPTIVE_BASES[name]:
+        field_name = _ADAPTIVE_FIELDS[part]
+        out = dataclasses.replace(out, **{field_name: getattr(load_controller_config(part), field_name)})
+    return out if out is base else dataclasses.replace(out, name=f"{base.name}+{name.removeprefix('cascade_')}")
 
 
 def base_controller_config(config: ResidualEnvConfig, scenario: ScenarioConfig) -> CascadeConfig:
-    """The base controller: ``config.controller`` or the scenario's; ``base="cascade_pi"`` adds the
-    adaptation of configs/controllers/cascade_pi.yaml."""
+    """The base controller: ``config.controller`` or the scenario's, with the adaptive parts of
+    ``config.base`` (:func:`with_adaptation`)."""
     cfg = load_controller_config(config.controller or scenario.controller)
-    if config.base == "cascade_pi":
-        return with_adaptation(cfg, load_controller_config("cascade_pi"))
-    return cfg
+    return with_adaptation(cfg, config.base) if config.base in ADAPTIVE_BASES else cfg
 
 
 class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):

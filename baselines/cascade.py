@@ -37,6 +37,12 @@ from coop_envs.baselines.kernel import (
     FP_B_ENV,
     FP_CMAX,
     FP_DT,
+    FP_FID_BMAX,
+    FP_FID_CMAX,
+    FP_FID_DB,
+    FP_FID_DC,
+    FP_FID_LAM,
+    FP_FID_P0,
     FP_FRIC_B,
     FP_FRIC_C,
     FP_FRIC_EPS,
@@ -204,6 +210,9 @@ class CascadeController:
         fp[FP_KI_INT], fp[FP_KI_FORCE], fp[FP_ZBOUND] = ad.ki_internal, ad.ki_force, ad.force_bound
         fp[FP_FRIC_B], fp[FP_FRIC_C] = cfg.arm.joint_damping, cfg.arm.joint_frictionloss
         fp[FP_FRIC_EPS] = cfg.friction_velocity_scale
+        fid = cfg.friction_identification
+        fp[FP_FID_LAM], fp[FP_FID_P0] = fid.forgetting, fid.initial_covariance
+        (fp[FP_FID_DB], fp[FP_FID_DC]), (fp[FP_FID_BMAX], fp[FP_FID_CMAX]) = fid.dead_zone, fid.max_compensation
         return fp
 
     def _gain_rows(self) -> Array:
@@ -258,6 +267,12 @@ class CascadeController:
     def internal_wrench(self) -> Array:
         """(n, 6) the (filtered) internal wrench of the last step, from the measured wrenches [N; N m]."""
         return self.views["hfilt"]
+
+    @property
+    def friction_estimate(self) -> Array:
+        """The friction identification's estimate (link-mass factor - 1 [-], b [N m s/rad], c [N m]);
+        zeros with the identification off (FrictionIdentificationConfig)."""
+        return self.views["fid_th"]
 
     @property
     def singular_steps(self) -> int:

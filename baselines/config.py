@@ -158,6 +158,35 @@ class AdaptationConfig:
 
 
 @dataclass(frozen=True)
+class FrictionIdentificationConfig:
+    """Online identification of the plant's joint friction and its compensation (forgetting 0 = off).
+
+    Every control step while no contact is commanded (f_cmd <= 0; frozen after), recursive least
+    squares with forgetting factor ``forgetting`` on each joint's equation
+    tau_prev - RNEA_model(q, qd, qdd) - J^T h = th0 RNEA_model + th1 qd + th2 tanh(qd / eps),
+    qdd = (qd - qd_prev) / dt, th = (link-mass factor - 1, viscous b, Coulomb c), shared by every joint
+    and arm, th(0) = 0, P(0) = initial_covariance I at each episode start. The compensation adds
+    clip(th1 - dead_zone[0], 0, max_compensation[0]) qd + clip(th2 - dead_zone[1], 0, max_compensation[1])
+    tanh(qd / eps) to the joint torques (eps = CascadeConfig.friction_velocity_scale). The dead zone
+    keeps estimation noise on a frictionless plant from being fed back (docs/residual_rl.md).
+    """
+
+    forgetting: float = 0.0  # [-] per step, in (0, 1]; 0 = off
+    initial_covariance: float = 100.0  # [-]
+    dead_zone: tuple[float, float] = (0.02, 0.002)  # [N m s/rad, N m]
+    max_compensation: tuple[float, float] = (0.1, 0.01)  # [N m s/rad, N m]
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.forgetting <= 1.0:
+            raise ConfigError(f"friction_identification.forgetting: expected a number in [0, 1], got {self.forgetting}")
+        positive("friction_identification.initial_covariance", self.initial_covariance)
+        for name in ("dead_zone", "max_compensation"):
+            v = getattr(self, name)
+            if len(v) != 2 or min(v) < 0:
+                raise ConfigError(f"friction_identification.{name}: expected 2 numbers >= 0, got {v!r}")
+
+
+@dataclass(frozen=True)
 class CascadeConfig:
     """The whole cascade: loops, the controller's models of the arms and of the environment."""
 
@@ -183,6 +212,7 @@ class CascadeConfig:
     # Joint friction compensation tau += b qd + c tanh(qd / friction_velocity_scale) with the model's
     # (arm.joint_damping, arm.joint_frictionloss) plus the friction modulation; [rad/s].
     friction_velocity_scale: float = 0.01
+    friction_identification: FrictionIdentificationConfig = field(default_factory=FrictionIdentificationConfig)
 
     def __post_init__(self) -> None:
         if self.arm_model not in ARM_MODELS or self.arm_model == "ideal":

@@ -69,13 +69,16 @@ FRAME_HAND, FRAME_WORLD, FRAME_RETUNE = 0, 1, 2
 FP_WALL_Z, FP_RADIUS, FP_S_ENV, FP_B_ENV, FP_DT, FP_ALPHA, FP_SING_DET, FP_LAM2 = 0, 1, 2, 3, 4, 5, 6, 7
 FP_SCALE, FP_KC, FP_CMAX, FP_KI_INT, FP_KI_FORCE, FP_ZBOUND = 8, 9, 10, 11, 12, 13
 FP_FRIC_B, FP_FRIC_C, FP_FRIC_EPS = 14, 15, 16  # model joint friction b [N m s/rad], c [N m], eps [rad/s]
-FP_SIZE = 17
+# Online friction identification (FrictionIdentificationConfig): RLS forgetting (0 = off), P(0) scale,
+# dead zones and bounds of the compensated (b, c).
+FP_FID_LAM, FP_FID_P0, FP_FID_DB, FP_FID_DC, FP_FID_BMAX, FP_FID_CMAX = 17, 18, 19, 20, 21, 22
+FP_SIZE = 23
 
 # --- Rows of KernelParams.g6 (diagonals of 6x6 gains). ---
 G_KP, G_KV, G_SEL, G_SO, G_BO, G_DOINV, G_S0, G_B0 = 0, 1, 2, 3, 4, 5, 6, 7
 
 # --- Integer state (KernelState.ist). ---
-IS_INIT, IS_SINGULAR = 0, 1
+IS_INIT, IS_SINGULAR, IS_FID_PREV = 0, 1, 2  # IS_FID_PREV: the identification holds a previous step
 
 # --- Trajectory slots of KernelState (p, r, v, w, a, dw): x_oc, x_od, then x_id and x_ir per arm. ---
 SLOT_OC, SLOT_OD = 0, 1
@@ -97,7 +100,7 @@ NULLSPACE_FIELDS = tuple("ns_" + f for f in NullspaceWork._fields)
 STATE_FIELDS = (
     "ob", "tp", "tr", "tv", "tw", "ta", "tdw", "grasp_r", "grasp_rot", "r0", "dinv", "bimp", "simp",
     "hint", "hfilt", "hoff", "hmeas", "gram", "sc", "p", "r", "jac", "jdq", "qdd", "mm", "sm", "sv",
-    *CHAIN_WORK_FIELDS, "qpost", *NULLSPACE_FIELDS,
+    *CHAIN_WORK_FIELDS, "qpost", *NULLSPACE_FIELDS, "fid_th", "fid_p", "fid_qd", "fid_tau", "fid_v",
 )
 PARAM_FIELDS = ("fp", "g6", *Chain._fields, "nskp", "nskd")
 
@@ -114,6 +117,7 @@ def state_shapes(n: int, nj: int, obs_size: int) -> dict[str, tuple[int, ...]]:
         "hmeas": (n, 6), "gram": (6, 6), "sc": (2,), "p": (n, 3), "r": (n, 3, 3), "jac": (n, 6, nj),
         "jdq": (n, 6), "qdd": (n, nj), "mm": (n, nj, nj), "sm": (6, k, k), "sv": (12, k),
         **work, "qpost": (n, nj), **ns,
+        "fid_th": (3,), "fid_p": (3, 3), "fid_qd": (n, nj), "fid_tau": (n, nj), "fid_v": (2, nj),
     }
 
 
@@ -180,6 +184,11 @@ class KernelState(NamedTuple):
     work: ChainWork  # the arm model's work arrays, each stacked over arms (leading axis n)
     qpost: Array  # (n, nj) posture of the null-space PD: q at the first step (redundant arms)
     ns: NullspaceWork  # work arrays of the null-space resolution (redundant arms)
+    fid_th: Array  # (3,) friction identification estimate [mass factor - 1 (-), b (N m s/rad), c (N m)]
+    fid_p: Array  # (3, 3) its RLS covariance
+    fid_qd: Array  # (n, nj) qd of the previous step [rad/s]
+    fid_tau: Array  # (n, nj) the torques of the previous step [N m]
+    fid_v: Array  # (2, nj) scratch: [RNEA at the measured acceleration, measured acceleration]
 
 
 @njit(cache=True, inline="always")
@@ -228,8 +237,9 @@ def unpack(state: tuple, params: tuple) -> tuple[KernelState, KernelParams]:
         view2(sf, tab, 37),
         NullspaceWork(view2(sf, tab, 38), view2(sf, tab, 39), view2(sf, tab, 40), view2(sf, tab, 41),
                       view1(sf, tab, 42), view1(sf, tab, 43)),
+        view1(sf, tab, 44), view2(sf, tab, 45), view2(sf, tab, 46), view2(sf, tab, 47), view2(sf, tab, 48),
     )
-    q = 44  # first params row
+    q = 49  # first params row
     chain = Chain(view4(pf, tab, q + 2), view3(pf, tab, q + 3), view3(pf, tab, q + 4), view2(pf, tab, q + 5),
                   view3(pf, tab, q + 6), view4(pf, tab, q + 7), view2(pf, tab, q + 8), view3(pf, tab, q + 9),
                   view2(pf, tab, q + 10), view2(pf, tab, q + 11))
@@ -583,9 +593,6 @@ def controller_step(obs: Array, state: tuple, params: tuple, mod: Array, tau: Ar
     first = st.ist[IS_INIT] == 0
     oq, oqd, owr = ip[IP_Q], ip[IP_QD], ip[IP_WRENCH]
     m_hint, m_gain, m_tau = 6, 6 + 6 * n, 10 + 6 * n
-    # Joint friction compensation b qd + c tanh(qd / eps): the model's (b, c) plus the modulation's.
-    fric_b, fric_c = fp[FP_FRIC_B] + mod[m_tau + n * nj], fp[FP_FRIC_C] + mod[m_tau + n * nj + 1]
-    fric = fric_b != 0.0 or fric_c != 0.0
     g_env, g_so, g_bo, g_si = mod[m_gain], mod[m_gain + 1], mod[m_gain + 2], mod[m_gain + 3]
     retune = ip[IP_FRAME] == FRAME_RETUNE
 
@@ -608,6 +615,11 @@ def controller_step(obs: Array, state: tuple, params: tuple, mod: Array, tau: Ar
         for i in range(n):
             for k in range(6):
                 st.hoff[i, k] = 0.0
+        st.ist[IS_FID_PREV] = 0
+        for r in range(3):
+            st.fid_th[r] = 0.0
+            for c in range(3):
+                st.fid_p[r, c] = fp[FP_FID_P0] if r == c else 0.0
 
     # Commanded object trajectory x_oc, with the set-point modulation and the cascade_pi z offset.
     o = ip[IP_REF_POS]
@@ -701,6 +713,19 @@ def controller_step(obs: Array, state: tuple, params: tuple, mod: Array, tau: Ar
 
     # 5-6. Internal-force impedance (T3.33) and task-space inverse dynamics (T3.18/T3.19) per arm.
     frame = ip[IP_FRAME]
+    # Joint friction compensation b qd + c tanh(qd / eps): the model's (b, c), the modulation's and,
+    # with the identification on, its estimate (updated here, frozen while contact is commanded).
+    fric_b, fric_c = fp[FP_FRIC_B] + mod[m_tau + n * nj], fp[FP_FRIC_C] + mod[m_tau + n * nj + 1]
+    if fp[FP_FID_LAM] > 0.0:
+        if st.ist[IS_FID_PREV] != 0 and ob[ip[IP_REF_CONTACT] + 2] <= 0.0:
+            for i in range(n):
+                qd_i, h_i = ob[oqd + i * nj : oqd + (i + 1) * nj], ob[owr + 6 * i : owr + 6 * i + 6]
+                _identify_friction(prm, st, i, nj, qd_i, h_i)
+        st.ist[IS_FID_PREV] = 1
+        fric_b += min(max(st.fid_th[1] - fp[FP_FID_DB], 0.0), fp[FP_FID_BMAX])
+        fric_c += min(max(st.fid_th[2] - fp[FP_FID_DC], 0.0), fp[FP_FID_CMAX])
+    fric = fric_b != 0.0 or fric_c != 0.0
+
     singular = 0
     kp, kv = g6[G_KP], g6[G_KV]
     e6, ed6, u6, t6 = st.sv[2], st.sv[3], st.sv[4], st.sv[5]
@@ -796,6 +821,8 @@ def controller_step(obs: Array, state: tuple, params: tuple, mod: Array, tau: Ar
             tq[a] += acc + mod[m_tau + i * nj + a]
             if fric:
                 tq[a] += fric_b * qd[a] + fric_c * math.tanh(qd[a] / fp[FP_FRIC_EPS])
+            st.fid_qd[i, a] = qd[a]
+            st.fid_tau[i, a] = tq[a]
 
     # 7. Advance the loop states and the adaptation to the next control instant.
     dt = fp[FP_DT]
@@ -821,6 +848,39 @@ def controller_step(obs: Array, state: tuple, params: tuple, mod: Array, tau: Ar
         st.sc[1] = min(max(z, -fp[FP_ZBOUND]), fp[FP_ZBOUND])
     st.ist[IS_SINGULAR] += singular
     return singular
+
+
+@njit(cache=True)
+def _identify_friction(prm: KernelParams, st: KernelState, i: int, nj: int, qd: Array, h: Array) -> None:
+    """One recursive-least-squares step of the friction identification on arm i's nj joint equations
+    tau_prev - RNEA(q, qd, qdd) - J^T h = th0 RNEA + th1 qd + th2 tanh(qd / eps), qdd = (qd - qd_prev) / dt
+    (the unmodelled joint torque: link-mass error, viscous and Coulomb friction), forgetting lambda.
+    Needs the arm model at the current q (section 1); overwrites the chain work's w/dw/a."""
+    fp = prm.fp
+    rn, qdd = st.fid_v[0], st.fid_v[1]
+    for a in range(nj):
+        qdd[a] = (qd[a] - st.fid_qd[i, a]) / fp[FP_DT]
+    chain_rnea(_chain(prm, i), _work(st, i), qd, qdd, rn)
+    lam, th, pm, jac = fp[FP_FID_LAM], st.fid_th, st.fid_p, st.jac[i]
+    for a in range(nj):
+        jth = 0.0
+        for r in range(6):
+            jth += jac[r, a] * h[r]
+        d = st.fid_tau[i, a] - rn[a] - jth
+        f0, f1, f2 = rn[a], qd[a], math.tanh(qd[a] / fp[FP_FRIC_EPS])
+        p0 = pm[0, 0] * f0 + pm[0, 1] * f1 + pm[0, 2] * f2
+        p1 = pm[1, 0] * f0 + pm[1, 1] * f1 + pm[1, 2] * f2
+        p2 = pm[2, 0] * f0 + pm[2, 1] * f1 + pm[2, 2] * f2
+        den = lam + f0 * p0 + f1 * p1 + f2 * p2
+        g0, g1, g2 = p0 / den, p1 / den, p2 / den
+        e = d - (f0 * th[0] + f1 * th[1] + f2 * th[2])
+        th[0] += g0 * e
+        th[1] += g1 * e
+        th[2] += g2 * e
+        gs, ps = (g0, g1, g2), (p0, p1, p2)
+        for r in range(3):
+            for c in range(3):
+                pm[r, c] = (pm[r, c] - gs[r] * ps[c]) / lam
 
 
 @njit(cache=True)

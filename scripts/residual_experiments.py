@@ -29,6 +29,9 @@ Experiments on ``wall_all_loops`` (zero residual = the base controller alone), s
    RNEA_model, qd, tanh(qd / eps); forgetting 0.999). Seeds ``HELD_OUT_SEED_BASE + 9100 + k``.
 9. ``solver``: ``joint_friction`` (cascade) with MuJoCo's default solver settings and with 1000
    iterations, tolerance 1e-14 and 200 line-search iterations: whether the damage follows the solver.
+10. ``adaptive``: the four classical baselines (cascade, cascade_pi, cascade_fid, cascade_pi_fid) on
+   nominal, joint_friction and randomized_heldout (seeds ``HELD_OUT_SEED_BASE + 9100 + k``), both
+   scenarios: RMS over the steps run and over the whole horizon (``*_rms_horizon``), early ends.
 
 Run: ``python scripts/residual_experiments.py EXPERIMENT [--episodes N]``.
 """
@@ -315,6 +318,28 @@ def solver(episodes: int) -> None:
         print(f"| {label} (iterations {opt.iterations}, tol {opt.tolerance:g}) | {'; '.join(rows)} |", flush=True)
 
 
+def adaptive(episodes: int) -> None:
+    from coop_envs.agents.evaluate import commanded_force_profile
+
+    print("| scenario | plant | base | ended early | CF RMS run / horizon [N] | IW RMS run / horizon [N-eq] |")
+    print("|---|---|---|---|---|---|")
+    for scenario in ("wall_all_loops", "free_motion_internal"):
+        for mismatch in ("nominal", "joint_friction", "randomized_heldout"):
+            for base in ("cascade", "cascade_pi", "cascade_fid", "cascade_pi_fid"):
+                cfg = evaluation_config(ResidualEnvConfig(scenario=scenario, base=base, residual="joint_torque"))
+                env = CoopImpedanceResidualEnv(cfg, mismatch=mismatch, record=True)
+                contact = env.scenario.contact
+                start, horizon = (contact.ramp.start if contact else None), commanded_force_profile(env)
+                zero = np.zeros(env.action_space.shape, np.float32)
+                ms = [tracking_metrics(episode(env, lambda obs, zero=zero: zero, SEED0 + 100 + k), start, horizon)
+                      for k in range(episodes)]
+                mean = {key: float(np.mean([m[key] for m in ms])) for key in ms[0]}
+                print(f"| {scenario} | {mismatch} | {base} | {sum(m['terminated'] for m in ms):.0f}/{episodes} | "
+                      f"{mean['contact_force_error_rms']:.3f} / {mean['contact_force_error_rms_horizon']:.3f} | "
+                      f"{mean['internal_wrench_error_rms']:.4f} / {mean['internal_wrench_error_rms_horizon']:.4f} |",
+                      flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("experiment", choices=EXPERIMENTS)
@@ -325,7 +350,8 @@ def main() -> None:
 
 EXPERIMENTS = {"types": types, "friction": friction, "authority": authority, "tradeoff": tradeoff,
                "calibrate": calibrate, "throughput": throughput, "attribution": attribution,
-               "compensation": compensation, "solver": solver}
+               "compensation": compensation, "solver": solver,
+               "adaptive": adaptive}
 
 if __name__ == "__main__":
     main()

@@ -229,3 +229,28 @@ def test_do_no_harm_training_with_vecnormalize(tmp_path: Path) -> None:
     assert act(env.reset(seed=0)[0]).shape == env.action_space.shape
     run = json.loads((tmp_path / "run.json").read_text())
     assert run["env_decisions"] >= 128 and run["gradient_steps"] > 0
+
+
+def test_horizon_metrics_score_early_ends_over_the_whole_scenario() -> None:
+    """commanded_force_profile equals the recorded commanded force of a full episode bit for bit, and
+    there the *_rms_horizon metrics equal the run RMS; an episode that ends in "damage" before contact
+    has run contact-force RMS 0 but the horizon RMS of its commanded force over the steps it missed."""
+    from coop_envs.agents.evaluate import commanded_force_profile, episode_with_info, tracking_metrics
+
+    cfg = ResidualEnvConfig(base="cascade", setpoint_channels=("wall",), reward_baseline="none")
+    env = CoopImpedanceResidualEnv(cfg, mismatch="joint_friction", record=True)
+    horizon, start = commanded_force_profile(env), env.scenario.contact.ramp.start
+    zero = np.zeros(env.action_space.shape, np.float32)
+    full, info = episode_with_info(env, lambda obs: zero, 109000)
+    assert info["termination_reason"] == "time_limit"
+    assert np.array_equal(np.linalg.norm(full.contact_force_commanded, axis=1), horizon)
+    m = tracking_metrics(full, start, horizon)
+    assert m["contact_force_error_rms_horizon"] == m["contact_force_error_rms"]
+    assert m["internal_wrench_error_rms_horizon"] == m["internal_wrench_error_rms"]
+    short, info = episode_with_info(env, lambda obs: zero, 109002)
+    assert info["termination_reason"] == "damage" and len(short.time) < horizon.size
+    m = tracking_metrics(short, start, horizon)
+    assert m["contact_force_error_rms"] == 0.0
+    expected = np.sqrt(np.sum(horizon[len(short.time) :] ** 2) / horizon.size)
+    assert abs(m["contact_force_error_rms_horizon"] - expected) < 1e-12
+    assert m["internal_wrench_error_rms_horizon"] > m["internal_wrench_error_rms"]
