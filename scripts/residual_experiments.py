@@ -32,6 +32,8 @@ Experiments on ``wall_all_loops`` (zero residual = the base controller alone), s
 10. ``adaptive``: the four classical baselines (cascade, cascade_pi, cascade_fid, cascade_pi_fid) on
    nominal, joint_friction and randomized_heldout (seeds ``HELD_OUT_SEED_BASE + 9100 + k``), both
    scenarios: RMS over the steps run and over the whole horizon (``*_rms_horizon``), early ends.
+11. ``fid_sensitivity``: cascade_fid with its dead zone halved and 1.5x, and forgetting 0.99 / 0.9999
+   instead of 0.999, on nominal and randomized_heldout (wall_all_loops, seeds as ``adaptive``).
 
 Run: ``python scripts/residual_experiments.py EXPERIMENT [--episodes N]``.
 """
@@ -340,6 +342,35 @@ def adaptive(episodes: int) -> None:
                       flush=True)
 
 
+def fid_sensitivity(episodes: int) -> None:
+    from coop_envs.agents.evaluate import commanded_force_profile
+    from coop_envs.agents.residual_env import with_adaptation
+    from coop_envs.baselines.config import load_controller_config
+
+    print("| forgetting | dead zone (b, c) | plant | ended early | CF RMS run / horizon [N] | "
+          "IW RMS run / horizon [N-eq] |")
+    print("|---|---|---|---|---|---|")
+    fid = with_adaptation(load_controller_config("all_loops"), "cascade_fid")
+    ident = fid.friction_identification
+    for lam, dz in ((0.999, 1.0), (0.999, 0.5), (0.999, 1.5), (0.99, 1.0), (0.9999, 1.0)):
+        dead = (dz * ident.dead_zone[0], dz * ident.dead_zone[1])
+        ctrl = dataclasses.replace(fid, friction_identification=dataclasses.replace(ident, forgetting=lam,
+                                                                                    dead_zone=dead))
+        for mismatch in ("nominal", "randomized_heldout"):
+            cfg = evaluation_config(ResidualEnvConfig(scenario="wall_all_loops", residual="joint_torque"))
+            env = CoopImpedanceResidualEnv(cfg, mismatch=mismatch, record=True, controller=ctrl)
+            start, horizon = env.scenario.contact.ramp.start, commanded_force_profile(env)
+            zero = np.zeros(env.action_space.shape, np.float32)
+            ms = [tracking_metrics(episode(env, lambda obs, zero=zero: zero, SEED0 + 100 + k), start, horizon)
+                  for k in range(episodes)]
+            mean = {key: float(np.mean([m[key] for m in ms])) for key in ms[0]}
+            ended = sum(m["terminated"] for m in ms)
+            print(f"| {lam} | {dead[0]:g}, {dead[1]:g} | {mismatch} | {ended:.0f}/{episodes} | "
+                  f"{mean['contact_force_error_rms']:.3f} / {mean['contact_force_error_rms_horizon']:.3f} | "
+                  f"{mean['internal_wrench_error_rms']:.4f} / {mean['internal_wrench_error_rms_horizon']:.4f} |",
+                  flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("experiment", choices=EXPERIMENTS)
@@ -351,7 +382,7 @@ def main() -> None:
 EXPERIMENTS = {"types": types, "friction": friction, "authority": authority, "tradeoff": tradeoff,
                "calibrate": calibrate, "throughput": throughput, "attribution": attribution,
                "compensation": compensation, "solver": solver,
-               "adaptive": adaptive}
+               "adaptive": adaptive, "fid_sensitivity": fid_sensitivity}
 
 if __name__ == "__main__":
     main()
