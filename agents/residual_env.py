@@ -66,6 +66,7 @@ from typing import Any, ClassVar, Literal
 import gymnasium as gym
 import numpy as np
 from coop_envs.agents.mismatch import MismatchConfig, PlantMismatch, load_mismatch
+from coop_envs.agents.obs_kernel import OBS_CLIP, ObservationKernel
 from coop_envs.baselines.cascade import CascadePolicy
 from coop_envs.baselines.config import CascadeConfig, load_controller_config
 from coop_envs.baselines.fused import RESIDUAL_TERMS, FusedLoop
@@ -74,7 +75,8 @@ from gymnasium.error import ResetNeeded
 from numpy.typing import NDArray
 
 from coop_envs import core
-from coop_envs.arm_model import ArmModel
+from coop_envs.arm_model import EE_FRAME, ArmModel
+from coop_envs.chain import chain_from_pinocchio
 from coop_envs.config import from_dict, load_yaml, non_negative, positive, replace_nested
 from coop_envs.env import DEFAULT_SCENARIO, CoopImpedanceEnv, ObservationLayout
 from coop_envs.errors import ConfigError, InvalidActionError
@@ -86,7 +88,6 @@ from coop_envs.task import RewardWeights, TerminationLimits, reward_terms
 
 Array = NDArray[np.float64]
 
-OBS_CLIP = 10.0
 TRACKING_TERMS = ("internal_wrench", "contact_force", "pose")
 GATED_POSE = 2  # d_pose z: the wall (contact) direction
 GATED_GAIN = 0  # gain_factors[0]: the controller's wall stiffness S_env
@@ -512,6 +513,13 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         self._twin: CoopImpedanceResidualEnv | None = None
         self._base_terms = np.zeros((self.decisions_per_episode, len(TRACKING_TERMS)))
         self._base_scale = np.ones((2, len(TRACKING_TERMS)))
+        wall = self.controller_config.environment
+        self._obs_kernel = ObservationKernel(
+            self.inner.obs_layout.slices, self.obs_layout.slices, n, nj, self.n_action,
+            np.array([cfg.decision_hz, self.scenario.duration, wall.object_radius, wall.wall_position, wall.stiffness]),
+            self._grasp_o, [chain_from_pinocchio(arm.model, EE_FRAME) for arm in self._model_arms],
+            self._obs_scale, self._limit,
+        )
 
     def _make_inner(self, plant: PlantMismatch) -> CoopImpedanceEnv:
         """The plant env for ``plant``: its scene, sensor model and motor gains; the commands (the
@@ -799,16 +807,19 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
 
     # --- observation ---------------------------------------------------------------------------
     def _errors(self) -> dict[str, Array]:
-        """The tracking errors (SI units) at the current inner observation, by layout part name."""
+        """The tracking errors (SI units) at the current inner observation, by layout part name (reference
+        path). The rotation error and the measured internal wrench come from the compiled primitive
+        :func:`coop_envs.agents.obs_kernel.object_terms` that the fast path calls too: NumPy would
+        compute their small matrix products and the 6x6 solve in BLAS/LAPACK's summation order, which
+        compiled code cannot reproduce bit for bit."""
         o = self._inner_obs.astype(float)
         lay = self.inner.obs_layout
-        quat = lay.get(o, "object_quat")
-        r_o = quat_to_matrix(quat / np.linalg.norm(quat))
-        h_int = internal_wrench(lay.get(o, "wrench"), self._grasp_o @ r_o.T)
+        rot_err, h_int = self._obs_kernel.object_terms(lay.get(o, "object_quat"), lay.get(o, "wrench"),
+                                                       lay.get(o, "ref_rot"))
         f_err = lay.get(o, "ref_contact_force")[2:] - lay.get(o, "contact_force")[2:]
         return {
             "pose_error": lay.get(o, "ref_pos") - lay.get(o, "object_pos"),
-            "rotation_error": orientation_error(r_o, lay.get(o, "ref_rot").reshape(3, 3)),
+            "rotation_error": rot_err,
             "velocity_error": lay.get(o, "ref_vel") - lay.get(o, "object_vel"),
             "angular_velocity_error": lay.get(o, "ref_angvel") - lay.get(o, "object_angvel"),
             "internal_wrench_error": lay.get(o, "ref_internal_wrench") - h_int,
@@ -817,7 +828,24 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
 
     def _observe(self, integrate: bool, fill_history: bool = False) -> NDArray[np.float32]:
         """The learner's observation; ``integrate``: add this decision's errors to the integrals
-        (reset to zero when contact becomes commanded); ``fill_history``: fill the window (reset)."""
+        (reset to zero when contact becomes commanded); ``fill_history``: fill the window (reset).
+
+        With ``fast=True`` one compiled call (:func:`coop_envs.agents.obs_kernel.observe`) on the env's
+        preallocated buffers; otherwise the NumPy reference :meth:`_observe_reference`. Both give the
+        same float32 observation bit for bit and update the same state (integrals, window, contact flag).
+        """
+        if not self.fast:
+            return self._observe_reference(integrate, fill_history)
+        obs, self._contact = self._obs_kernel.observe(
+            self._inner_obs, self._base, self._residual, self._integral, self._history, integrate, fill_history,
+            self._contact,
+        )
+        return obs
+
+    def _observe_reference(self, integrate: bool, fill_history: bool) -> NDArray[np.float32]:
+        """:meth:`_observe` in NumPy (the reference). The gravity feature g(q) is the controller's arm
+        model's by the compiled chain (:meth:`coop_envs.agents.obs_kernel.ObservationKernel.gravity`, the
+        fast path's too; it equals Pinocchio's g(q) to 1e-12, not bit for bit)."""
         o = self._inner_obs.astype(float)
         lay = self.inner.obs_layout
         s = self.obs_layout.slices
@@ -861,8 +889,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
                 out[s["history"]] = self._history.ravel()
             if cfg.features:
                 out[s["wall_stiffness_estimate"]] = f / (wall.stiffness * depth) if depth > 1e-4 else 0.0
-                q_arms = q.reshape(self.n_arms, self.nj)
-                g = np.concatenate([arm.gravity(qi) for arm, qi in zip(self._model_arms, q_arms, strict=True)])
+                g = self._obs_kernel.gravity(q)
                 out[s["gravity_deficit"]] = self._base - g / self._limit
         return np.clip(out / self._obs_scale, -OBS_CLIP, OBS_CLIP).astype(np.float32)
 
