@@ -607,16 +607,16 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         """Run the base controller alone on this episode's plant and seed; keep its per-decision
         tracking terms and their per-phase mean magnitudes (the reward's normalisation)."""
         cfg = self.config
-        if self._twin is None or self._twin.plant != self.plant:
+        twin_mismatch = MismatchConfig(name=self.mismatch.name, plant=self.plant)
+        if self._twin is None:
             twin_cfg = dataclasses.replace(
                 cfg, residual="joint_torque", reward_baseline="none", curriculum=None, history=0, features=False
             )
-            if self._twin is not None:
-                self._twin.close()
             self._twin = CoopImpedanceResidualEnv(
-                twin_cfg, mismatch=MismatchConfig(name=self.mismatch.name, plant=self.plant),
-                controller=self.controller_config, fast=self.fast,
+                twin_cfg, mismatch=twin_mismatch, controller=self.controller_config, fast=self.fast
             )
+        elif self._twin.plant != self.plant:  # built once: its reset below switches it to this plant
+            self._twin.mismatch = twin_mismatch
         twin = self._twin
         twin.reset(seed=inner_seed)
         zero = np.zeros(twin.action_space.shape, np.float32)

@@ -207,3 +207,33 @@ def test_do_no_harm_training_with_vecnormalize(tmp_path: Path) -> None:
     assert act(env.reset(seed=0)[0]).shape == env.action_space.shape
     run = json.loads((tmp_path / "run.json").read_text())
     assert run["env_decisions"] >= 128 and run["gradient_steps"] > 0
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_counterfactual_twin_reused_across_plants_equals_a_fresh_twin(fast: bool) -> None:
+    """The counterfactual twin, built once and switched to each episode's randomized plant at its reset,
+    gives the same observations, rewards and flags bit for bit as a twin built anew for every plant."""
+    runs = []
+    for fresh in (False, True):
+        env = CoopImpedanceResidualEnv(ResidualEnvConfig(residual="joint_torque"), mismatch="randomized", fast=fast)
+        rng = np.random.default_rng(3)
+        steps, twins, plants = [], set(), set()
+        for episode in range(4):
+            if fresh and env._twin is not None:
+                env._twin.close()
+                env._twin = None
+            obs, info = env.reset(seed=21 if episode == 0 else None)
+            twins.add(id(env._twin))
+            plants.add(info["plant"])
+            steps.append((obs, 0.0, False, False))
+            for _ in range(10):
+                a = rng.uniform(-0.3, 0.3, env.action_space.shape).astype(np.float32)
+                obs, reward, term, trunc, _ = env.step(a)
+                steps.append((obs, reward, term, trunc))
+                if term or trunc:
+                    break
+        assert len(twins) == (4 if fresh else 1) and len(plants) > 1
+        runs.append(steps)
+        env.close()
+    for (o1, *r1), (o2, *r2) in zip(*runs, strict=True):
+        assert np.array_equal(o1, o2) and r1 == r2
