@@ -34,7 +34,8 @@ rollout is bit-identical to the base controller alone on the same plant.
 Observation: see :func:`residual_observation_layout` (``env.obs_layout`` maps names to slices): the
 current tracking errors, their integrals (reset when contact is commanded), the contact-phase flag,
 joint state, base action and last action, a window of the last ``history`` decisions of the
-identification signals, and explicit identification features.
+identification signals, and explicit identification features. On the fast path it is one compiled
+call (:mod:`coop_envs.agents.obs_kernel`), with ``fast=False`` NumPy (the reference; same bits).
 
 Reward per decision: the terms of :func:`coop_envs.task.reward_terms` (internal wrench, contact
 force, pose; the effort term on the action ``a``, named ``residual``) averaged over the decision's
@@ -692,8 +693,9 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         """Hold ``action`` for one decision (``steps_per_decision`` physics steps).
 
         With ``fast=True`` the decision is one compiled call
-        (:func:`coop_envs.baselines.fused.run_steps`); otherwise the Python loop of inner ``env.step``
-        calls. Both give the same results bit for bit.
+        (:func:`coop_envs.baselines.fused.run_steps`) and the observation another
+        (:func:`coop_envs.agents.obs_kernel.observe`); otherwise the Python loop of inner ``env.step``
+        calls and the NumPy observation. Both give the same results bit for bit.
         """
         if self._needs_reset:
             raise ResetNeeded("Cannot call env.step() before calling env.reset()")
