@@ -70,7 +70,7 @@ from coop_envs.agents.mismatch import MismatchConfig, PlantMismatch, load_mismat
 from coop_envs.agents.obs_kernel import OBS_CLIP, ObservationKernel
 from coop_envs.baselines.cascade import CascadePolicy
 from coop_envs.baselines.config import CascadeConfig, load_controller_config
-from coop_envs.baselines.fused import RESIDUAL_TERMS, FusedLoop
+from coop_envs.baselines.fused import RESIDUAL_TERMS, FusedLoop, reward_weight_vector
 from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 from numpy.typing import NDArray
@@ -514,6 +514,8 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         self._twin: CoopImpedanceResidualEnv | None = None
         self._base_terms = np.zeros((self.decisions_per_episode, len(TRACKING_TERMS)))
         self._base_scale = np.ones((2, len(TRACKING_TERMS)))
+        self._ref_contact_z = self.inner.obs_layout.slices["ref_contact_force"].start + 2  # f_c (z) in the inner obs
+        self._reward_vector = reward_weight_vector(cfg.reward)  # the reward weights as the fused decision takes them
         wall = self.controller_config.environment
         self._obs_kernel = ObservationKernel(
             self.inner.obs_layout.slices, self.obs_layout.slices, n, nj, self.n_action,
@@ -700,9 +702,9 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         if self._needs_reset:
             raise ResetNeeded("Cannot call env.step() before calling env.reset()")
         a = np.asarray(action, dtype=float)
-        if a.shape != self.action_space.shape or not np.all(np.isfinite(a)):
+        if a.shape != self.action_space.shape or not np.isfinite(a).all():
             raise InvalidActionError(f"action: expected finite values of shape {self.action_space.shape}, got {a!r}")
-        self._residual[:] = np.clip(a, -1.0, 1.0)
+        np.minimum(np.maximum(a, -1.0, out=self._residual), 1.0, out=self._residual)  # clip (a is finite)
         if self.config.residual == "setpoint" and self._policy is not None:
             self._policy.controller.set_modulation(*self.decode_setpoint(self._residual))
         trace: dict[str, list[Any]] = {}
@@ -749,10 +751,11 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         """Replace the tracking terms of the decision just taken by their improvement over the
         counterfactual base rollout, normalised by the base's phase scale (module docstring)."""
         k = min(self._decisions - 1, len(self._base_terms) - 1)
-        contact_end = float(self.inner.obs_layout.get(self._inner_obs, "ref_contact_force")[2]) > 0.0
-        scale = self._base_scale[int(contact_end)]
+        contact_end = float(self._inner_obs[self._ref_contact_z]) > 0.0
+        scale = self._base_scale[int(contact_end)].tolist()  # Python floats: the same IEEE arithmetic, faster
+        base = self._base_terms[k].tolist()
         for j, name in enumerate(TRACKING_TERMS):
-            gain = (terms[name] - self._base_terms[k, j]) / scale[j]
+            gain = (terms[name] - base[j]) / scale[j]
             terms[name] = gain if gain >= 0.0 else self.config.harm_weight * gain
 
     def _python_decision(self, trace: dict[str, list[Any]]) -> tuple[dict[str, float], bool, bool, dict[str, Any]]:

@@ -313,17 +313,18 @@ class FusedLoop:
 
     def decision(self, renv: Any, trace: dict[str, Any]) -> tuple[dict[str, float], bool, bool, dict[str, Any]]:
         """One decision of a :class:`coop_envs.agents.residual_env.CoopImpedanceResidualEnv` (its fields
-        ``inner``, ``config``, ``_base``, ``_residual`` and scales): reward-term sums, terminated,
-        truncated and the last inner info, exactly as its Python loop gives them; with ``renv.record``
-        the per-step series go into ``trace`` (arrays; the reward per step divided by the steps per decision)."""
+        ``inner``, ``config``, ``_reward_vector`` (:func:`reward_weight_vector`), ``_base``, ``_residual``
+        and scales): reward-term sums, terminated, truncated and the last inner info, exactly as its
+        Python loop gives them; with ``renv.record`` the per-step series go into ``trace`` (arrays; the
+        reward per step divided by the steps per decision)."""
         env = renv.inner
         if renv.config.residual in ("joint_torque", "setpoint"):  # setpoint: zero torque, set via modulation
             residual, wrench = renv._residual_action(), None
         else:
             residual, wrench = None, renv._residual * renv._wrench_scale
         rec = self._decision_record if renv.record else None
-        k, code, info = self.run(env, renv.steps_per_decision, renv._base, residual, wrench,
-                                 reward_weight_vector(renv.config.reward), renv._residual, rec)
+        k, code, info = self.run(env, renv.steps_per_decision, renv._base, residual, wrench, renv._reward_vector,
+                                 renv._residual, rec)
         renv._inner_obs = env._obs32.copy()
         sums = dict(zip(RESIDUAL_TERMS, self._sums.tolist(), strict=True))
         if rec is not None:
