@@ -12,6 +12,7 @@ import pytest
 from coop_envs.agents.mismatch import MismatchConfig, PlantMismatch
 from coop_envs.agents.obs_kernel import ObservationKernel
 from coop_envs.agents.residual_env import CoopImpedanceResidualEnv
+from numpy.typing import NDArray
 
 from coop_envs.geometry import internal_wrench, orientation_error, quat_to_matrix, rotvec_to_matrix
 from coop_envs.task import SensorNoise
@@ -24,31 +25,39 @@ NOISE = SensorNoise(force_std=0.1, torque_std=0.005, force_bias=(0.05, -0.05, 0.
 NOISY = MismatchConfig(name="noisy", plant=PlantMismatch(sensor_noise=NOISE))
 
 
-def _episodes(fast: bool, amplitude: float, seed: int, episodes: int = 2, **kwargs: Any) -> list[tuple[Any, ...]]:
+def _episodes(fast: bool, amplitude: float, seed: int, episodes: int = 2,
+              **kwargs: Any) -> tuple[list[tuple[Any, ...]], list[NDArray[np.float64]]]:
     """reset(seed), then ``episodes`` whole episodes (to termination or truncation) of uniform random
-    actions in [-amplitude, amplitude] (0: the zero action); every step's (obs, reward, terminated,
-    truncated, info), the resets' observations first in their episode."""
+    actions in [-amplitude, amplitude] (0: the zero action): every step's (obs, reward, terminated,
+    truncated, info), the resets' first in their episode, and after each the observation's float64 state
+    (the error integrals, then the history window), which the float32 observation may round away."""
     env = CoopImpedanceResidualEnv(fast=fast, **kwargs)
     rng = np.random.default_rng(seed)
     out: list[tuple[Any, ...]] = []
+    states: list[NDArray[np.float64]] = []
     for episode in range(episodes):
         obs, info = env.reset(seed=seed) if episode == 0 else env.reset()
         out.append((obs, 0.0, False, False, {"plant": info["plant"]}))
+        states.append(np.concatenate([env._integral, env._history.ravel()]))
         while True:
             a = (amplitude * rng.uniform(-1.0, 1.0, env.action_space.shape)).astype(np.float32)
             res = env.step(a)
             out.append(res)
+            states.append(np.concatenate([env._integral, env._history.ravel()]))
             if res[2] or res[3]:
                 break
     env.close()
-    return out
+    return out, states
 
 
 def _check(assert_same_steps: Same, amplitude: float, seed: int, episodes: int = 2, **kwargs: Any) -> None:
-    """Both paths' episodes are the same bit for bit (assert_same_steps) and at least one decision long."""
-    fast = _episodes(True, amplitude, seed, episodes, **kwargs)
+    """Both paths' episodes are the same bit for bit (assert_same_steps, and the float64 state) and at
+    least one decision long."""
+    fast, fast_states = _episodes(True, amplitude, seed, episodes, **kwargs)
+    ref, ref_states = _episodes(False, amplitude, seed, episodes, **kwargs)
     assert len(fast) > episodes
-    assert_same_steps(fast, _episodes(False, amplitude, seed, episodes, **kwargs))
+    assert_same_steps(fast, ref)
+    assert all(np.array_equal(a, b) for a, b in zip(fast_states, ref_states, strict=True))
 
 
 @pytest.mark.parametrize("residual", ["setpoint", "joint_torque"])
@@ -56,9 +65,9 @@ def test_zero_and_random_actions_with_sensor_noise(residual: str, assert_same_st
     """Both residual kinds, F/T noise and bias on: three whole episodes of zero actions (one at least to
     the time limit), then random actions; observations, rewards (counterfactual) and flags bit-identical."""
     kw = {"config": {"residual": residual}, "mismatch": NOISY}
-    zero = _episodes(True, 0.0, 5, 3, **kw)
+    zero, _ = _episodes(True, 0.0, 5, 3, **kw)
     assert any(r[3] for r in zero)  # truncated: an episode ran to its time limit
-    assert_same_steps(zero, _episodes(False, 0.0, 5, 3, **kw))
+    _check(assert_same_steps, 0.0, 5, 3, **kw)
     _check(assert_same_steps, 0.4, 5, **kw)
 
 
