@@ -39,7 +39,8 @@ rollout is bit-identical to the base controller alone on the same plant.
 Observation: see :func:`residual_observation_layout` (``env.obs_layout`` maps names to slices): the
 current tracking errors, their integrals (reset when contact is commanded), the contact-phase flag,
 joint state, base action and last action, a window of the last ``history`` decisions of the
-identification signals, and explicit identification features.
+identification signals, and explicit identification features. On the fast path it is one compiled
+call (:mod:`coop_envs.agents.obs_kernel`), with ``fast=False`` NumPy (the reference; same bits).
 
 Reward per decision: the terms of :func:`coop_envs.task.reward_terms` (internal wrench, contact
 force, pose; the effort term on the action ``a``, named ``residual``) averaged over the decision's
@@ -71,15 +72,17 @@ from typing import Any, ClassVar, Literal
 import gymnasium as gym
 import numpy as np
 from coop_envs.agents.mismatch import MismatchConfig, PlantMismatch, load_mismatch
+from coop_envs.agents.obs_kernel import OBS_CLIP, ObservationKernel
 from coop_envs.baselines.cascade import CascadePolicy
 from coop_envs.baselines.config import CascadeConfig, load_controller_config
-from coop_envs.baselines.fused import RESIDUAL_TERMS, FusedLoop
+from coop_envs.baselines.fused import RESIDUAL_TERMS, FusedLoop, reward_weight_vector
 from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 from numpy.typing import NDArray
 
 from coop_envs import core
-from coop_envs.arm_model import ArmModel
+from coop_envs.arm_model import EE_FRAME, ArmModel
+from coop_envs.chain import chain_from_pinocchio
 from coop_envs.config import from_dict, load_yaml, non_negative, positive, replace_nested
 from coop_envs.env import DEFAULT_SCENARIO, CoopImpedanceEnv, ObservationLayout
 from coop_envs.errors import ConfigError, InvalidActionError
@@ -91,7 +94,6 @@ from coop_envs.task import RewardWeights, TerminationLimits, reward_terms
 
 Array = NDArray[np.float64]
 
-OBS_CLIP = 10.0
 TRACKING_TERMS = ("internal_wrench", "contact_force", "pose")
 GATED_POSE = 2  # d_pose z: the wall (contact) direction
 GATED_GAIN = 0  # gain_factors[0]: the controller's wall stiffness S_env
@@ -535,6 +537,15 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         self._twin: CoopImpedanceResidualEnv | None = None
         self._base_terms = np.zeros((self.decisions_per_episode, len(TRACKING_TERMS)))
         self._base_scale = np.ones((2, len(TRACKING_TERMS)))
+        self._ref_contact_z = self.inner.obs_layout.slices["ref_contact_force"].start + 2  # f_c (z) in the inner obs
+        self._reward_vector = reward_weight_vector(cfg.reward)  # the reward weights as the fused decision takes them
+        wall = self.controller_config.environment
+        self._obs_kernel = ObservationKernel(
+            self.inner.obs_layout.slices, self.obs_layout.slices, n, nj, self.n_action,
+            np.array([cfg.decision_hz, self.scenario.duration, wall.object_radius, wall.wall_position, wall.stiffness]),
+            self._grasp_o, [chain_from_pinocchio(arm.model, EE_FRAME) for arm in self._model_arms],
+            self._obs_scale, self._limit,
+        )
 
     def _make_inner(self, plant: PlantMismatch) -> CoopImpedanceEnv:
         """The plant env for ``plant``: its scene, sensor model and motor gains; the commands (the
@@ -622,16 +633,16 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         """Run the base controller alone on this episode's plant and seed; keep its per-decision
         tracking terms and their per-phase mean magnitudes (the reward's normalisation)."""
         cfg = self.config
-        if self._twin is None or self._twin.plant != self.plant:
+        twin_mismatch = MismatchConfig(name=self.mismatch.name, plant=self.plant)
+        if self._twin is None:
             twin_cfg = dataclasses.replace(
                 cfg, residual="joint_torque", reward_baseline="none", curriculum=None, history=0, features=False
             )
-            if self._twin is not None:
-                self._twin.close()
             self._twin = CoopImpedanceResidualEnv(
-                twin_cfg, mismatch=MismatchConfig(name=self.mismatch.name, plant=self.plant),
-                controller=self.controller_config, fast=self.fast,
+                twin_cfg, mismatch=twin_mismatch, controller=self.controller_config, fast=self.fast
             )
+        elif self._twin.plant != self.plant:  # built once: its reset below switches it to this plant
+            self._twin.mismatch = twin_mismatch
         twin = self._twin
         twin.reset(seed=inner_seed)
         zero = np.zeros(twin.action_space.shape, np.float32)
@@ -709,15 +720,16 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         """Hold ``action`` for one decision (``steps_per_decision`` physics steps).
 
         With ``fast=True`` the decision is one compiled call
-        (:func:`coop_envs.baselines.fused.run_steps`); otherwise the Python loop of inner ``env.step``
-        calls. Both give the same results bit for bit.
+        (:func:`coop_envs.baselines.fused.run_steps`) and the observation another
+        (:func:`coop_envs.agents.obs_kernel.observe`); otherwise the Python loop of inner ``env.step``
+        calls and the NumPy observation. Both give the same results bit for bit.
         """
         if self._needs_reset:
             raise ResetNeeded("Cannot call env.step() before calling env.reset()")
         a = np.asarray(action, dtype=float)
-        if a.shape != self.action_space.shape or not np.all(np.isfinite(a)):
+        if a.shape != self.action_space.shape or not np.isfinite(a).all():
             raise InvalidActionError(f"action: expected finite values of shape {self.action_space.shape}, got {a!r}")
-        self._residual[:] = np.clip(a, -1.0, 1.0)
+        np.minimum(np.maximum(a, -1.0, out=self._residual), 1.0, out=self._residual)  # clip (a is finite)
         if self.config.residual == "setpoint" and self._policy is not None:
             self._policy.controller.set_modulation(*self.decode_setpoint(self._residual))
         trace: dict[str, list[Any]] = {}
@@ -764,10 +776,11 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         """Replace the tracking terms of the decision just taken by their improvement over the
         counterfactual base rollout, normalised by the base's phase scale (module docstring)."""
         k = min(self._decisions - 1, len(self._base_terms) - 1)
-        contact_end = float(self.inner.obs_layout.get(self._inner_obs, "ref_contact_force")[2]) > 0.0
-        scale = self._base_scale[int(contact_end)]
+        contact_end = float(self._inner_obs[self._ref_contact_z]) > 0.0
+        scale = self._base_scale[int(contact_end)].tolist()  # Python floats: the same IEEE arithmetic, faster
+        base = self._base_terms[k].tolist()
         for j, name in enumerate(TRACKING_TERMS):
-            gain = (terms[name] - self._base_terms[k, j]) / scale[j]
+            gain = (terms[name] - base[j]) / scale[j]
             terms[name] = gain if gain >= 0.0 else self.config.harm_weight * gain
 
     def _python_decision(self, trace: dict[str, list[Any]]) -> tuple[dict[str, float], bool, bool, dict[str, Any]]:
@@ -824,16 +837,19 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
 
     # --- observation ---------------------------------------------------------------------------
     def _errors(self) -> dict[str, Array]:
-        """The tracking errors (SI units) at the current inner observation, by layout part name."""
+        """The tracking errors (SI units) at the current inner observation, by layout part name (reference
+        path). The rotation error and the measured internal wrench come from the compiled primitive
+        :func:`coop_envs.agents.obs_kernel.object_terms` that the fast path calls too: NumPy would
+        compute their small matrix products and the 6x6 solve in BLAS/LAPACK's summation order, which
+        compiled code cannot reproduce bit for bit."""
         o = self._inner_obs.astype(float)
         lay = self.inner.obs_layout
-        quat = lay.get(o, "object_quat")
-        r_o = quat_to_matrix(quat / np.linalg.norm(quat))
-        h_int = internal_wrench(lay.get(o, "wrench"), self._grasp_o @ r_o.T)
+        rot_err, h_int = self._obs_kernel.object_terms(lay.get(o, "object_quat"), lay.get(o, "wrench"),
+                                                       lay.get(o, "ref_rot"))
         f_err = lay.get(o, "ref_contact_force")[2:] - lay.get(o, "contact_force")[2:]
         return {
             "pose_error": lay.get(o, "ref_pos") - lay.get(o, "object_pos"),
-            "rotation_error": orientation_error(r_o, lay.get(o, "ref_rot").reshape(3, 3)),
+            "rotation_error": rot_err,
             "velocity_error": lay.get(o, "ref_vel") - lay.get(o, "object_vel"),
             "angular_velocity_error": lay.get(o, "ref_angvel") - lay.get(o, "object_angvel"),
             "internal_wrench_error": lay.get(o, "ref_internal_wrench") - h_int,
@@ -842,7 +858,24 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
 
     def _observe(self, integrate: bool, fill_history: bool = False) -> NDArray[np.float32]:
         """The learner's observation; ``integrate``: add this decision's errors to the integrals
-        (reset to zero when contact becomes commanded); ``fill_history``: fill the window (reset)."""
+        (reset to zero when contact becomes commanded); ``fill_history``: fill the window (reset).
+
+        With ``fast=True`` one compiled call (:func:`coop_envs.agents.obs_kernel.observe`) on the env's
+        preallocated buffers; otherwise the NumPy reference :meth:`_observe_reference`. Both give the
+        same float32 observation bit for bit and update the same state (integrals, window, contact flag).
+        """
+        if not self.fast:
+            return self._observe_reference(integrate, fill_history)
+        obs, self._contact = self._obs_kernel.observe(
+            self._inner_obs, self._base, self._residual, self._integral, self._history, integrate, fill_history,
+            self._contact,
+        )
+        return obs
+
+    def _observe_reference(self, integrate: bool, fill_history: bool) -> NDArray[np.float32]:
+        """:meth:`_observe` in NumPy (the reference). The gravity feature g(q) is the controller's arm
+        model's by the compiled chain (:meth:`coop_envs.agents.obs_kernel.ObservationKernel.gravity`, the
+        fast path's too; it equals Pinocchio's g(q) to 1e-12, not bit for bit)."""
         o = self._inner_obs.astype(float)
         lay = self.inner.obs_layout
         s = self.obs_layout.slices
@@ -886,8 +919,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
                 out[s["history"]] = self._history.ravel()
             if cfg.features:
                 out[s["wall_stiffness_estimate"]] = f / (wall.stiffness * depth) if depth > 1e-4 else 0.0
-                q_arms = q.reshape(self.n_arms, self.nj)
-                g = np.concatenate([arm.gravity(qi) for arm, qi in zip(self._model_arms, q_arms, strict=True)])
+                g = self._obs_kernel.gravity(q)
                 out[s["gravity_deficit"]] = self._base - g / self._limit
         return np.clip(out / self._obs_scale, -OBS_CLIP, OBS_CLIP).astype(np.float32)
 
