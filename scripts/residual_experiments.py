@@ -34,6 +34,10 @@ Experiments on ``wall_all_loops`` (zero residual = the base controller alone), s
    scenarios: RMS over the steps run and over the whole horizon (``*_rms_horizon``), early ends.
 11. ``fid_sensitivity``: cascade_fid with its dead zone halved and 1.5x, and forgetting 0.99 / 0.9999
    instead of 0.999, on nominal and randomized_heldout (wall_all_loops, seeds as ``adaptive``).
+12. ``gains``: cascade_pi_fid on ``randomized_heldout`` (seeds ``HELD_OUT_SEED_BASE + 9100 + k``): every
+   draw that still ends early, re-run with the plant's actuator gains compensated exactly (the
+   normalised action divided by the gain, every physics step), to show whether the gain error is what
+   ends it.
 
 Run: ``python scripts/residual_experiments.py EXPERIMENT [--episodes N]``.
 """
@@ -371,6 +375,41 @@ def fid_sensitivity(episodes: int) -> None:
                   flush=True)
 
 
+def _gain_compensated(env: CoopImpedanceResidualEnv, seed: int) -> str:
+    """One episode of the base alone with the plant's actuator gains divided out of every command."""
+    env.reset(seed=seed)
+    gain = np.asarray(env.plant.actuator_gain or (1.0,), dtype=float)
+    gain = np.tile(gain, env.n_arms) if gain.size == env.nj else gain
+    policy, obs = env.base_policy, env._inner_obs
+    assert policy is not None
+    while True:
+        obs, _, terminated, truncated, info = env.inner.step(policy.act(obs) / gain)
+        if terminated or truncated:
+            return env.inner._termination_reason(bool(info["diverged"]), info) or "time_limit"
+
+
+def gains(episodes: int) -> None:
+    env = _env("randomized_heldout", "cascade_pi_fid")
+    zero = np.zeros(env.action_space.shape, np.float32)
+    nominal = PlantMismatch()
+    print("| seed | active groups | reason (cascade_pi_fid) | with the plant's actuator gains compensated |")
+    print("|---|---|---|---|")
+    ended = fixed = 0
+    for k in range(episodes):
+        seed = SEED0 + 100 + k
+        _, info = episode_with_info(env, lambda obs: zero, seed)
+        reason = str(info["termination_reason"])
+        if reason == "time_limit":
+            continue
+        plant = env.plant
+        active = [g for g, fields in GROUPS.items() if any(getattr(plant, f) != getattr(nominal, f) for f in fields)]
+        compensated = _gain_compensated(env, seed) if plant.actuator_gain else "- (no gain error)"
+        ended += 1
+        fixed += compensated == "time_limit"
+        print(f"| {seed} | {', '.join(active)} | {reason} | {compensated} |", flush=True)
+    print(f"\n{ended} of {episodes} draws end early; {fixed} of them run to the time limit with the gains compensated")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("experiment", choices=EXPERIMENTS)
@@ -382,7 +421,7 @@ def main() -> None:
 EXPERIMENTS = {"types": types, "friction": friction, "authority": authority, "tradeoff": tradeoff,
                "calibrate": calibrate, "throughput": throughput, "attribution": attribution,
                "compensation": compensation, "solver": solver,
-               "adaptive": adaptive, "fid_sensitivity": fid_sensitivity}
+               "adaptive": adaptive, "fid_sensitivity": fid_sensitivity, "gains": gains}
 
 if __name__ == "__main__":
     main()
