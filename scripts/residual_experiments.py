@@ -206,6 +206,12 @@ GROUPS = {"object_mass": ("object_mass",), "link_mass_factor": ("link_mass_facto
           "sensor_delay": ("sensor_delay_steps",), "grasp_offset": ("grasp_offset",)}
 
 
+def _active(plant: PlantMismatch) -> list[str]:
+    """The mismatch groups (GROUPS) in which ``plant`` differs from the nominal plant."""
+    nominal = PlantMismatch()
+    return [g for g, fields in GROUPS.items() if any(getattr(plant, f) != getattr(nominal, f) for f in fields)]
+
+
 def attribution(episodes: int) -> None:
     env = _env("randomized_heldout", "cascade")
     zero = np.zeros(env.action_space.shape, np.float32)
@@ -215,8 +221,7 @@ def attribution(episodes: int) -> None:
     for k in range(episodes):
         seed = SEED0 + 100 + k
         _, info = episode_with_info(env, lambda obs: zero, seed)
-        plant = env.plant
-        active = [g for g, fields in GROUPS.items() if any(getattr(plant, f) != getattr(nominal, f) for f in fields)]
+        plant, active = env.plant, _active(env.plant)
         reason = str(info["termination_reason"])
         removed = []
         if reason != "time_limit":
@@ -391,7 +396,6 @@ def _gain_compensated(env: CoopImpedanceResidualEnv, seed: int) -> str:
 def gains(episodes: int) -> None:
     env = _env("randomized_heldout", "cascade_pi_fid")
     zero = np.zeros(env.action_space.shape, np.float32)
-    nominal = PlantMismatch()
     print("| seed | active groups | reason (cascade_pi_fid) | with the plant's actuator gains compensated |")
     print("|---|---|---|---|")
     ended = fixed = 0
@@ -401,8 +405,7 @@ def gains(episodes: int) -> None:
         reason = str(info["termination_reason"])
         if reason == "time_limit":
             continue
-        plant = env.plant
-        active = [g for g, fields in GROUPS.items() if any(getattr(plant, f) != getattr(nominal, f) for f in fields)]
+        plant, active = env.plant, _active(env.plant)
         compensated = _gain_compensated(env, seed) if plant.actuator_gain else "- (no gain error)"
         ended += 1
         fixed += compensated == "time_limit"

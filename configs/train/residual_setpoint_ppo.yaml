@@ -1,5 +1,6 @@
-# The committed residual agent (agents/trained/residual_setpoint_ppo): PPO on CoopImpedanceResidual-v0
-# over cascade_pi, with the set-point action restricted to the two wall channels (commanded object z
+# The previous committed residual agent (agents/trained/residual_setpoint_ppo; the committed one is now
+# residual_fid_ppo): PPO on CoopImpedanceResidual-v0 over cascade_pi, with the set-point action
+# restricted to the two wall channels (commanded object z
 # +-1 mm and the factor on the controller's wall stiffness S_env in [0.5, 2]; both gated: zero until
 # contact is commanded), the identification observation (8-decision history, wall-stiffness and
 # gravity-deficit features), the counterfactual reward (improvement over cascade_pi alone on the same
