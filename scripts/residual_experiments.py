@@ -38,6 +38,8 @@ Experiments on ``wall_all_loops`` (zero residual = the base controller alone), s
    draw that still ends early, re-run with the plant's actuator gains compensated exactly (the
    normalised action divided by the gain, every physics step), to show whether the gain error is what
    ends it.
+13. ``split``: cascade and cascade_fid on ``randomized_heldout`` (seeds as ``adaptive``): the
+   contact-force RMS over the episodes both complete and over those the cascade ends early.
 
 Run: ``python scripts/residual_experiments.py EXPERIMENT [--episodes N]``.
 """
@@ -413,6 +415,25 @@ def gains(episodes: int) -> None:
     print(f"\n{ended} of {episodes} draws end early; {fixed} of them run to the time limit with the gains compensated")
 
 
+def split(episodes: int) -> None:
+    runs = {}
+    for base in ("cascade", "cascade_fid"):
+        env = _env("randomized_heldout", base)
+        zero = np.zeros(env.action_space.shape, np.float32)
+        start = env.scenario.contact.ramp.start
+        runs[base] = [tracking_metrics(episode(env, lambda obs, zero=zero: zero, SEED0 + 100 + k), start)
+                      for k in range(episodes)]
+    both = [k for k in range(episodes) if not any(runs[b][k]["terminated"] for b in runs)]
+    lost = [k for k in range(episodes) if runs["cascade"][k]["terminated"]]
+    print("| base | CF RMS, episodes both complete [N] | CF RMS, episodes the cascade ends early [N] | "
+          "their durations [s] |")
+    print("|---|---|---|---|")
+    for base, ms in runs.items():
+        durations = ", ".join(f"{ms[k]['duration']:.2f}" for k in lost)
+        print(f"| {base} | {np.mean([ms[k]['contact_force_error_rms'] for k in both]):.3f} ({len(both)}) | "
+              f"{np.mean([ms[k]['contact_force_error_rms'] for k in lost]):.3f} ({len(lost)}) | {durations} |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("experiment", choices=EXPERIMENTS)
@@ -424,7 +445,8 @@ def main() -> None:
 EXPERIMENTS = {"types": types, "friction": friction, "authority": authority, "tradeoff": tradeoff,
                "calibrate": calibrate, "throughput": throughput, "attribution": attribution,
                "compensation": compensation, "solver": solver,
-               "adaptive": adaptive, "fid_sensitivity": fid_sensitivity, "gains": gains}
+               "adaptive": adaptive, "fid_sensitivity": fid_sensitivity, "gains": gains,
+               "split": split}
 
 if __name__ == "__main__":
     main()
