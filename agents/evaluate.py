@@ -75,6 +75,7 @@ from coop_envs.config import from_dict
 from coop_envs.errors import ConfigError, UnknownNameError
 from coop_envs.params import load_scene
 from coop_envs.robots import joint_count
+from coop_envs.scenarios import References
 from coop_envs.task import wrench_error
 
 Act = Callable[[NDArray[np.float32]], NDArray[np.float32]]
@@ -124,7 +125,7 @@ def episode_with_info(env: CoopImpedanceResidualEnv, act: Act, seed: int) -> tup
 def commanded_force_profile(env: CoopImpedanceResidualEnv) -> NDArray[np.float64]:
     """||f_ext,c|| [N] at every physics step of ``env``'s scenario (times dt, 2 dt, ..., duration), as
     the rollouts record it: the ``*_rms_horizon`` metrics' contact-force error after an early end."""
-    ref, refs, dt = env.inner.reference, env._refs, env.dt
+    ref, refs, dt = env.inner.reference, References.allocate(env.n_arms), env.dt
     out, t = np.empty(round(env.scenario.duration / dt)), 0.0
     for k in range(out.size):
         t += dt  # accumulated as MuJoCo accumulates its time

@@ -124,7 +124,7 @@ def setpoint_indices(config: ResidualEnvConfig, n_arms: int) -> NDArray[np.intp]
         "gains": np.arange(6 + 6 * n_arms, 10 + 6 * n_arms),
         "wall": np.array([GATED_POSE, 6 + 6 * n_arms + GATED_GAIN]),
     }
-    parts = [groups[c] for c in SETPOINT_CHANNELS[:-1] if c in config.setpoint_channels]
+    parts = [groups[c] for c in SETPOINT_CHANNELS if c in config.setpoint_channels and c != "friction"]
     if config.torque_channel:
         parts.append(np.arange(10 + 6 * n_arms, 10 + 12 * n_arms))
     if "friction" in config.setpoint_channels:
