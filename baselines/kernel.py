@@ -716,7 +716,8 @@ def controller_step(obs: Array, state: tuple, params: tuple, mod: Array, tau: Ar
     # Joint friction compensation b qd + c tanh(qd / eps): the model's (b, c), the modulation's and,
     # with the identification on, its estimate (updated here, frozen while contact is commanded).
     fric_b, fric_c = fp[FP_FRIC_B] + mod[m_tau + n * nj], fp[FP_FRIC_C] + mod[m_tau + n * nj + 1]
-    if fp[FP_FID_LAM] > 0.0:
+    identify = fp[FP_FID_LAM] > 0.0
+    if identify:
         if st.ist[IS_FID_PREV] != 0 and ob[ip[IP_REF_CONTACT] + 2] <= 0.0:
             for i in range(n):
                 qd_i, h_i = ob[oqd + i * nj : oqd + (i + 1) * nj], ob[owr + 6 * i : owr + 6 * i + 6]
@@ -821,8 +822,9 @@ def controller_step(obs: Array, state: tuple, params: tuple, mod: Array, tau: Ar
             tq[a] += acc + mod[m_tau + i * nj + a]
             if fric:
                 tq[a] += fric_b * qd[a] + fric_c * math.tanh(qd[a] / fp[FP_FRIC_EPS])
-            st.fid_qd[i, a] = qd[a]
-            st.fid_tau[i, a] = tq[a]
+            if identify:  # the identification's previous step
+                st.fid_qd[i, a] = qd[a]
+                st.fid_tau[i, a] = tq[a]
 
     # 7. Advance the loop states and the adaptation to the next control instant.
     dt = fp[FP_DT]
