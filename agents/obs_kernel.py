@@ -11,7 +11,10 @@ the two paths agree bit for bit.
 Where NumPy would hand a small reduction to BLAS, LAPACK or Pinocchio (the quaternion norm, the
 grasp vectors R r_i, the orientation error R_c R_o^T, the 6x6 solve of the internal-wrench
 projection, the gravity torques), whose summation order (and use of FMA) cannot be reproduced, both
-paths call the same compiled primitives instead: :func:`object_terms` and :func:`gravity_into`.
+paths call the same compiled primitives instead: :func:`object_terms`, :func:`project_internal`,
+:func:`gain_factors_into` and :func:`gravity_into`. :func:`decode_setpoint_into` is the fast path's
+decoding of a ``setpoint`` action into the cascade's modulation inputs (reference:
+``CoopImpedanceResidualEnv.decode_setpoint``).
 
 Conventions: world axes, SI units (m, rad, N, N m, s); wrenches [force; moment] EE on object;
 rotation matrices body to world, row-major 9-vectors.
@@ -87,11 +90,75 @@ def object_terms(quat: Array, wrench: Array, ref_rot: Array, grasp_o: Array, r_w
     """
     r = unit_quat_rot3(quat[0], quat[1], quat[2], quat[3])
     rot_err[0], rot_err[1], rot_err[2] = core.orientation_error_vec(r, ref_rot)
+    _grasp_vectors(r, grasp_o, r_work)
+    core.internal_wrench_into(wrench, r_work, solve_work, h_int)
+
+
+@njit(cache=True, inline="always")
+def _grasp_vectors(r: tuple, grasp_o: Array, r_work: Array) -> None:
+    """r_work[i] = R r_i^o (world axes, m): the grasp vectors at rotation ``r`` (row-major 9-tuple)."""
     for i in range(grasp_o.shape[0]):
         g0, g1, g2 = grasp_o[i, 0], grasp_o[i, 1], grasp_o[i, 2]
         for j in range(3):
             r_work[i, j] = r[3 * j] * g0 + r[3 * j + 1] * g1 + r[3 * j + 2] * g2
-    core.internal_wrench_into(wrench, r_work, solve_work, h_int)
+
+
+@njit(cache=True)
+def project_internal(quat: Array, grasp_o: Array, h: Array, r_work: Array, solve_work: Array, out: Array) -> None:
+    """out (6n,) = (I - G^+ G) h (T3.43): the part of the stacked wrenches ``h`` (6n,, [N; N m]) in the
+    internal subspace of the nominal grasp ``grasp_o`` (n, 3, object axes, m) at the object rotation of
+    ``quat`` (4,, [w, x, y, z], renormalised); scratch as :func:`object_terms`."""
+    _grasp_vectors(unit_quat_rot3(quat[0], quat[1], quat[2], quat[3]), grasp_o, r_work)
+    core.internal_wrench_into(h, r_work, solve_work, out)
+
+
+@njit(cache=True)
+def gain_factors_into(a: Array, gain_log2: float, out: Array) -> None:
+    """out = 2^(gain_log2 a), the setpoint action's gain factors (-); compiled for both paths, as NumPy's
+    vectorised power and libm's pow round differently in the last bit."""
+    for j in range(a.shape[0]):
+        out[j] = 2.0 ** (gain_log2 * a[j])
+
+
+@njit(cache=True)
+def decode_setpoint_into(a: Array, channels: NDArray[np.intp], full: Array, deadband: float, pose_scale: Array,
+                         internal_scale: Array, gain_log2: float, gate: bool, gated_pose: int, gated_gain: int,
+                         friction_scale: Array, quat: Array, grasp_o: Array, r_work: Array, solve_work: Array,
+                         h_work: Array, mod: Array) -> None:
+    """A ``setpoint`` action ``a`` (the channels ``channels`` of the full modulation, in [-1, 1]) decoded
+    into the cascade's modulation vector ``mod`` [d_pose (6) | d_h_int (6n) | gain factors (4) |
+    tau_res (nj n) | friction (2)] (CascadeController.set_modulation's layout), exactly as
+    ``CoopImpedanceResidualEnv.decode_setpoint`` (the NumPy reference) with the torque channel off:
+    the dead band; d_pose = pose_scale a (m, rad); d_h_int = the internal projection
+    (:func:`project_internal`, at the measured ``quat``) of internal_scale a (N, N m); gain factors
+    2^(gain_log2 a) (:func:`gain_factors_into`); friction = friction_scale max(a, 0) (N m s/rad, N m);
+    tau_res = 0. With ``gate`` (gating on, no contact commanded) d_pose[gated_pose] and the gated_gain
+    factor's action are zero. Scratch: ``full`` (the full action layout of
+    residual_env.setpoint_indices: d_pose, internal wrench, gain factors, torque channel (6n),
+    friction) and ``h_work`` (6n,)."""
+    for j in range(full.shape[0]):
+        full[j] = 0.0
+    for j in range(a.shape[0]):
+        x = a[j]
+        if deadband > 0.0:
+            x = np.sign(x) * max(abs(x) - deadband, 0.0) / (1.0 - deadband)
+        full[channels[j]] = x
+    n6 = h_work.shape[0]
+    for j in range(6):
+        mod[j] = full[j] * pose_scale[j]
+    for j in range(n6):
+        h_work[j] = full[6 + j] * internal_scale[j]
+    project_internal(quat, grasp_o, h_work, r_work, solve_work, mod[6 : 6 + n6])
+    g = 6 + n6
+    gain_factors_into(full[g : g + 4], gain_log2, mod[g : g + 4])
+    if gate:
+        mod[gated_pose] = 0.0
+        mod[g + gated_gain] = 1.0  # 2^0
+    f, ff = mod.shape[0] - 2, full.shape[0] - 2  # the friction entries of mod and of full
+    for j in range(g + 4, f):
+        mod[j] = 0.0
+    for j in range(2):
+        mod[f + j] = max(full[ff + j], 0.0) * friction_scale[j]
 
 
 @njit(cache=True)
@@ -255,6 +322,13 @@ class ObservationKernel:
         object_terms(quat, wrench, ref_rot, self.grasp_o, self._r_work, self._solve, rot_err, h_int)
         return rot_err, h_int
 
+    def project_internal(self, quat: Array, h: Array) -> Array:
+        """(I - G^+ G) h (6n,) at the object rotation of ``quat`` (:func:`project_internal`; a new array;
+        float64 inputs)."""
+        out = np.empty(self._h_int.size)
+        project_internal(quat, self.grasp_o, h, self._r_work, self._solve, out)
+        return out
+
     def gravity(self, q: Array) -> Array:
         """g(q) (n nj,, N m) of the controller's arm models at q (n nj,, rad, float64); a new array."""
         out = np.empty(self._grav.size)
@@ -271,5 +345,5 @@ class ObservationKernel:
         return self._out.copy(), bool(contact)
 
 
-for _fn in (object_terms, gravity_into, observe):
+for _fn in (object_terms, project_internal, gain_factors_into, decode_setpoint_into, gravity_into, observe):
     cache_depends_on(_fn, core, chain, kernel)

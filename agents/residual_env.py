@@ -72,7 +72,7 @@ from typing import Any, ClassVar, Literal
 import gymnasium as gym
 import numpy as np
 from coop_envs.agents.mismatch import MismatchConfig, PlantMismatch, load_mismatch
-from coop_envs.agents.obs_kernel import OBS_CLIP, ObservationKernel
+from coop_envs.agents.obs_kernel import OBS_CLIP, ObservationKernel, decode_setpoint_into, gain_factors_into
 from coop_envs.baselines.cascade import CascadePolicy
 from coop_envs.baselines.config import CascadeConfig, load_controller_config
 from coop_envs.baselines.fused import RESIDUAL_TERMS, FusedLoop, reward_weight_vector
@@ -86,7 +86,7 @@ from coop_envs.chain import chain_from_pinocchio
 from coop_envs.config import from_dict, load_yaml, non_negative, positive, replace_nested
 from coop_envs.env import DEFAULT_SCENARIO, CoopImpedanceEnv, ObservationLayout
 from coop_envs.errors import ConfigError, InvalidActionError
-from coop_envs.geometry import internal_wrench, orientation_error, quat_to_matrix
+from coop_envs.geometry import orientation_error
 from coop_envs.params import ARM_MODELS, SceneParams, load_scene
 from coop_envs.robots import joint_count, layout_overrides, torque_limits
 from coop_envs.scenarios import References, ScenarioConfig, ScenarioReference, load_scenario
@@ -512,6 +512,15 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         self.n_action = action_size(cfg, n, nj)
         self._setpoint_idx = setpoint_indices(cfg, n) if cfg.residual == "setpoint" else np.zeros(0, np.intp)
         self._setpoint_full = np.zeros(10 + 12 * n + SETPOINT_FULL_EXTRA)
+        sp = cfg.setpoint  # the setpoint action's scales (value at |a| = 1), per entry of its groups
+        self._pose_scale = np.array([sp.position] * 3 + [sp.rotation] * 3)
+        self._internal_scale = _per_arm(n, sp.internal_force, sp.internal_moment)
+        self._friction_scale = np.array([sp.friction_viscous, sp.friction_coulomb])
+        # The fast path decodes in compiled code (decode_setpoint_into), except the torque channel's
+        # J^T w, which stays with the model arms' Pinocchio Jacobians of decode_setpoint.
+        self._fast_decode = fast and not cfg.torque_channel
+        self._quat_at = self.inner.obs_layout.slices["object_quat"].start
+        self._decode_work = (np.zeros(4), np.zeros((n, 3)), np.zeros((6, 8)), np.zeros(6 * n))
         self.obs_layout = residual_observation_layout(n, self.n_action, cfg.history, cfg.features, nj)
         parts = _observation_parts(n, self.n_action, cfg.history, cfg.features, nj)
         self._obs_scale = np.concatenate([scale for _, scale in parts])
@@ -681,38 +690,53 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         core.jt_wrench_into(self._policy.controller.jacobians, self._residual * self._wrench_scale, self._limit, out)
         return out
 
-    def _grasp_world(self) -> Array:
-        """Nominal grasp vectors in world axes at the measured object rotation, (n, 3) [m]."""
-        lay = self.inner.obs_layout
-        quat = lay.get(self._inner_obs.astype(float), "object_quat")
-        return self._grasp_o @ quat_to_matrix(quat / np.linalg.norm(quat)).T
-
     def decode_setpoint(self, a: Array) -> tuple[Array, Array, Array, Array, Array]:
         """The modulation (d_pose (6,), d_h_int (6N,), gain_factors (4,), tau_res (nj N,), friction (2,))
         of a setpoint action ``a`` at the current state, dead band and gating applied (see the module
-        docstring)."""
+        docstring). The NumPy reference of the fast path's compiled
+        :func:`coop_envs.agents.obs_kernel.decode_setpoint_into`; both project onto the internal
+        subspace with the compiled :func:`coop_envs.agents.obs_kernel.project_internal` (a 6x6 solve
+        LAPACK would round differently) and take the gain factors from
+        :func:`coop_envs.agents.obs_kernel.gain_factors_into`, so the two agree bit for bit."""
         n, nj, sp = self.n_arms, self.nj, self.config.setpoint
         if sp.deadband > 0.0:  # a policy output that is small (noise of a do-nothing policy) acts not at all
             a = np.sign(a) * np.maximum(np.abs(a) - sp.deadband, 0.0) / (1.0 - sp.deadband)
         full = self._setpoint_full  # the whole modulation vector; channels outside the action stay 0
         full[self._setpoint_idx] = a
-        a = full
-        d_pose = a[:6] * np.array([sp.position] * 3 + [sp.rotation] * 3)
-        gains_a = a[6 + 6 * n : 10 + 6 * n].copy()
+        d_pose = full[:6] * self._pose_scale
+        gains_a = full[6 + 6 * n : 10 + 6 * n].copy()
         if self.config.gating and not self._contact:
             d_pose[GATED_POSE] = 0.0
             gains_a[GATED_GAIN] = 0.0
-        r = self._grasp_world()
-        d_h = internal_wrench(a[6 : 6 + 6 * n] * _per_arm(n, sp.internal_force, sp.internal_moment), r)
+        quat = self.inner.obs_layout.get(self._inner_obs.astype(float), "object_quat")
+        d_h = self._obs_kernel.project_internal(quat, full[6 : 6 + 6 * n] * self._internal_scale)
         tau = np.zeros(nj * n)
         if self.config.torque_channel:
-            w = a[10 + 6 * n : 10 + 12 * n] * _per_arm(n, sp.torque_force, sp.torque_moment)
-            w_ext = w - internal_wrench(w, r)
+            w = full[10 + 6 * n : 10 + 12 * n] * _per_arm(n, sp.torque_force, sp.torque_moment)
+            w_ext = w - self._obs_kernel.project_internal(quat, w)
             q = self.inner.obs_layout.get(self._inner_obs.astype(float), "q").reshape(n, nj)
             for i, arm in enumerate(self._model_arms):
                 tau[nj * i : nj * i + nj] = arm.jacobian(q[i]).T @ w_ext[6 * i : 6 * i + 6]
-        friction = np.maximum(a[10 + 12 * n :], 0.0) * (sp.friction_viscous, sp.friction_coulomb)
-        return d_pose, d_h, 2.0 ** (sp.gain_log2 * gains_a), tau, friction
+        friction = np.maximum(full[10 + 12 * n :], 0.0) * self._friction_scale
+        gains = np.empty(4)
+        gain_factors_into(gains_a, sp.gain_log2, gains)
+        return d_pose, d_h, gains, tau, friction
+
+    def _apply_setpoint(self) -> None:
+        """The held setpoint action as the base controller's modulation: compiled on the fast path
+        (without the torque channel), else :meth:`decode_setpoint` and ``set_modulation``."""
+        assert self._policy is not None
+        ctl = self._policy.controller
+        if not self._fast_decode:
+            ctl.set_modulation(*self.decode_setpoint(self._residual))
+            return
+        sp = self.config.setpoint
+        q64, r_work, solve, h_work = self._decode_work
+        q64[:] = self._inner_obs[self._quat_at : self._quat_at + 4]
+        decode_setpoint_into(self._residual, self._setpoint_idx, self._setpoint_full, sp.deadband, self._pose_scale,
+                             self._internal_scale, sp.gain_log2, self.config.gating and not self._contact, GATED_POSE,
+                             GATED_GAIN, self._friction_scale, q64, self._grasp_o, r_work, solve, h_work,
+                             ctl.modulation)
 
     def step(
         self, action: NDArray[np.float32]
@@ -731,7 +755,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             raise InvalidActionError(f"action: expected finite values of shape {self.action_space.shape}, got {a!r}")
         np.minimum(np.maximum(a, -1.0, out=self._residual), 1.0, out=self._residual)  # clip (a is finite)
         if self.config.residual == "setpoint" and self._policy is not None:
-            self._policy.controller.set_modulation(*self.decode_setpoint(self._residual))
+            self._apply_setpoint()
         trace: dict[str, list[Any]] = {}
         if self._loop is not None and self._loop.available(self.inner):
             sums, terminated, truncated, info = self._loop.decision(self, trace)

@@ -18,6 +18,7 @@ loop of the same steps.
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
@@ -98,7 +99,8 @@ def run_steps(
     ii: np.ndarray, pp: np.ndarray, views: tuple, backup: tuple, table: np.ndarray, row0: int,
     noise: np.ndarray, use_noise: bool, h: np.ndarray, obs: np.ndarray, act: np.ndarray, info: np.ndarray,
     work: tuple,
-    controller: int, st: tuple, prm: tuple, mod: np.ndarray, tau: np.ndarray, ctrl_scale: np.ndarray,
+    controller: int, st: tuple, prm: tuple, cascade_st: tuple, cascade_prm: tuple, mod: np.ndarray, tau: np.ndarray,
+    ctrl_scale: np.ndarray,
     base: np.ndarray, residual: np.ndarray, res_mode: int, wrench: np.ndarray, limit: np.ndarray,
     jac: np.ndarray, action: np.ndarray,
     weights: np.ndarray, effort_action: np.ndarray, sums: np.ndarray,
@@ -113,9 +115,11 @@ def run_steps(
     row0 + k + 1 with noise row k; reward terms with ``weights`` (RewardWeights order) on
     ``effort_action`` added to ``sums`` (4); optional record row; then, unless the episode ended, the
     controller on the new observation (``controller``: NO_CONTROLLER, CASCADE or IDEAL, the kind of
-    step in (st, prm, mod, tau)): base = float32(tau / ctrl_scale). A sensor delay (``delay_buf``
-    rows > 0) shifts the observation's ``measured`` entries through the ring buffer first. With
-    ``record_states``, row k of ``states`` gets the step's observation (as float64) and then qpos.
+    step in (st, prm, mod, tau)): base = float32(tau / ctrl_scale). ``cascade_st``, ``cascade_prm``: a
+    cascade's packed state and params (for CASCADE the same as st, prm), unpacked once per call. A
+    sensor delay (``delay_buf`` rows > 0) shifts the observation's ``measured`` entries through the
+    ring buffer first. With ``record_states``, row k of ``states`` gets the step's observation (as
+    float64) and then qpos.
     On DIVERGED the step's post-step work is left to the caller (state restore needs Python);
     ``sums`` and the records are not touched.
     """
@@ -123,6 +127,7 @@ def run_steps(
     time_col = core.T_H + 6 * n_arms + 9
     oq = ii[core.I_OBJ_QPOS]
     qpos = views[0]
+    kst, kprm = kernel.unpack(cascade_st, cascade_prm)
     terms = np.empty(4)
     row = row0
     for k in range(n):
@@ -151,7 +156,7 @@ def run_steps(
             return k + 1, TRUNCATED
         if controller != NO_CONTROLLER:
             if controller == CASCADE:
-                controller_step(obs, st, prm, mod, tau)
+                kernel.step_unpacked(obs, kst, kprm, mod, tau)
             else:
                 ideal_step(obs, st, prm, mod, tau)
             for j in range(base.shape[0]):
@@ -186,6 +191,14 @@ def reward_weight_vector(w: RewardWeights) -> Array:
     return np.array([w.internal_wrench, w.contact_force, w.pose, w.effort, w.moment_scale, w.rotation_scale])
 
 
+@functools.cache
+def _typing_cascade() -> tuple[tuple, tuple]:
+    """(state, params) of a default two-arm cascade: run_steps' cascade arguments when the ideal
+    manipulators' impedance is the controller (never stepped)."""
+    c = CascadeController(CascadeConfig(), 2)
+    return c.state, c.params
+
+
 class FusedLoop:
     """Runs physics steps of a fast :class:`CoopImpedanceEnv` with its controller in one compiled call.
 
@@ -213,6 +226,10 @@ class FusedLoop:
         else:
             self.controller = policy.controller
             self.ctrl_scale = np.asarray(policy._scale, dtype=float)  # what the policy's act divides by
+        # run_steps unpacks a cascade's buffers: this one's, or (ideal manipulators) a default two-arm
+        # cascade's, which only gives the compiled loop its types.
+        self._cascade_args = ((self.controller.state, self.controller.params)
+                              if isinstance(self.controller, CascadeController) else _typing_cascade())
         fn = self.controller.kernel_args()[0]
         self._kind = NO_CONTROLLER if policy is None else STEPS.get(fn, NO_CONTROLLER)
         self._compiled = fn in STEPS
@@ -274,7 +291,7 @@ class FusedLoop:
             mj_step_address(), ph.model._address, ph.data._address,
             env._ii, env._pp, env._views, env._backup, env._table, env._row,
             noise, white, env._h, env._obs32, env._act, env._info_buf, env._work,
-            self._kind, st, prm, mod, tau, self.ctrl_scale,
+            self._kind, st, prm, *self._cascade_args, mod, tau, self.ctrl_scale,
             base, self._residual, mode, self._wrench, env.action_scale, self._jacobians, self._action,
             weights, effort_action, self._sums, n, env._steps, env._max_steps, rec, record is not None, self._clipped,
             env._measured, env._delay_buffer, self._delay_pos,

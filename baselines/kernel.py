@@ -92,7 +92,8 @@ def slot_id(i: int) -> int:
 
 # The kernel's arrays live in a few flat buffers (one argument each: a Python call unboxes 5 arrays,
 # not 60); params.tab holds each field's (offset, d0, d1, d2, d3) in its buffer, and the kernel
-# rebuilds the views below (no allocation) on every call.
+# rebuilds the views below (no allocation) on every call; the fused loop (baselines/fused.py) rebuilds
+# them once per call of many steps and runs step_unpacked on them.
 # The arm model's arrays are coop_envs.chain's Chain (params, stacked over arms) and ChainWork (state,
 # fields prefixed "w", stacked over arms); the null-space work is NullspaceWork's (prefixed "ns_").
 CHAIN_WORK_FIELDS = tuple("w" + f for f in ChainWork._fields)
@@ -585,6 +586,13 @@ def controller_step(obs: Array, state: tuple, params: tuple, mod: Array, tau: Ar
     inverse of J was used, else 0.
     """
     st, prm = unpack(state, params)
+    return step_unpacked(obs, st, prm, mod, tau)
+
+
+@njit(cache=True, inline="always")
+def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, tau: Array) -> int:
+    """:func:`controller_step` on the views of :func:`unpack`. Inlined into its callers, so that a
+    compiled loop unpacks once per call rather than once per step (the ~50 views cost about 2 µs)."""
     ip, fp, g6 = prm.ip, prm.fp, prm.g6
     n, nj = ip[IP_N], ip[IP_NJ]
     ob = st.ob

@@ -31,6 +31,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numba import njit
 
+from coop_envs import mjcall
+from coop_envs.mjcall import call_mj_step
+
 if TYPE_CHECKING:
     from coop_envs.params import WallParams
     from coop_envs.physics import CoopPhysics
@@ -532,6 +535,23 @@ def post_step(ii: np.ndarray, pp: np.ndarray, views: tuple, backup: tuple, table
 
 
 @njit(cache=True)
+def step_once(step_addr: int, m_addr: int, d_addr: int, action: np.ndarray, ii: np.ndarray, pp: np.ndarray,
+              views: tuple, backup: tuple, table: np.ndarray, row: int, noise: np.ndarray, use_noise: bool,
+              h: np.ndarray, obs: np.ndarray, act: np.ndarray, info: np.ndarray, work: tuple) -> tuple[int, int]:
+    """One physics step in one call: :func:`pre_step`, ``mj_step`` (through its address,
+    :mod:`coop_envs.mjcall`) and :func:`post_step` at reference row ``row + 1`` (sensors at ``row``),
+    the time from the reference table. Returns (clipped, code): clipped = -1 (nothing done) for a
+    non-finite action; code as :func:`post_step`'s (1: diverged, left to the caller's restore)."""
+    clipped = pre_step(action, ii, pp, views, table, row, act, backup)
+    if clipped < 0:
+        return clipped, 0
+    call_mj_step(step_addr, m_addr, d_addr)
+    time = table[row + 1, T_H + 6 * ii[I_N] + 9]
+    return clipped, post_step(ii, pp, views, backup, table, row + 1, row, time, True, noise, use_noise, h, obs, act,
+                              info, work)
+
+
+@njit(cache=True)
 def accumulate_terms(weights: np.ndarray, info: np.ndarray, effort_action: np.ndarray, n: int, sums: np.ndarray,
                      terms: np.ndarray) -> float:
     """Reward terms of the step in ``info`` with ``weights`` (RewardWeights field order) and the effort on
@@ -572,3 +592,6 @@ def delay_measured(obs: np.ndarray, measured: np.ndarray, buf: np.ndarray, pos: 
         obs[measured[j]] = buf[pos, j]
         buf[pos, j] = current
     return (pos + 1) % buf.shape[0]
+
+
+mjcall.cache_depends_on(step_once, mjcall)

@@ -40,6 +40,7 @@ from coop_envs.geometry import (
     rotvec_to_matrix,
 )
 from coop_envs.kinematics import grasp_frames, seed_for, solve_ik
+from coop_envs.mjcall import mj_step_address
 from coop_envs.params import URDF_ARMS, SceneParams, load_scene
 from coop_envs.physics import CoopPhysics
 from coop_envs.robots import joint_count, layout_overrides
@@ -437,15 +438,24 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             a = self._validate_action(action)  # raises with the reference path's message
         if a.shape != self.action_space.shape:
             self._validate_action(action)
-        clipped = core.pre_step(a, self._ii, self._pp, self._views, self._table, self._row, self._act, self._backup)
-        if clipped < 0:
-            self._validate_action(action)
         ph = self.physics
         t = ph.data.time
-        mujoco.mj_step(ph.model, ph.data)
+        addr = mj_step_address()
+        if addr is not None and not self._white_noise:  # pre-step, mj_step and post-step in one compiled call
+            clipped, code = core.step_once(addr, ph.model._address, ph.data._address, a, self._ii, self._pp,
+                                           self._views, self._backup, self._table, self._row, self._noise, False,
+                                           self._h, self._obs32, self._act, self._info_buf, self._work)
+            if clipped < 0:
+                self._validate_action(action)
+        else:  # the same steps, with the white noise drawn after the action is validated
+            clipped = core.pre_step(a, self._ii, self._pp, self._views, self._table, self._row, self._act,
+                                    self._backup)
+            if clipped < 0:
+                self._validate_action(action)
+            mujoco.mj_step(ph.model, ph.data)
+            self._draw_noise()
+            code = self._post(True, self._row + 1, self._row)  # sensors still at the previous instant
         self._steps += 1
-        self._draw_noise()
-        code = self._post(True, self._row + 1, self._row)  # sensors still at the previous instant
         diverged = code == 1
         if diverged:
             ph.restore(t)  # mj_forward: everything at the restored instant

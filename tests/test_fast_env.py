@@ -45,6 +45,13 @@ def test_fast_matches_reference_every_scenario(scenario: str, assert_same_steps:
     assert_same_steps(_rollout(True, 40, 0.05, **kw), _rollout(False, 40, 0.05, **kw))
 
 
+def test_one_call_step_matches_python_mj_step_path(monkeypatch: pytest.MonkeyPatch, assert_same_steps: Same) -> None:
+    """env.step's one compiled call (pre-step, mj_step, post-step) equals its Python mj_step fallback bit for bit."""
+    one_call = _rollout(True, 60, 0.3)
+    monkeypatch.setattr("coop_envs.env.mj_step_address", lambda: None)  # as where libmujoco cannot be found
+    assert_same_steps(one_call, _rollout(True, 60, 0.3))
+
+
 @pytest.mark.parametrize("n_arms", [2, 3])
 def test_fast_matches_reference_ideal_arms(n_arms: int, assert_same_steps: Same) -> None:
     """Ideal end-effectors (the allocator study's arms), 2 and 3 of them, with noise and all info fields."""

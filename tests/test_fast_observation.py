@@ -120,3 +120,22 @@ def test_shared_primitives_match_numpy_and_pinocchio(arm_model: str) -> None:
                                                                     strict=True)])
         np.testing.assert_allclose(kernel.gravity(q), pin_g, rtol=0, atol=1e-12)
     env.close()
+
+
+@pytest.mark.parametrize("channels", [("pose", "internal", "gains", "friction"), ("wall",), ("internal",)])
+def test_compiled_setpoint_decoding_equals_the_numpy_reference(channels: tuple[str, ...]) -> None:
+    """decode_setpoint_into writes exactly decode_setpoint's modulation (dead band, gating on and off, every group)."""
+    cfg = {"setpoint_channels": list(channels), "setpoint": {"deadband": 0.1}}
+    fast, ref = (CoopImpedanceResidualEnv(fast=f, config=cfg, mismatch="randomized") for f in (True, False))
+    rng = np.random.default_rng(11)
+    fast.reset(seed=4)
+    for k in range(40):
+        a = rng.uniform(-1.0, 1.0, fast.action_space.shape)
+        a[rng.random(a.shape) < 0.2] = 0.05  # inside the dead band
+        fast._residual[:] = a
+        fast._contact = bool(k % 2)  # gating on and off
+        fast._apply_setpoint()
+        ref._inner_obs, ref._contact = fast._inner_obs, fast._contact
+        expected = np.concatenate(ref.decode_setpoint(a))
+        assert np.array_equal(fast._policy.controller.modulation, expected)
+        fast.step(rng.uniform(-0.2, 0.2, fast.action_space.shape).astype(np.float32))  # a new state
