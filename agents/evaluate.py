@@ -390,7 +390,8 @@ def zero_policy(shape: tuple[int, ...]) -> Act:
 def _observation_size(config: ResidualEnvConfig, arm_model: str) -> int:
     """Size of the residual env's observation for ``config`` on the default scene's count of ``arm_model`` arms."""
     n, nj = load_scene().n_arms, joint_count(arm_model)
-    return residual_observation_layout(n, action_size(config, n, nj), config.history, config.features, nj).size
+    return residual_observation_layout(n, action_size(config, n, nj), config.history, config.features, nj,
+                                       config.privileged).size
 
 
 def agent_env_config(model_path: str | Path, arm_model: str | None = None) -> ResidualEnvConfig:

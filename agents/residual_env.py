@@ -154,7 +154,7 @@ def _history_entry_parts(n_arms: int, n_action: int, nj: int) -> list[tuple[str,
 
 
 def _observation_parts(
-    n_arms: int, n_action: int, history: int, features: bool, nj: int
+    n_arms: int, n_action: int, history: int, features: bool, nj: int, privileged: bool = False
 ) -> list[tuple[str, Array]]:
     """(name, per-entry scale) of every observation part, in order; units as in the layout's doc."""
     nq = nj * n_arms
@@ -182,7 +182,38 @@ def _observation_parts(
         parts.append(("history", np.tile(entry, history)))
     if features:
         parts += [("wall_stiffness_estimate", _const(1.0, 1)), ("gravity_deficit", _const(0.1, nq))]
+    if privileged:
+        parts.append(("privileged", _const(1.0, privileged_size(n_arms))))
     return parts
+
+
+PRIVILEGED_SCALES = (1.0, 1.0, 0.1, 0.05, 0.005, 0.1, 1.0)
+"""Scales of the scalar privileged features: log2 wall-stiffness ratio, relative object-mass error,
+link-mass factor - 1, joint damping (N m s/rad), Coulomb friction (N m), mean actuator gain - 1,
+sensor delay (physics steps); then the F/T bias per arm / [0.1 N; 0.01 N m] and the grasp offset
+per arm / 2 mm."""
+
+
+def privileged_size(n_arms: int) -> int:
+    """Entries of the ``privileged`` observation part for N arms: 7 + 6N + 3N."""
+    return len(PRIVILEGED_SCALES) + 9 * n_arms
+
+
+def privileged_features(plant: PlantMismatch, nominal: SceneParams, bias: Array) -> Array:
+    """The plant's parameters, relative to the nominal plant ``nominal`` and scaled to about 1
+    (:data:`PRIVILEGED_SCALES`): what an asymmetric critic sees and the actor never does.
+
+    ``bias`` (6N,): the F/T bias of this episode (fixed and randomly drawn, N and N m, the plant env's).
+    Zero on the nominal plant."""
+    n = nominal.n_arms
+    wall = plant.wall_stiffness if plant.wall_stiffness is not None else nominal.wall.stiffness
+    mass = plant.object_mass if plant.object_mass is not None else nominal.object.mass
+    gains = np.asarray(plant.actuator_gain if plant.actuator_gain else (1.0,), dtype=float)
+    offset = np.asarray(plant.grasp_offset, dtype=float).ravel() if plant.grasp_offset else np.zeros(3 * n)
+    delay = plant.plant_sensor_noise().delay_steps
+    raw = (np.log2(wall / nominal.wall.stiffness), mass / nominal.object.mass - 1.0, plant.link_mass_factor - 1.0,
+           plant.joint_damping, plant.joint_frictionloss, float(gains.mean()) - 1.0, float(delay))
+    return np.concatenate([np.asarray(raw) / PRIVILEGED_SCALES, bias / _per_arm(n, 0.1, 0.01), offset / 0.002])
 
 
 # The parts integrated over the episode (sampled at the decisions), and what they integrate.
@@ -195,7 +226,8 @@ _INTEGRALS = {
 
 
 def residual_observation_layout(
-    n_arms: int, n_action: int | None = None, history: int = 0, features: bool = False, nj: int = 6
+    n_arms: int, n_action: int | None = None, history: int = 0, features: bool = False, nj: int = 6,
+    privileged: bool = False,
 ) -> ObservationLayout:
     """The learner's observation, in order; world axes; every entry is its value divided by its
     scale, then clipped to [-10, 10] (sizes for N arms of nj joints and an action of size A, by
@@ -224,6 +256,11 @@ def residual_observation_layout(
                                                       E = 3 + 6N + njN + A signals below
     ``wall_stiffness_estimate``               1       f / (S_env,model d) when d > 0.1 mm, else 0
     ``gravity_deficit``                       njN     (tau_base - g_model(q)) / torque limit / 0.1
+    ``privileged``                            7 + 9N  the plant's parameters (privileged_features):
+                                                      only with ResidualEnvConfig.privileged, for
+                                                      an asymmetric critic; the actor of
+                                                      agents.policies.PrivilegedCriticPolicy
+                                                      never sees them
     ========================================  ======  ======================================
 
     History entry (per decision): contact force f (z, load cell) / 5 N; penetration
@@ -244,7 +281,7 @@ def residual_observation_layout(
     n_act = nj * n_arms if n_action is None else n_action
     slices: dict[str, slice] = {}
     start = 0
-    for name, scale in _observation_parts(n_arms, n_act, history, features, nj):
+    for name, scale in _observation_parts(n_arms, n_act, history, features, nj, privileged):
         slices[name] = slice(start, start + scale.size)
         start += scale.size
     return ObservationLayout(slices, start)
@@ -333,6 +370,7 @@ class ResidualEnvConfig:
     torque_scale: tuple[float, ...] | None = None  # [N m] per unit, joints 1-nj; None: the arm's default
     history: int = 8  # [decisions] in the identification window (0 = none)
     features: bool = True  # explicit identification features
+    privileged: bool = False  # append the plant's parameters (``privileged``), for an asymmetric critic
     reward: RewardWeights = field(default_factory=lambda: RewardWeights(internal_wrench=3.0, pose=100.0, effort=1.0))
     reward_baseline: Literal["counterfactual", "none"] | None = None  # None: counterfactual unless base "none"
     reward_floor: tuple[float, float, float] = (0.1, 0.1, 0.1)
@@ -521,12 +559,13 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         self._fast_decode = fast and not cfg.torque_channel
         self._quat_at = self.inner.obs_layout.slices["object_quat"].start
         self._decode_work = (np.zeros(4), np.zeros((n, 3)), np.zeros((6, 8)), np.zeros(6 * n))
-        self.obs_layout = residual_observation_layout(n, self.n_action, cfg.history, cfg.features, nj)
-        parts = _observation_parts(n, self.n_action, cfg.history, cfg.features, nj)
+        self.obs_layout = residual_observation_layout(n, self.n_action, cfg.history, cfg.features, nj, cfg.privileged)
+        parts = _observation_parts(n, self.n_action, cfg.history, cfg.features, nj, cfg.privileged)
         self._obs_scale = np.concatenate([scale for _, scale in parts])
         self._entry_size = sum(scale.size for _, scale in _history_entry_parts(n, self.n_action, nj))
         self._history = np.zeros((max(cfg.history, 1), self._entry_size))
         self._integral = np.zeros(self.obs_layout.size)
+        self._privileged = np.zeros(privileged_size(n))  # this episode's plant parameters (cfg.privileged)
         self._refs = References.allocate(n)  # the commanded references, for record=True
         self.action_space = spaces.Box(-1.0, 1.0, (self.n_action,), np.float32)
         self.observation_space = spaces.Box(-OBS_CLIP, OBS_CLIP, (self.obs_layout.size,), np.float32)
@@ -626,6 +665,8 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             self._run_counterfactual(inner_seed)
         obs, _ = self.inner.reset(seed=inner_seed)
         self._inner_obs = obs
+        if self.config.privileged:
+            self._privileged = privileged_features(self.plant, self.nominal_scene, self.inner._bias)
         if self._policy is not None:
             self._policy.reset()
         self._base = self._base_action(obs)
@@ -894,6 +935,9 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             self._inner_obs, self._base, self._residual, self._integral, self._history, integrate, fill_history,
             self._contact,
         )
+        if self.config.privileged:  # constant over the episode; the reference's arithmetic, entry by entry
+            sl = self.obs_layout.slices["privileged"]
+            obs[sl] = np.clip(self._privileged / self._obs_scale[sl], -OBS_CLIP, OBS_CLIP)
         return obs
 
     def _observe_reference(self, integrate: bool, fill_history: bool) -> NDArray[np.float32]:
@@ -945,6 +989,8 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
                 out[s["wall_stiffness_estimate"]] = f / (wall.stiffness * depth) if depth > 1e-4 else 0.0
                 g = self._obs_kernel.gravity(q)
                 out[s["gravity_deficit"]] = self._base - g / self._limit
+        if cfg.privileged:
+            out[s["privileged"]] = self._privileged
         return np.clip(out / self._obs_scale, -OBS_CLIP, OBS_CLIP).astype(np.float32)
 
     def render(self) -> NDArray[np.uint8] | None:

@@ -117,6 +117,7 @@ class TrainConfig:
     eval_episodes: int = 3  # per plant (nominal, eval_mismatch) and evaluation
     eval_mismatch: str = "randomized"  # training distribution used for the selection score
     harm_tolerance: float = 0.02  # admissible: nominal errors <= (1 + tol) x the base's
+    privileged_critic: bool = False  # PPO: the critic also sees the plant's parameters (agents.policies)
 
     def __post_init__(self) -> None:
         for name in ("total_timesteps", "n_envs", "torch_threads", "batch_size", "buffer_size", "gradient_steps",
@@ -130,6 +131,12 @@ class TrainConfig:
         non_negative("eval_every", self.eval_every)
         positive("eval_episodes", self.eval_episodes)
         non_negative("harm_tolerance", self.harm_tolerance)
+        if self.privileged_critic and (self.algorithm != "PPO" or not self.env.privileged):
+            raise ConfigError("privileged_critic: expected algorithm PPO and env.privileged: true, got "
+                              f"{self.algorithm} and env.privileged: {str(self.env.privileged).lower()}")
+        if self.env.privileged and not self.privileged_critic:
+            raise ConfigError("env.privileged: the plant's parameters may reach only an asymmetric critic; "
+                              "expected privileged_critic: true, got false")
         if "heldout" in self.eval_mismatch:
             raise ConfigError(f"eval_mismatch: expected a training distribution, got {self.eval_mismatch!r}")
         if not 0.0 < self.gamma <= 1.0:
@@ -284,10 +291,17 @@ def build_model(config: TrainConfig, env: Any, tensorboard_log: str | None) -> A
     }
     arch = list(config.net_arch)
     if config.algorithm == "PPO":
-        model = algorithm_class("PPO")(
-            "MlpPolicy", env, n_steps=config.n_steps, n_epochs=config.n_epochs,
-            policy_kwargs={"net_arch": {"pi": arch, "vf": arch}, "log_std_init": config.log_std_init}, **common,
-        )
+        policy: Any = "MlpPolicy"
+        kwargs: dict[str, Any] = {"net_arch": {"pi": arch, "vf": arch}, "log_std_init": config.log_std_init}
+        if config.privileged_critic:  # the privileged part is the observation's last entries
+            from coop_envs.agents.policies import PrivilegedCriticPolicy
+            from coop_envs.agents.residual_env import privileged_size
+
+            size = env.observation_space.shape[0]
+            n_arms = int(env.get_attr("n_arms")[0])
+            policy, kwargs["hidden"] = PrivilegedCriticPolicy, (size - privileged_size(n_arms), size)
+        model = algorithm_class("PPO")(policy, env, n_steps=config.n_steps, n_epochs=config.n_epochs,
+                                       policy_kwargs=kwargs, **common)
     else:
         off: dict[str, Any] = {
             "buffer_size": config.buffer_size,
