@@ -187,8 +187,10 @@ RESIDUAL_TERMS = ("internal_wrench", "contact_force", "pose", "residual")
 
 
 def reward_weight_vector(w: RewardWeights) -> Array:
-    """RewardWeights as the compiled loops take them: internal, contact, pose, effort, moment and rotation scales."""
-    return np.array([w.internal_wrench, w.contact_force, w.pose, w.effort, w.moment_scale, w.rotation_scale])
+    """RewardWeights as the compiled loops take them: internal, contact, pose, effort, moment and rotation
+    scales, squared (1.0 / 0.0)."""
+    return np.array([w.internal_wrench, w.contact_force, w.pose, w.effort, w.moment_scale, w.rotation_scale,
+                     float(w.squared)])
 
 
 @functools.cache

@@ -56,7 +56,8 @@ OBS_PARTS = ("q", "qd", "ee_pos", "ee_quat", "ee_twist", "wrench", "object_pos",
 P_WALL_Z, P_WALL_S, P_WALL_B, P_WALL_EXP, P_WALL_LAMBDA, P_RADIUS = 0, 1, 2, 3, 4, 5
 P_MAX_F, P_MAX_M, P_MAX_POS, P_MAX_ROT = 6, 7, 8, 9
 P_W_INT, P_W_CONTACT, P_W_POSE, P_W_EFFORT, P_MOMENT_SCALE, P_ROT_SCALE = 10, 11, 12, 13, 14, 15
-P_ARRAYS = 16  # then action_scale (nu), bias (6n), white-noise std (6n)
+P_SQUARED = 16  # RewardWeights.squared (1.0 or 0.0)
+P_ARRAYS = 17  # then action_scale (nu), bias (6n), white-noise std (6n)
 
 # --- info scalars ------------------------------------------------------------------------------
 K_POS_ERR, K_ROT_ERR, K_DRIFT_POS, K_DRIFT_ROT = 0, 1, 2, 3
@@ -228,14 +229,19 @@ def wrench_error(h: np.ndarray, h_d: np.ndarray, moment_scale: float) -> float:
 @njit(cache=True)
 def reward_terms_into(
     w_int: float, w_contact: float, w_pose: float, w_effort: float, moment_scale: float, rotation_scale: float,
-    h_int: np.ndarray, h_int_d: np.ndarray, f_contact: np.ndarray, f_contact_c: np.ndarray,
+    squared: bool, h_int: np.ndarray, h_int_d: np.ndarray, f_contact: np.ndarray, f_contact_c: np.ndarray,
     pos_err: float, rot_err: float, action: np.ndarray, out: np.ndarray,
 ) -> None:
-    """The four weighted reward terms (each <= 0) into out[0:4]: internal wrench, contact force, pose, effort."""
-    out[0] = -w_int * wrench_error(h_int, h_int_d, moment_scale)
-    out[1] = -w_contact * norm3(f_contact[0] - f_contact_c[0], f_contact[1] - f_contact_c[1],
-                                f_contact[2] - f_contact_c[2])
-    out[2] = -w_pose * (pos_err + rotation_scale * rot_err)
+    """The four weighted reward terms (each <= 0) into out[0:4]: internal wrench, contact force, pose, effort;
+    with ``squared`` the three tracking errors enter squared (RewardWeights.squared)."""
+    e_int = wrench_error(h_int, h_int_d, moment_scale)
+    e_contact = norm3(f_contact[0] - f_contact_c[0], f_contact[1] - f_contact_c[1], f_contact[2] - f_contact_c[2])
+    e_pose = pos_err + rotation_scale * rot_err
+    if squared:
+        e_int, e_contact, e_pose = e_int * e_int, e_contact * e_contact, e_pose * e_pose
+    out[0] = -w_int * e_int
+    out[1] = -w_contact * e_contact
+    out[2] = -w_pose * e_pose
     s = 0.0
     for k in range(action.shape[0]):
         s += action[k] * action[k]
@@ -447,7 +453,8 @@ def step_info(ii: np.ndarray, pp: np.ndarray, views: tuple, table: np.ndarray, r
     fv[1] = 0.0
     fv[2] = f_ext
     reward_terms_into(pp[P_W_INT], pp[P_W_CONTACT], pp[P_W_POSE], pp[P_W_EFFORT], pp[P_MOMENT_SCALE],
-                      pp[P_ROT_SCALE], h_int, h_d, fv, fc, pos_err, rot_err, act, info[K_TERMS:K_TERMS + 4])
+                      pp[P_ROT_SCALE], pp[P_SQUARED] != 0.0, h_int, h_d, fv, fc, pos_err, rot_err, act,
+                      info[K_TERMS:K_TERMS + 4])
     s = 0.0
     for k in range(4):
         s += info[K_TERMS + k]
@@ -516,7 +523,7 @@ def pack_floats(wall: WallParams, radius: float, limits: TerminationLimits, weig
             lim.max_internal_force, lim.max_internal_moment, lim.max_position_error,
             lim.max_rotation_error,
             rw.internal_wrench, rw.contact_force, rw.pose, rw.effort, rw.moment_scale,
-            rw.rotation_scale]
+            rw.rotation_scale, float(rw.squared)]
     return np.concatenate([np.array(head, dtype=float), action_scale, bias, noise_std])
 
 
@@ -554,10 +561,11 @@ def step_once(step_addr: int, m_addr: int, d_addr: int, action: np.ndarray, ii: 
 @njit(cache=True)
 def accumulate_terms(weights: np.ndarray, info: np.ndarray, effort_action: np.ndarray, n: int, sums: np.ndarray,
                      terms: np.ndarray) -> float:
-    """Reward terms of the step in ``info`` with ``weights`` (RewardWeights field order) and the effort on
-    ``effort_action``, into ``terms`` (4) and added to ``sums`` (4); returns their sum."""
+    """Reward terms of the step in ``info`` with ``weights`` (RewardWeights field order, ``squared`` as
+    1.0 / 0.0) and the effort on ``effort_action``, into ``terms`` (4) and added to ``sums`` (4); returns
+    their sum."""
     v = K_VECTORS
-    reward_terms_into(weights[0], weights[1], weights[2], weights[3], weights[4], weights[5],
+    reward_terms_into(weights[0], weights[1], weights[2], weights[3], weights[4], weights[5], weights[6] != 0.0,
                       info[v:v + 6 * n], info[v + 6 * n:v + 12 * n], info[v + 12 * n + 3:v + 12 * n + 6],
                       info[v + 12 * n:v + 12 * n + 3], info[K_POS_ERR], info[K_ROT_ERR], effort_action, terms)
     s = 0.0

@@ -24,7 +24,10 @@ class RewardWeights:
 
     internal_wrench: per N of ||f_I - f_Id|| + moment_scale * ||mu_I - mu_Id|| (stacked over arms);
     contact_force: per N of ||f_ext - f_ext,c||; pose: per m of ||p_o - p_c|| + rotation_scale * ||e_R||;
-    effort: per unit of the mean squared normalised action.
+    effort: per unit of the mean squared normalised action. With ``squared`` the three tracking errors
+    enter squared (-weight * error^2, per N^2 or m^2): their mean over an episode is then the square of
+    the RMS error the evaluation reports, so a policy cannot buy a lower mean error with rare large
+    ones that the RMS counts (docs/residual_rl.md, "Reward what is measured").
     """
 
     internal_wrench: float = 1.0
@@ -33,6 +36,7 @@ class RewardWeights:
     effort: float = 0.01
     moment_scale: float = 10.0  # [N / (N m)]: 1 N m of internal moment counts as 10 N
     rotation_scale: float = 0.1  # [m / rad]: 1 rad of orientation error counts as 0.1 m
+    squared: bool = False  # tracking terms -w e^2 instead of -w e
 
     def __post_init__(self) -> None:
         for name in ("internal_wrench", "contact_force", "pose", "effort", "moment_scale", "rotation_scale"):
@@ -114,13 +118,14 @@ def reward_terms(
     """The weighted reward terms (each <= 0); the reward is their sum, in this order.
 
     internal_wrench: -w ||h_I - h_Id|| (see :func:`wrench_error`); contact_force: -w ||f - f_c||;
-    pose: -w (pos_err + rotation_scale rot_err); effort: -w mean(a^2). Computed by the compiled
+    pose: -w (pos_err + rotation_scale rot_err), each error squared with ``weights.squared``; effort:
+    -w mean(a^2). Computed by the compiled
     :func:`coop_envs.core.reward_terms_into` that the fast path uses too.
     """
     out = np.empty(4)
     w = weights
     core.reward_terms_into(
-        w.internal_wrench, w.contact_force, w.pose, w.effort, w.moment_scale, w.rotation_scale,
+        w.internal_wrench, w.contact_force, w.pose, w.effort, w.moment_scale, w.rotation_scale, w.squared,
         np.asarray(h_int, dtype=float), np.asarray(h_int_d, dtype=float), np.asarray(f_contact, dtype=float),
         np.asarray(f_contact_c, dtype=float), float(pos_err), float(rot_err), np.asarray(action, dtype=float), out,
     )

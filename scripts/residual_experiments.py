@@ -40,8 +40,12 @@ Experiments on ``wall_all_loops`` (zero residual = the base controller alone), s
    ends it.
 13. ``split``: cascade and cascade_fid on ``randomized_heldout`` (seeds as ``adaptive``): the
    contact-force RMS over the episodes both complete and over those the cascade ends early.
+14. ``mean_rms --model M [M ...]``: each agent against its base on the nominal plant (seeds
+   95000 + k), contact phase: the ratios agent / base of the per-step internal-wrench error's mean,
+   RMS and 99th percentile and of the contact-force error's mean and RMS; whether a learner that
+   lowers the mean error (what a linear reward counts) raises the RMS (what the evaluation counts).
 
-Run: ``python scripts/residual_experiments.py EXPERIMENT [--episodes N]``.
+Run: ``python scripts/residual_experiments.py EXPERIMENT [--episodes N] [--model M ...]``.
 """
 
 from __future__ import annotations
@@ -53,7 +57,15 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from coop_envs.agents.evaluate import MOMENT_WEIGHT, episode, episode_with_info, evaluation_config, tracking_metrics
+from coop_envs.agents.evaluate import (
+    MOMENT_WEIGHT,
+    episode,
+    episode_with_info,
+    evaluation_config,
+    load_policy,
+    resolve_model,
+    tracking_metrics,
+)
 from coop_envs.agents.mismatch import MismatchConfig, PlantMismatch
 from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
 from coop_envs.agents.train import HELD_OUT_SEED_BASE
@@ -434,12 +446,42 @@ def split(episodes: int) -> None:
               f"{np.mean([ms[k]['contact_force_error_rms'] for k in lost]):.3f} ({len(lost)}) | {durations} |")
 
 
+def mean_rms(episodes: int, models: list[str]) -> None:
+    print("| model | IW mean | IW RMS | IW p99 | CF mean | CF RMS |")
+    print("|---|---|---|---|---|---|")
+    for path in models:
+        config, act = load_policy(resolve_model(path))
+        env = CoopImpedanceResidualEnv(evaluation_config(dataclasses.replace(config.env, scenario="wall_all_loops")),
+                                       mismatch="nominal", record=True)
+        start = env.scenario.contact.ramp.start
+        zero = np.zeros(env.action_space.shape, np.float32)
+        stats = []
+        for policy in (lambda obs, zero=zero: zero, act):
+            iw, cf = [], []
+            for k in range(episodes):
+                r = episode(env, policy, VALIDATION + k)
+                c = r.time >= start
+                iw.append(np.array([wrench_error(h, hd, MOMENT_WEIGHT) for h, hd in
+                                    zip(r.internal_wrench[c], r.internal_wrench_desired[c], strict=True)]))
+                cf.append(np.linalg.norm(r.contact_force[c] - r.contact_force_commanded[c], axis=1))
+            e_iw, e_cf = np.concatenate(iw), np.concatenate(cf)
+            stats.append(np.array([e_iw.mean(), np.sqrt(np.mean(e_iw ** 2)), np.percentile(e_iw, 99), e_cf.mean(),
+                                   np.sqrt(np.mean(e_cf ** 2))]))
+        ratio = stats[1] / stats[0]
+        print(f"| {path} | " + " | ".join(f"{x:.3f}" for x in ratio) + " |", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("experiment", choices=EXPERIMENTS)
+    parser.add_argument("experiment", choices=[*EXPERIMENTS, "mean_rms"])
     parser.add_argument("--episodes", type=int, default=3)
+    parser.add_argument("--model", nargs="+", default=["residual_fid_ppo"],
+                        help="mean_rms: agents (model.zip paths or shipped names) to compare with their base")
     args = parser.parse_args()
-    EXPERIMENTS[args.experiment](args.episodes)
+    if args.experiment == "mean_rms":
+        mean_rms(args.episodes, args.model)
+    else:
+        EXPERIMENTS[args.experiment](args.episodes)
 
 
 EXPERIMENTS = {"types": types, "friction": friction, "authority": authority, "tradeoff": tradeoff,

@@ -1,18 +1,19 @@
 """Training throughput of the residual env under SB3's SubprocVecEnv: decisions/s and gradient steps/s.
 
 Usage: ``python scripts/train_throughput.py [--algorithms PPO SAC] [--workers 1 2] [--decisions N]
-[--reference]``. For each algorithm and worker count: the committed config (configs/train/residual_ppo.yaml,
-residual_sac.yaml) with ``n_envs`` workers in a SubprocVecEnv (also for one worker), SAC's
-``learning_starts`` at 256 decisions and no critic warm-up (so that gradient steps are taken in a short
-run), no checkpoints; wall time of ``model.learn`` for ``--decisions`` decisions per worker.
-``--reference`` runs the envs with ``fast=False``. Prints one JSON line per run.
+[--reference]``. For each algorithm and worker count, on the env of the committed agent's config
+(configs/train/residual_fid_ppo.yaml: set-point wall channels over cascade_pi_fid, counterfactual
+reward): PPO with that config's hyper-parameters, SAC with configs/train/residual_sac.yaml's; ``n_envs``
+workers in a SubprocVecEnv (also for one worker); SAC's ``learning_starts`` at 256 decisions and no
+critic warm-up (so that gradient steps are taken in a short run); no VecNormalize, validation or
+checkpoints; wall time of ``model.learn`` for ``--decisions`` decisions per worker. ``--reference`` runs
+the envs with ``fast=False`` (the plain Python path). Prints one JSON line per run.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import inspect
 import json
 import time
 
@@ -28,13 +29,12 @@ def measure(algorithm: str, workers: int, decisions: int, reference: bool) -> di
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
-    cfg = load_train_config(CONFIG_ROOT / "train" / f"residual_{algorithm.lower()}.yaml")
-    cfg = dataclasses.replace(cfg, n_envs=workers, total_timesteps=decisions * workers, progress_bar=False,
-                              learning_starts=256, critic_warmup=0)
+    ppo = load_train_config(CONFIG_ROOT / "train" / "residual_fid_ppo.yaml")
+    cfg = ppo if algorithm == "PPO" else load_train_config(CONFIG_ROOT / "train" / "residual_sac.yaml")
+    cfg = dataclasses.replace(cfg, env=ppo.env, n_envs=workers, total_timesteps=decisions * workers,
+                              progress_bar=False, learning_starts=256, critic_warmup=0)
     torch.set_num_threads(cfg.torch_threads)
-    kwargs: dict[str, object] = {"config": cfg.env}
-    if "fast" in inspect.signature(CoopImpedanceResidualEnv).parameters:
-        kwargs["fast"] = not reference
+    kwargs: dict[str, object] = {"config": cfg.env, "fast": not reference}
     env = make_vec_env(CoopImpedanceResidualEnv, n_envs=workers, seed=cfg.seed, vec_env_cls=SubprocVecEnv,
                        env_kwargs=kwargs)
     model = build_model(cfg, env, None)

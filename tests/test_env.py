@@ -143,6 +143,21 @@ def test_reward_equals_sum_of_terms(env: CoopImpedanceEnv) -> None:
         assert all(v <= 0.0 for v in terms.values())
 
 
+@pytest.mark.parametrize("fast", [True, False])
+def test_squared_reward_terms_are_the_squares_of_the_linear_errors(fast: bool) -> None:
+    """RewardWeights.squared: each tracking term is -w e^2 for the e of the linear terms; the effort term is unchanged."""
+    w = {"internal_wrench": 3.0, "contact_force": 2.0, "pose": 100.0, "effort": 0.5}
+    lin, sq = (CoopImpedanceEnv(fast=fast, reward_weights={**w, "squared": s}) for s in (False, True))
+    lin.reset(seed=2)
+    sq.reset(seed=2)
+    for a in _random_actions(7, 30):
+        t_lin, t_sq = lin.step(a)[4]["reward_terms"], sq.step(a)[4]["reward_terms"]
+        for name in ("internal_wrench", "contact_force", "pose"):
+            assert t_sq[name] == pytest.approx(-w[name] * (t_lin[name] / w[name]) ** 2, rel=1e-12, abs=1e-300)
+        assert t_sq["effort"] == t_lin["effort"]
+    assert any(t_lin[name] < 0.0 for name in ("internal_wrench", "contact_force", "pose"))
+
+
 def test_obs_layout_tiles_the_observation(env: CoopImpedanceEnv) -> None:
     """The layout's slices cover the observation exactly, in order, and read the right quantities."""
     obs, *_ = env.step(np.zeros(N_ACTIONS, np.float32))

@@ -139,3 +139,10 @@ def test_compiled_setpoint_decoding_equals_the_numpy_reference(channels: tuple[s
         expected = np.concatenate(ref.decode_setpoint(a))
         assert np.array_equal(fast._policy.controller.modulation, expected)
         fast.step(rng.uniform(-0.2, 0.2, fast.action_space.shape).astype(np.float32))  # a new state
+
+
+def test_squared_reward_counterfactual_matches_reference(assert_same_steps: Same) -> None:
+    """The squared tracking reward (RewardWeights.squared) with the counterfactual baseline: bit-identical paths."""
+    cfg = {"reward": {"internal_wrench": 3.0, "pose": 100.0, "effort": 1.0, "squared": True},
+           "reward_floor": [0.001, 0.01, 0.001], "setpoint_channels": ["wall"]}
+    _check(assert_same_steps, 0.3, 6, config=cfg, mismatch=NOISY)
