@@ -145,7 +145,7 @@ def test_reward_equals_sum_of_terms(env: CoopImpedanceEnv) -> None:
 
 @pytest.mark.parametrize("fast", [True, False])
 def test_squared_reward_terms_are_the_squares_of_the_linear_errors(fast: bool) -> None:
-    """RewardWeights.squared: each tracking term is -w e^2 for the e of the linear terms; the effort term is unchanged."""
+    """RewardWeights.squared: each tracking term is -w e^2 for the linear terms' e; the effort term is unchanged."""
     w = {"internal_wrench": 3.0, "contact_force": 2.0, "pose": 100.0, "effort": 0.5}
     lin, sq = (CoopImpedanceEnv(fast=fast, reward_weights={**w, "squared": s}) for s in (False, True))
     lin.reset(seed=2)
