@@ -475,7 +475,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("experiment", choices=[*EXPERIMENTS, "mean_rms"])
     parser.add_argument("--episodes", type=int, default=3)
-    parser.add_argument("--model", nargs="+", default=["residual_fid_ppo"],
+    parser.add_argument("--model", nargs="+", default=["residual_fid_ppo_squared"],
                         help="mean_rms: agents (model.zip paths or shipped names) to compare with their base")
     args = parser.parse_args()
     if args.experiment == "mean_rms":

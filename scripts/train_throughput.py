@@ -1,13 +1,16 @@
-"""Training throughput of the residual env under SB3's SubprocVecEnv: decisions/s and gradient steps/s.
+"""Training throughput of the committed agent's setting: decisions/s and gradient steps/s, PPO and SAC,
+one worker (DummyVecEnv) and two (SubprocVecEnv).
 
-Usage: ``python scripts/train_throughput.py [--algorithms PPO SAC] [--workers 1 2] [--decisions N]
-[--reference]``. For each algorithm and worker count, on the env of the committed agent's config
-(configs/train/residual_fid_ppo.yaml: set-point wall channels over cascade_pi_fid, counterfactual
-reward): PPO with that config's hyper-parameters, SAC with configs/train/residual_sac.yaml's; ``n_envs``
-workers in a SubprocVecEnv (also for one worker); SAC's ``learning_starts`` at 256 decisions and no
-critic warm-up (so that gradient steps are taken in a short run); no VecNormalize, validation or
-checkpoints; wall time of ``model.learn`` for ``--decisions`` decisions per worker. ``--reference`` runs
-the envs with ``fast=False`` (the plain Python path). Prints one JSON line per run.
+Usage: ``python scripts/train_throughput.py --out DIR [--seconds 120]``. Each variant is
+configs/train/residual_fid_ppo.yaml (set-point wall channels over cascade_pi_fid, counterfactual reward,
+two scenarios) with ``time_limit_s`` = ``--seconds`` and no do-no-harm validation or checkpoints during
+the run (``eval_every``, ``checkpoint_every`` 1e8): ``ppo_1`` (n_envs 1, dummy), ``ppo_2`` (n_envs 2,
+subproc), ``sac_1`` and ``sac_2`` (SAC with learning rate 3e-4, batch 256, buffer 2e5, 2,000 decisions
+before learning, one gradient step per decision: ``gradient_steps`` = n_envs; no VecNormalize). The
+variants run one after another, each as ``coop-envs train --config DIR/NAME.yaml --out DIR/NAME`` in
+its own process; the table is read from the runs' ``run.json`` (wall time of the whole run). Run it with
+a warm Numba cache (after any ``coop-envs`` command): a first compilation falls inside the first run's
+wall time.
 """
 
 from __future__ import annotations
@@ -15,50 +18,49 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import time
+import subprocess
+import sys
+from pathlib import Path
 
-from coop_envs.agents.residual_env import CoopImpedanceResidualEnv
-from coop_envs.agents.train import _gradient_steps, build_model, load_train_config
+import yaml
+from coop_envs.agents.train import TrainConfig, load_train_config
 
-from coop_envs.config import CONFIG_ROOT
+from coop_envs.config import CONFIG_ROOT, to_dict
 
 
-def measure(algorithm: str, workers: int, decisions: int, reference: bool) -> dict[str, float | int | str]:
-    """One timed training run; returns decisions/s and gradient steps/s (wall clock)."""
-    import torch
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import SubprocVecEnv
-
-    ppo = load_train_config(CONFIG_ROOT / "train" / "residual_fid_ppo.yaml")
-    cfg = ppo if algorithm == "PPO" else load_train_config(CONFIG_ROOT / "train" / "residual_sac.yaml")
-    cfg = dataclasses.replace(cfg, env=ppo.env, n_envs=workers, total_timesteps=decisions * workers,
-                              progress_bar=False, learning_starts=256, critic_warmup=0)
-    torch.set_num_threads(cfg.torch_threads)
-    kwargs: dict[str, object] = {"config": cfg.env, "fast": not reference}
-    env = make_vec_env(CoopImpedanceResidualEnv, n_envs=workers, seed=cfg.seed, vec_env_cls=SubprocVecEnv,
-                       env_kwargs=kwargs)
-    model = build_model(cfg, env, None)
-    t0 = time.perf_counter()
-    model.learn(total_timesteps=cfg.total_timesteps)
-    wall = time.perf_counter() - t0
-    updates = _gradient_steps(model, cfg)
-    env.close()
-    return {"algorithm": algorithm, "workers": workers, "path": "reference" if reference else "fast",
-            "decisions": int(model.num_timesteps), "gradient_steps": int(updates), "wall_s": wall,
-            "decisions_per_s": model.num_timesteps / wall, "gradient_steps_per_s": updates / wall}
+def variants(seconds: float) -> dict[str, TrainConfig]:
+    """The four timed configs (see the module docstring)."""
+    base = load_train_config(CONFIG_ROOT / "train" / "residual_fid_ppo.yaml")
+    common = {"time_limit_s": seconds, "eval_every": 100_000_000, "checkpoint_every": 100_000_000}
+    ppo_only = {f: TrainConfig.__dataclass_fields__[f].default for f in ("n_steps", "n_epochs")}  # back to defaults
+    sac = {"algorithm": "SAC", "normalize": False, "learning_rate": 3e-4, "batch_size": 256, "buffer_size": 200_000,
+           "learning_starts": 2_000, **ppo_only}
+    return {
+        "ppo_1": dataclasses.replace(base, name="ppo_1", n_envs=1, vec_env="dummy", **common),
+        "ppo_2": dataclasses.replace(base, name="ppo_2", n_envs=2, vec_env="subproc", **common),
+        "sac_1": dataclasses.replace(base, name="sac_1", n_envs=1, vec_env="dummy", gradient_steps=1, **sac, **common),
+        "sac_2": dataclasses.replace(base, name="sac_2", n_envs=2, vec_env="subproc", gradient_steps=2, **sac,
+                                     **common),
+    }
 
 
 def main() -> None:
-    """Parse the arguments and print one JSON line per (algorithm, workers)."""
+    """Run the variants and print the table (markdown)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--algorithms", nargs="+", default=["PPO", "SAC"])
-    parser.add_argument("--workers", nargs="+", type=int, default=[1, 2])
-    parser.add_argument("--decisions", type=int, default=1024, help="decisions per worker")
-    parser.add_argument("--reference", action="store_true", help="fast=False envs")
+    parser.add_argument("--out", type=Path, required=True, help="directory for the configs and runs")
+    parser.add_argument("--seconds", type=float, default=120.0, help="wall time of each run [s]")
     args = parser.parse_args()
-    for algorithm in args.algorithms:
-        for workers in args.workers:
-            print(json.dumps(measure(algorithm, workers, args.decisions, args.reference)), flush=True)
+    args.out.mkdir(parents=True, exist_ok=True)
+    print("| algorithm | workers | vec env | decisions | decisions/s | gradient steps/s |")
+    print("|---|---|---|---|---|---|")
+    for name, cfg in variants(args.seconds).items():
+        path = args.out / f"{name}.yaml"
+        path.write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+        subprocess.run([sys.executable, "-m", "coop_envs.cli", "train", "--config", str(path), "--out",
+                        str(args.out / name), "--overwrite"], check=True, capture_output=True)
+        run = json.loads((args.out / name / "run.json").read_text())
+        print(f"| {cfg.algorithm} | {cfg.n_envs} | {cfg.vec_env} | {run['env_decisions']} | "
+              f"{run['env_decisions_per_s']:.1f} | {run['gradient_steps_per_s']:.1f} |", flush=True)
 
 
 if __name__ == "__main__":
