@@ -60,7 +60,7 @@ def configure_cache() -> None:
         os.environ["NUMBA_CACHE_DIR"] = str(fallback)
 
 
-def announce_compilation(message: str = "compiling the controller with Numba (first run only, about 1.5 minutes)") -> None:
+def announce_compilation(message: str = "compiling the controller with Numba (first run only, 1-2 minutes)") -> None:
     """Print ``coop-envs: MESSAGE ...`` to stderr once, when Numba first compiles code of this package."""
     from numba.core import event
 
