@@ -39,7 +39,9 @@ rollout is bit-identical to the base controller alone on the same plant.
 Observation: see :func:`residual_observation_layout` (``env.obs_layout`` maps names to slices): the
 current tracking errors, their integrals (reset when contact is commanded), the contact-phase flag,
 joint state, base action and last action, a window of the last ``history`` decisions of the
-identification signals, and explicit identification features. On the fast path it is one compiled
+identification signals, and explicit identification features; with ``privileged`` it ends with the
+plant's parameters (:func:`privileged_features`), for an asymmetric critic only
+(:class:`coop_envs.agents.policies.PrivilegedCriticPolicy`). On the fast path it is one compiled
 call (:mod:`coop_envs.agents.obs_kernel`), with ``fast=False`` NumPy (the reference; same bits).
 
 Reward per decision: the terms of :func:`coop_envs.task.reward_terms` (internal wrench, contact
