@@ -16,7 +16,8 @@ Experiments on ``wall_all_loops`` (zero residual = the base controller alone), s
 4. ``tradeoff``: constant wall-channel actions (commanded z offset, S_env factor) over cascade_pi on
    the nominal plant: contact-phase RMS contact-force and internal-wrench errors.
 5. ``calibrate``: the harm on the nominal plant (counterfactual tracking terms per decision) of a
-   constant action of random sign and magnitude m = 0.1, 0.3 on every channel, per action space;
+   constant action of random sign and magnitude m = 0.1, 0.3 on every channel, per action space (and
+   on the envs of the residual_fid_ppo and residual_fid_ppo_squared configs: linear and squared reward);
    harm / m is the L1 penalty per unit mean |a| at which an unneeded residual costs what it harms.
 6. ``throughput``: decisions per thread-CPU second with and without the counterfactual twin.
 7. ``attribution``: ``randomized_heldout`` draws (cascade): for every draw that ends early, the
@@ -68,8 +69,9 @@ from coop_envs.agents.evaluate import (
 )
 from coop_envs.agents.mismatch import MismatchConfig, PlantMismatch
 from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
-from coop_envs.agents.train import HELD_OUT_SEED_BASE
+from coop_envs.agents.train import HELD_OUT_SEED_BASE, load_train_config
 
+from coop_envs.config import CONFIG_ROOT
 from coop_envs.task import wrench_error
 
 TYPES = ("nominal", "very_stiff_wall", "heavy_object", "heavy_links", "joint_friction", "sensor_noise_bias",
@@ -168,9 +170,13 @@ def tradeoff(episodes: int) -> None:
 def calibrate(episodes: int) -> None:
     print("| action space | m | harm per decision | harm / m |")
     print("|---|---|---|---|")
+    committed = {name: dataclasses.replace(load_train_config(CONFIG_ROOT / "train" / f"{name}.yaml").env,
+                                           curriculum=None)
+                 for name in ("residual_fid_ppo", "residual_fid_ppo_squared")}
     for label, cfg in (("setpoint, all channels", ResidualEnvConfig(base="cascade_pi")),
                        ("setpoint, wall channels", ResidualEnvConfig(base="cascade_pi", setpoint_channels=("wall",))),
-                       ("joint_torque", ResidualEnvConfig(base="cascade_pi", residual="joint_torque"))):
+                       ("joint_torque", ResidualEnvConfig(base="cascade_pi", residual="joint_torque")),
+                       *((f"{name}'s env", c) for name, c in committed.items())):
         env = CoopImpedanceResidualEnv(cfg, mismatch="nominal")
         rng = np.random.default_rng(0)
         for m in (0.1, 0.3):
