@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 
 from coop_envs import chain, core, mjcall
 from coop_envs.env import CoopImpedanceEnv
-from coop_envs.mjcall import cache_depends_on, call_mj_step, mj_step_address
+from coop_envs.mjcall import cache_depends_on, mj_step_address
 from coop_envs.task import RewardWeights
 
 Array = NDArray[np.float64]
@@ -124,7 +124,6 @@ def run_steps(
     ``sums`` and the records are not touched.
     """
     n_arms = ii[core.I_N]
-    time_col = core.T_H + 6 * n_arms + 9
     oq = ii[core.I_OBJ_QPOS]
     qpos = views[0]
     kst, kprm = kernel.unpack(cascade_st, cascade_prm)
@@ -135,10 +134,8 @@ def run_steps(
             core.jt_wrench_into(jac, wrench, limit, residual)
         for j in range(action.shape[0]):
             action[j] = base[j] + residual[j]
-        clipped = core.pre_step(action, ii, pp, views, table, row, act, backup)
-        call_mj_step(step_addr, m_addr, d_addr)
-        code = core.post_step(ii, pp, views, backup, table, row + 1, row, table[row + 1, time_col], True,
-                              noise[k], use_noise, h, obs, act, info, work)
+        clipped, code = core.step_once(step_addr, m_addr, d_addr, action, ii, pp, views, backup, table, row,
+                                       noise[k], use_noise, h, obs, act, info, work)  # action finite: no -1
         clipped_out[0] = clipped
         if code == 1:
             return k, DIVERGED
