@@ -16,6 +16,11 @@ Arms: an agent runs on the arms it was trained on (``ResidualEnvConfig.arm_model
 shipped agents: Philips). ``--arm-model`` other than those is refused before any episode: the
 network takes observations of its own arms' layout (Panda: 7 joints per arm, a larger observation;
 UR5: the same size as the Philips arm's but other joints), see :func:`agent_env_config`.
+Fallback: an agent whose run sets ``fallback_sigma`` (or ``--fallback-sigma SIGMA``) acts only at
+decisions whose observation lies within SIGMA standard deviations of its training statistics, and
+leaves the others to its base alone (:mod:`coop_envs.agents.fallback`); ``--fallback-sigma off``
+evaluates the bare network. ``evaluation.json`` records the fraction of decisions that fell back.
+
 ``--model zero`` (:data:`ZERO_RESIDUAL`) is the zero residual on the default residual env, on any
 arms: agent and ``cascade`` baseline then coincide (an improvement of exactly 0), a check of the
 residual env and the mismatch suite on arms without a trained agent.
@@ -50,6 +55,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+from coop_envs.agents.fallback import Act, Fallback
 from coop_envs.agents.mismatch import MismatchConfig, load_mismatch
 from coop_envs.agents.residual_env import (
     ADAPTIVE_BASES,
@@ -78,7 +84,6 @@ from coop_envs.robots import joint_count
 from coop_envs.scenarios import References
 from coop_envs.task import wrench_error
 
-Act = Callable[[NDArray[np.float32]], NDArray[np.float32]]
 METRICS = (
     "contact_force_error_rms",
     "internal_wrench_error_rms",
@@ -291,25 +296,41 @@ def load_model(model_path: str | Path, config: TrainConfig) -> Any:
     return model_class(config).load(model_path, device="cpu")
 
 
-def load_policy(model_path: str | Path) -> tuple[TrainConfig, Act]:
-    """The run's config and the agent's deterministic action function (observation normalisation
-    of ``vecnormalize.pkl`` beside the model applied when present)."""
-    config = run_config(model_path)
-    model = load_model(model_path, config)
-    stats = observation_normalizer(Path(model_path), config)
-
-    def act(obs: NDArray[np.float32]) -> NDArray[np.float32]:
-        return model.predict(stats(obs) if stats is not None else obs, deterministic=True)[0]
-
+def load_policy(model_path: str | Path, fallback_sigma: float | None = None) -> tuple[TrainConfig, Act]:
+    """The run's config and the agent's deterministic action function: observation normalisation
+    of ``vecnormalize.pkl`` beside the model applied when present, and the fallback to the base
+    outside the training envelope (:mod:`coop_envs.agents.fallback`) with the run's
+    ``fallback_sigma``, or ``fallback_sigma`` when given (``math.inf``: none)."""
+    config, act, _ = agent_policy(model_path, fallback_sigma)
     return config, act
 
 
-def observation_normalizer(
-    model_path: Path, config: TrainConfig
-) -> Callable[[NDArray[np.float32]], NDArray[np.float32]] | None:
-    """The frozen VecNormalize observation transform saved with ``model_path``
-    (:func:`~coop_envs.agents.train.vecnormalize_path`); None when the run does not normalise.
-    Raises ConfigError when the run normalised but its statistics are missing."""
+def agent_policy(
+    model_path: str | Path, fallback_sigma: float | None = None
+) -> tuple[TrainConfig, Act, Fallback | None]:
+    """:func:`load_policy`, and its :class:`~coop_envs.agents.fallback.Fallback` (None without one),
+    whose counts tell how often the agent left its envelope."""
+    config = run_config(model_path)
+    model = load_model(model_path, config)
+    vn = vec_normalize_stats(Path(model_path), config)
+    sigma = config.fallback_sigma if fallback_sigma is None else fallback_sigma
+    if sigma is not None and vn is None:
+        raise ConfigError(f"fallback_sigma: expected a run with normalize: true (its statistics are the envelope), "
+                          f"got {model_path}, which does not normalise")
+
+    def act(obs: NDArray[np.float32]) -> NDArray[np.float32]:
+        return model.predict(vn.normalize_obs(obs).astype(np.float32) if vn is not None else obs, deterministic=True)[0]
+
+    if sigma is None:
+        return config, act, None
+    fallback = Fallback.from_running_stats(vn.obs_rms, vn.epsilon, sigma)
+    return config, fallback.wrap(act), fallback
+
+
+def vec_normalize_stats(model_path: Path, config: TrainConfig) -> Any:
+    """The frozen VecNormalize saved with ``model_path`` (:func:`~coop_envs.agents.train.vecnormalize_path`;
+    ``training`` off, so ``normalize_obs`` no longer updates its statistics); None when the run does not
+    normalise. Raises ConfigError when the run normalised but its statistics are missing."""
     if not config.normalize:
         return None
     path = vecnormalize_path(model_path)
@@ -320,7 +341,7 @@ def observation_normalizer(
     with path.open("rb") as f:
         vn = pickle.load(f)
     vn.training = False
-    return lambda obs: vn.normalize_obs(obs).astype(np.float32)
+    return vn
 
 
 def baseline_controller(name: str, base: CascadeConfig) -> CascadeConfig:
@@ -427,18 +448,21 @@ def evaluate_agent(
     controller: str | None = None,
     baselines: tuple[str, ...] = DEFAULT_BASELINES,
     arm_model: str | None = None,
+    fallback_sigma: float | None = None,
 ) -> tuple[dict[str, Any], dict[str, Rollout]]:
     """Agent and baselines on ``episodes`` held-out episodes of ``mismatch``: summary and first rollouts.
 
     ``model_path``: a model.zip, or :data:`ZERO_RESIDUAL`. ``scenario`` / ``controller`` replace the
     run's env scenario / base controller (None: the run's); ``arm_model`` the arms (see
-    :func:`agent_env_config`; None: the run's).
+    :func:`agent_env_config`; None: the run's); ``fallback_sigma`` the envelope of the fallback to the
+    base (:mod:`coop_envs.agents.fallback`; None: the run's; ``math.inf``: none). The document's
+    ``fallback`` gives its sigma and the fraction of the agent's decisions that fell back (null without one).
     """
     if episodes < 1:
         raise ConfigError(f"episodes: expected >= 1, got {episodes}")
     mm = mismatch if isinstance(mismatch, MismatchConfig) else load_mismatch(mismatch)
     env_config = agent_env_config(model_path, arm_model)
-    act = None if str(model_path) == ZERO_RESIDUAL else load_policy(model_path)[1]
+    act, fallback = (None, None) if str(model_path) == ZERO_RESIDUAL else agent_policy(model_path, fallback_sigma)[1:]
     if scenario is not None:
         env_config = dataclasses.replace(env_config, scenario=scenario, controller=controller)
     elif controller is not None:
@@ -474,6 +498,7 @@ def evaluate_agent(
         "seeds": seeds,
         "summary": summarize(per_ep),
         "per_episode": per_ep,
+        "fallback": None if fallback is None else {"sigma": fallback.sigma, "fraction": fallback.fraction},
     }
     return doc, {k: v[0] for k, v in rollouts.items()}
 
@@ -517,9 +542,12 @@ def cmd_evaluate_agent(args: Any) -> int:
     for mm in check_mismatches(args.mismatch):
         doc, first = evaluate_agent(
             args.model, mm, args.episodes, args.seed, scenario=args.scenario, controller=args.controller,
-            arm_model=args.arm_model,
+            arm_model=args.arm_model, fallback_sigma=args.fallback_sigma,
         )
         print_summary(f"{mm.name} / {doc['scenario']}", doc["summary"])
+        if doc["fallback"] is not None:
+            print(f"agent: base alone (fallback, sigma {doc['fallback']['sigma']:g}) at "
+                  f"{100 * doc['fallback']['fraction']:.1f}% of its decisions")
         title = f"{mm.name} on {doc['scenario']}: agent vs baselines (seed {doc['seeds'][0]})"
         plot_rollouts(first, title, out / f"figure_{safe_name(mm.name)}.png")
         docs[mm.name] = doc

@@ -30,7 +30,10 @@ policy is admissible when its RMS contact-force and internal-wrench errors on no
 most (1 + ``harm_tolerance``) times the base's; ``model.zip`` is the admissible policy with the best
 mean improvement on ``eval_mismatch`` (the initial, zero-residual policy when none beats it) and
 ``final_model.zip`` the last one. ``eval.json`` is the training curve (each evaluation's decisions,
-wall time, metrics and score).
+wall time, metrics and score). With ``fallback_sigma`` the validation runs the policy as it is
+deployed, with the fallback to the base outside the training envelope (:mod:`coop_envs.agents.fallback`;
+the envelope is the VecNormalize statistics at that moment); the actions training collects are the
+policy's own.
 """
 
 from __future__ import annotations
@@ -54,6 +57,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
+from coop_envs.agents.fallback import Fallback
 from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
 
 from coop_envs.config import CONFIG_ROOT, load_named, non_negative, positive, to_dict
@@ -118,6 +122,7 @@ class TrainConfig:
     eval_mismatch: str = "randomized"  # training distribution used for the selection score
     harm_tolerance: float = 0.02  # admissible: nominal errors <= (1 + tol) x the base's
     privileged_critic: bool = False  # PPO: the critic also sees the plant's parameters (agents.policies)
+    fallback_sigma: float | None = None  # [std devs] base alone outside the training envelope (agents.fallback)
 
     def __post_init__(self) -> None:
         for name in ("total_timesteps", "n_envs", "torch_threads", "batch_size", "buffer_size", "gradient_steps",
@@ -131,6 +136,10 @@ class TrainConfig:
         non_negative("eval_every", self.eval_every)
         positive("eval_episodes", self.eval_episodes)
         non_negative("harm_tolerance", self.harm_tolerance)
+        if self.fallback_sigma is not None and not (self.fallback_sigma > 0.0 and self.normalize):
+            raise ConfigError("fallback_sigma: expected a value > 0 with normalize: true (the envelope is the "
+                              f"VecNormalize statistics), got {self.fallback_sigma} with normalize: "
+                              f"{str(self.normalize).lower()}")
         if self.privileged_critic and (self.algorithm != "PPO" or not self.env.privileged):
             raise ConfigError("privileged_critic: expected algorithm PPO and env.privileged: true, got "
                               f"{self.algorithm} and env.privileged: {str(self.env.privileged).lower()}")
@@ -403,6 +412,8 @@ def _do_no_harm_callback(config: TrainConfig, out_dir: Path) -> Any:
                 o = vn.normalize_obs(obs) if vn is not None else obs
                 return model.predict(o, deterministic=True)[0]
 
+            if config.fallback_sigma is not None:  # validate what is deployed (agents.fallback)
+                act = Fallback.from_running_stats(vn.obs_rms, vn.epsilon, config.fallback_sigma).wrap(act)
             t_eval = time.perf_counter()
             res = validator.run(act)
             res |= {"decisions": int(self.num_timesteps), "wall_time_s": t_eval - self.t0,

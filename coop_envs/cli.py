@@ -84,6 +84,11 @@ def positive_float(text: str) -> float:
     return value
 
 
+def sigma_or_off(text: str) -> float:
+    """A number > 0 (finite), or ``off`` (math.inf: an envelope that never triggers)."""
+    return math.inf if text == "off" else positive_float(text)
+
+
 # --- commands -------------------------------------------------------------------------------------
 def _uses_ideal_arms(controller: str) -> bool:
     """The report's scenarios (controller configs ``ideal_*``) are meant for ideal end-effectors."""
@@ -245,6 +250,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             check_mismatches,
             cmd_evaluate_agent,
             resolve_model,
+            run_config,
         )
 
         if args.model is None:
@@ -253,12 +259,17 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
                   "residual env, no trained agent)")
         elif args.model != ZERO_RESIDUAL:
             args.model = str(resolve_model(args.model))
+        if args.fallback_sigma is not None and (args.model == ZERO_RESIDUAL or not run_config(args.model).normalize):
+            raise CoopEnvsError("--fallback-sigma: expected an agent trained with normalize: true (its statistics "
+                                f"are the envelope), got {args.model}")
         agent_env_config(args.model, args.arm_model)  # the agent's arms (raises for others)
         check_mismatches(args.mismatch)
         args.out = output_dir(args.out)
         return cmd_evaluate_agent(args)
     if args.model is not None:
         raise CoopEnvsError("--model: only used with --policy residual")
+    if args.fallback_sigma is not None:
+        raise CoopEnvsError("--fallback-sigma: only used with --policy residual")
     from coop_envs.baselines.commands import cmd_evaluate
 
     args.out = output_dir(args.out)
@@ -372,8 +383,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policy", default="cascade", choices=["cascade", "residual"],
                    help="cascade (default), or residual: a trained agent (--model) against the cascade")
     p.add_argument("--model", default=None, metavar="NAME_OR_PATH",
-                   help="residual: a shipped agent's name (residual_fid_ppo_squared, residual_fid_ppo, "
-                        "residual_setpoint_ppo, residual_ppo, scratch_ppo; "
+                   help="residual: a shipped agent's name (residual_fid_ppo_fallback, residual_fid_ppo_squared, "
+                        "residual_fid_ppo, residual_setpoint_ppo, residual_ppo, scratch_ppo; "
                         "trained on Philips arms) or a model.zip of coop-envs train, whose run's config.yaml "
                         "sets the env; or 'zero' (default): "
                         "the zero residual on the default residual env, for any --arm-model")
@@ -387,6 +398,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/evaluate", metavar="DIR", help="output directory (default %(default)s)")
     p.add_argument("--arm-model", choices=ARM_MODELS_WITH_JOINTS, default=None,
                    help="the arms (default: the scene's, Philips); panda and ur5 need the [robots] extra")
+    p.add_argument("--fallback-sigma", type=sigma_or_off, default=None, metavar="SIGMA|off",
+                   help="residual: the base alone at decisions whose observation leaves SIGMA standard deviations "
+                        "of the training statistics (default: the run's fallback_sigma; off: never)")
     p.set_defaults(func=_cmd_evaluate)
 
     p = sub.add_parser("compare", help="overlay controller configs on one scenario",

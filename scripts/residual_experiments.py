@@ -45,8 +45,20 @@ Experiments on ``wall_all_loops`` (zero residual = the base controller alone), s
    95000 + k), contact phase: the ratios agent / base of the per-step internal-wrench error's mean,
    RMS and 99th percentile and of the contact-force error's mean and RMS; whether a learner that
    lowers the mean error (what a linear reward counts) raises the RMS (what the evaluation counts).
+15. ``headroom``: what the committed design's two wall channels can buy over cascade_pi_fid: a grid
+   of constant contact-phase actions (z offset, S_env factor) on nominal, the training mix and the
+   held-out mix (seeds ``HELD_OUT_SEED_BASE + 9200 + k``); the per-episode best (an oracle that knows
+   the plant) and the best single constant, with where the base's episodes end.
+16. ``extrapolation --model M [M ...]``: each agent against its base, without and with its run's
+   fallback, and the best constant wall action, on single walls from 5e3 to 3e4 N/m (training:
+   5e3-1.5e4), seeds 95000 + k: whether the learner's effect follows the wall's distance from the
+   training range.
+17. ``fallback --model M [M ...]``: the fallback's sigma from off to 4: the largest |z| seen on
+   nominal and training-mix episodes (seeds 95000 + k), and per sigma the errors vs the base and the
+   fraction of decisions in fallback on nominal, the training mix and the held-out mix (seeds as 15).
 
-Run: ``python scripts/residual_experiments.py EXPERIMENT [--episodes N] [--model M ...]``.
+Run: ``python scripts/residual_experiments.py EXPERIMENT [--episodes N] [--model M ...]`` (``--model``:
+experiments 14, 16, 17).
 """
 
 from __future__ import annotations
@@ -54,18 +66,22 @@ from __future__ import annotations
 import argparse
 import collections
 import dataclasses
+import math
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 from coop_envs.agents.evaluate import (
     MOMENT_WEIGHT,
+    agent_policy,
     episode,
     episode_with_info,
     evaluation_config,
     load_policy,
     resolve_model,
     tracking_metrics,
+    vec_normalize_stats,
 )
 from coop_envs.agents.mismatch import MismatchConfig, PlantMismatch
 from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
@@ -452,6 +468,155 @@ def split(episodes: int) -> None:
               f"{np.mean([ms[k]['contact_force_error_rms'] for k in lost]):.3f} ({len(lost)}) | {durations} |")
 
 
+def headroom(episodes: int) -> None:
+    """How much the committed design's two wall channels can buy: every constant contact-phase action
+    of a grid (commanded z offset, S_env factor; gated, so zero before contact) over cascade_pi_fid on
+    nominal, on the training mix and on the held-out mix, per episode; the per-episode oracle (the
+    grid point with the lowest CF / CF_base + IW / IW_base, i.e. a policy that knows the plant) and
+    the best single constant (plant-blind), each as 1 - mean / base-mean, with the episodes split by
+    where the base's episode ends; then the held-out episodes the oracle changes, one row each."""
+    cfg = load_train_config(CONFIG_ROOT / "train" / "residual_fid_ppo_squared.yaml").env
+    cfg = evaluation_config(dataclasses.replace(cfg, scenario="wall_all_loops"))
+    grid = [(z, s) for z in (-1.0, -0.5, -0.25, 0.0, 0.25, 0.5) for s in (-1.0, -0.5, -0.25, 0.0, 0.5)]
+    base_index = grid.index((0.0, 0.0))
+    print("| plant | base episodes: complete / end in contact / end before contact | oracle CF | oracle IW | "
+          "best constant (z, S_env) | its CF | its IW |")
+    print("|---|---|---|---|---|---|---|")
+    for plant in ("nominal", "randomized", "randomized_heldout"):
+        env = CoopImpedanceResidualEnv(cfg, mismatch=plant, record=True)
+        start = env.scenario.contact.ramp.start
+        cf = np.zeros((len(grid), episodes))
+        iw = np.zeros((len(grid), episodes))
+        ends = collections.Counter()
+        plants = []
+        for k in range(episodes):
+            for g, a in enumerate(grid):
+                action = np.array(a, np.float32)
+                m = tracking_metrics(episode(env, lambda obs, action=action: action, SEED0 + 200 + k), start)
+                cf[g, k], iw[g, k] = m["contact_force_error_rms"], m["internal_wrench_error_rms"]
+                if g == base_index:
+                    ends["complete" if not m["terminated"] else
+                         "in contact" if m["duration"] > start else "before contact"] += 1
+                    plants.append((env.plant, m["duration"]))
+        cf0, iw0 = cf[base_index], iw[base_index]
+        rel = cf / np.maximum(cf0, 1e-9) + iw / np.maximum(iw0, 1e-9)
+        pick = np.argmin(rel, axis=0)
+        cols = np.arange(episodes)
+        best = int(np.argmin(cf.mean(axis=1) / cf0.mean() + iw.mean(axis=1) / iw0.mean()))
+
+        def gain(x: np.ndarray, x0: np.ndarray) -> str:
+            return f"{100 * (1 - x.mean() / x0.mean()):+.1f}%"
+
+        z, s = grid[best]
+        label = f"{z * cfg.setpoint.position * 1e3:+.2f} mm, x{2.0 ** (cfg.setpoint.gain_log2 * s):.2f}"
+        print(f"| {plant} | {ends['complete']} / {ends['in contact']} / {ends['before contact']} | "
+              f"{gain(cf[pick, cols], cf0)} | {gain(iw[pick, cols], iw0)} | {label} | {gain(cf[best], cf0)} | "
+              f"{gain(iw[best], iw0)} |", flush=True)
+        if plant == "randomized_heldout":
+            detail = []
+            for k in np.flatnonzero(rel[pick, cols] < rel[base_index] - 1e-9):  # strictly better than the base
+                plant_k, end = plants[k]
+                wall = f"{plant_k.wall_stiffness:.3g}" if plant_k.wall_stiffness is not None else "-"
+                detail.append(f"| {SEED0 + 200 + k} | {', '.join(_active(plant_k))} | {wall} "
+                              f"| {cf0[k]:.3f} / {iw0[k]:.3f} (ends {end:.2f} s) | {grid[pick[k]]} | "
+                              f"{cf[pick[k], k]:.3f} / {iw[pick[k], k]:.3f} |")
+    print("\n| held-out seed | active groups | wall [N/m] | base CF / IW (end) | oracle (z, S_env) | its CF / IW |")
+    print("|---|---|---|---|---|---|")
+    print("\n".join(detail), flush=True)
+
+
+def _mean_errors(env: CoopImpedanceResidualEnv, act: Callable[[np.ndarray], np.ndarray], seeds: range) -> np.ndarray:
+    """Mean RMS contact-force and internal-wrench errors of ``act`` over episodes with ``seeds``."""
+    start = env.scenario.contact.ramp.start
+    ms = [tracking_metrics(episode(env, act, s), start) for s in seeds]
+    return np.array([np.mean([m[key] for m in ms]) for key in ("contact_force_error_rms", "internal_wrench_error_rms")])
+
+
+class _LargestZ:
+    """``act``, recording the largest |z| of any observation entry it sees, in the run's training
+    standard deviations (VecNormalize's sqrt(var + epsilon)) from the training mean."""
+
+    def __init__(self, act: Callable[[np.ndarray], np.ndarray], stats: object) -> None:
+        self.act, self.mean = act, stats.obs_rms.mean  # type: ignore[attr-defined]
+        self.scale = np.sqrt(stats.obs_rms.var + stats.epsilon)  # type: ignore[attr-defined]
+        self.value = 0.0
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        self.value = max(self.value, float(np.max(np.abs(obs - self.mean) / self.scale)))
+        return self.act(obs)
+
+
+def extrapolation(episodes: int, models: list[str]) -> None:
+    """Each agent against its base, without and with its run's fallback (agents.fallback), and the
+    best constant wall action (chosen per wall with hindsight) on single walls inside the training
+    range (5e3-1.5e4 N/m) and beyond it (2e4-3e4 N/m, the held-out range), nominal plant otherwise,
+    seeds 95000 + k: whether what the learner gains over its base follows the wall's distance from
+    the training range."""
+    grid = [(z, s) for z in (-1.0, -0.5, -0.25, 0.0, 0.25, 0.5) for s in (-1.0, -0.5, -0.25, 0.0, 0.5, 1.0)]
+    print("| model | wall [N/m] | base CF / IW | agent vs base CF / IW | largest \\|z\\| | with fallback (decisions "
+          "in fallback) | best constant | its CF / IW vs base |")
+    print("|---|---|---|---|---|---|---|---|")
+    for path in models:
+        config, act, _ = agent_policy(resolve_model(path), math.inf)
+        _, gated, fallback = agent_policy(resolve_model(path), config.fallback_sigma or math.inf)
+        assert fallback is not None
+        stats = vec_normalize_stats(resolve_model(path), config)
+        sp = config.env.setpoint
+        for wall in (5e3, 1e4, 1.5e4, 2e4, 2.5e4, 3e4):
+            mismatch = MismatchConfig(name=f"wall_{wall:g}", plant=PlantMismatch(wall_stiffness=wall))
+            env_config = evaluation_config(dataclasses.replace(config.env, scenario="wall_all_loops"))
+            env = CoopImpedanceResidualEnv(env_config, mismatch=mismatch, record=True)
+            seeds = range(VALIDATION, VALIDATION + episodes)
+            base = _mean_errors(env, lambda obs: np.zeros(2, np.float32), seeds)
+            fallback.reset_counts()
+            watched = _LargestZ(act, stats)
+            agent, with_fallback = _mean_errors(env, watched, seeds), _mean_errors(env, gated, seeds)
+            const = [_mean_errors(env, lambda obs, a=a: np.array(a, np.float32), seeds) for a in grid]
+            best = int(np.argmin([c[0] / base[0] + c[1] / base[1] for c in const]))
+            z, s = grid[best]
+
+            def vs(x: np.ndarray, base: np.ndarray = base) -> str:
+                return f"{100 * (1 - x[0] / base[0]):+.1f}% / {100 * (1 - x[1] / base[1]):+.1f}%"
+
+            print(f"| {path} | {wall:.3g} | {base[0]:.3f} / {base[1]:.4f} | {vs(agent)} | {watched.value:.1f} | "
+                  f"{vs(with_fallback)} "
+                  f"({100 * fallback.fraction:.0f}%) | {z * sp.position * 1e3:+.2f} mm, "
+                  f"x{2.0 ** (sp.gain_log2 * s):.2f} | {vs(const[best])} |", flush=True)
+            env.close()
+
+
+def fallback_sensitivity(episodes: int, models: list[str]) -> None:
+    """Each agent with the fallback (agents.fallback) at several sigma, against its base: the largest
+    |z| of any observation entry over the nominal and training-mix episodes (seeds 95000 + k: the
+    in-distribution reference), then the errors vs the base and the fraction of
+    decisions in fallback on nominal, the training mix (same seeds) and the held-out mix (seeds
+    ``HELD_OUT_SEED_BASE + 9200 + k``, no evaluation's)."""
+    plants = (("nominal", VALIDATION), ("randomized", VALIDATION), ("randomized_heldout", SEED0 + 200))
+    for path in models:
+        config, act, _ = agent_policy(resolve_model(path), math.inf)
+        watched = _LargestZ(act, vec_normalize_stats(resolve_model(path), config))
+        env_config = evaluation_config(dataclasses.replace(config.env, scenario="wall_all_loops"))
+        envs = {p: CoopImpedanceResidualEnv(env_config, mismatch=p, record=True) for p, _ in plants}
+        for plant, seed0 in plants[:2]:
+            _mean_errors(envs[plant], watched, range(seed0, seed0 + episodes))
+        z_max = watched.value
+        print(f"\n{path}: largest |z| over the nominal and training-mix episodes: {z_max:.2f}\n")
+        print("| sigma | " + " | ".join(f"{p}: CF / IW vs base (in fallback)" for p, _ in plants) + " |")
+        print("|---|" + "---|" * len(plants))
+        base = {p: _mean_errors(envs[p], lambda obs: np.zeros(2, np.float32), range(s0, s0 + episodes))
+                for p, s0 in plants}
+        for sigma in (math.inf, 12.0, 10.0, 8.0, 6.0, 4.0):
+            cells = []
+            _, gated, fallback = agent_policy(resolve_model(path), sigma)
+            assert fallback is not None
+            for plant, seed0 in plants:
+                fallback.reset_counts()
+                e, b = _mean_errors(envs[plant], gated, range(seed0, seed0 + episodes)), base[plant]
+                cells.append(f"{100 * (1 - e[0] / b[0]):+.1f}% / {100 * (1 - e[1] / b[1]):+.1f}% "
+                             f"({100 * fallback.fraction:.1f}%)")
+            print(f"| {'off' if math.isinf(sigma) else f'{sigma:g}'} | " + " | ".join(cells) + " |", flush=True)
+
+
 def mean_rms(episodes: int, models: list[str]) -> None:
     print("| model | IW mean | IW RMS | IW p99 | CF mean | CF RMS |")
     print("|---|---|---|---|---|---|")
@@ -479,13 +644,14 @@ def mean_rms(episodes: int, models: list[str]) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("experiment", choices=[*EXPERIMENTS, "mean_rms"])
+    parser.add_argument("experiment", choices=[*EXPERIMENTS, *MODEL_EXPERIMENTS])
     parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--model", nargs="+", default=["residual_fid_ppo_squared"],
-                        help="mean_rms: agents (model.zip paths or shipped names) to compare with their base")
+                        help="mean_rms, extrapolation: agents (model.zip paths or shipped names), each against "
+                             "its base")
     args = parser.parse_args()
-    if args.experiment == "mean_rms":
-        mean_rms(args.episodes, args.model)
+    if args.experiment in MODEL_EXPERIMENTS:
+        MODEL_EXPERIMENTS[args.experiment](args.episodes, args.model)
     else:
         EXPERIMENTS[args.experiment](args.episodes)
 
@@ -494,7 +660,8 @@ EXPERIMENTS = {"types": types, "friction": friction, "authority": authority, "tr
                "calibrate": calibrate, "throughput": throughput, "attribution": attribution,
                "compensation": compensation, "solver": solver,
                "adaptive": adaptive, "fid_sensitivity": fid_sensitivity, "gains": gains,
-               "split": split}
+               "split": split, "headroom": headroom}
+MODEL_EXPERIMENTS = {"mean_rms": mean_rms, "extrapolation": extrapolation, "fallback": fallback_sensitivity}
 
 if __name__ == "__main__":
     main()

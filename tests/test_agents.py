@@ -11,7 +11,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-from coop_envs.agents.evaluate import episode, evaluate_agent, load_model, run_config
+from coop_envs.agents.evaluate import episode, evaluate_agent, load_model, resolve_model, run_config
 from coop_envs.agents.mismatch import MISMATCH_DIR, list_mismatches, load_mismatch
 from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig, residual_scenario
 from coop_envs.agents.train import HELD_OUT_SEED_BASE, TrainConfig, algorithm_class, build_model, make_vec_env, train
@@ -215,9 +215,10 @@ def test_resume_from_checkpoint(smoke_runs: tuple[Path, Path], tmp_path: Path) -
 
 
 def test_committed_agent_loads_and_evaluates() -> None:
-    """The committed agent loads and its evaluation on two held-out episodes runs."""
-    doc, first = evaluate_agent(TRAINED, "randomized_heldout", 2, 0)
+    """The committed agent loads with its fallback and its evaluation on two held-out episodes runs."""
+    doc, first = evaluate_agent(resolve_model("residual_fid_ppo_fallback"), "randomized_heldout", 2, 0)
     assert doc["seeds"] == [HELD_OUT_SEED_BASE, HELD_OUT_SEED_BASE + 1] and doc["name"] == "randomized_heldout"
+    assert doc["fallback"]["sigma"] == 6.0 and 0.0 <= doc["fallback"]["fraction"] <= 1.0
     s = doc["summary"]["contact_force_error_rms"]
     assert np.isfinite(s["agent"]["mean"]) and np.isfinite(s["cascade"]["mean"])
     assert all(len(r.time) > 0 for r in first.values())

@@ -1,0 +1,139 @@
+"""Tests of the fallback to the base controller outside the training envelope (coop_envs.agents.fallback)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from coop_envs.agents.evaluate import agent_policy, episode, evaluate_agent, evaluation_config, resolve_model
+from coop_envs.agents.fallback import Fallback
+from coop_envs.agents.mismatch import MismatchConfig, PlantMismatch
+from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
+from coop_envs.agents.train import TrainConfig, train
+
+from coop_envs.cli import main
+from coop_envs.errors import ConfigError
+
+AGENT = "residual_fid_ppo_squared"
+
+
+def _env(config: ResidualEnvConfig, mismatch: str | MismatchConfig = "nominal") -> CoopImpedanceResidualEnv:
+    return CoopImpedanceResidualEnv(evaluation_config(dataclasses.replace(config, scenario="wall_all_loops")),
+                                    mismatch=mismatch, record=True)
+
+
+def test_envelope_is_sigma_standard_deviations_of_the_training_statistics() -> None:
+    """An entry sigma sqrt(var + eps) from its mean is inside, a hair beyond is outside; counts follow."""
+    mean, var = np.array([1.0, -2.0]), np.array([4.0, 0.25])
+    fb = Fallback(mean, var, 0.0, 3.0)
+    assert not fb.outside(np.array([1.0 + 3 * 2.0, -2.0 - 3 * 0.5], np.float32))
+    assert fb.outside(np.array([1.0, -2.0 - 3 * 0.5 * 1.001], np.float32))
+    assert fb.outside(np.array([1.0 + 3 * 2.0 * 1.001, -2.0], np.float32))
+    assert (fb.decisions, fb.fallbacks, fb.fraction) == (3, 2, 2 / 3)
+    zero_var = Fallback(np.zeros(1), np.zeros(1), 1e-8, 2.0)  # VecNormalize's epsilon keeps the envelope open
+    assert not zero_var.outside(np.array([1.9e-4], np.float32)) and zero_var.outside(np.array([2.1e-4], np.float32))
+    assert not Fallback(mean, var, 0.0, math.inf).outside(np.array([1e30, -1e30], np.float32))
+    for bad in (0.0, -1.0, math.nan):
+        with pytest.raises(ConfigError, match="fallback_sigma: expected a value > 0"):
+            Fallback(mean, var, 0.0, bad)
+
+
+def test_wrapped_policy_acts_inside_and_gives_zero_outside() -> None:
+    """wrap returns the policy's own action inside the envelope and exact zeros outside."""
+    fb = Fallback(np.zeros(3), np.ones(3), 0.0, 2.0)
+    action = np.array([0.3, -0.7], np.float32)
+    act = fb.wrap(lambda obs: action)
+    assert np.array_equal(act(np.array([1.0, -1.9, 0.0], np.float32)), action)
+    assert np.array_equal(act(np.array([0.0, 2.5, 0.0], np.float32)), [0.0, 0.0])
+
+
+def test_fallback_everywhere_is_the_base_bit_for_bit() -> None:
+    """With a vanishing envelope every decision falls back: the agent's episode is the base's exactly."""
+    config, act, fb = agent_policy(resolve_model(AGENT), 1e-12)
+    assert fb is not None
+    env = _env(config.env)
+    agent = episode(env, act, 95000)
+    base = episode(env, lambda obs: np.zeros(env.action_space.shape, np.float32), 95000)
+    assert fb.fraction == 1.0
+    for field in dataclasses.fields(agent):
+        assert np.array_equal(getattr(agent, field.name), getattr(base, field.name)), field.name
+
+
+def test_infinite_sigma_is_the_policy_without_fallback() -> None:
+    """sigma = inf never falls back and gives the same episode as the run's policy without a fallback."""
+    config, plain, none = agent_policy(resolve_model(AGENT))
+    assert config.fallback_sigma is None and none is None
+    _, act, fb = agent_policy(resolve_model(AGENT), math.inf)
+    env = _env(config.env)
+    a, b = episode(env, plain, 95001), episode(env, act, 95001)
+    assert fb is not None and fb.decisions > 0 and fb.fallbacks == 0
+    assert np.array_equal(a.contact_force, b.contact_force) and np.array_equal(a.torque, b.torque)
+    zero = episode(env, lambda obs: np.zeros(env.action_space.shape, np.float32), 95001)
+    assert not np.array_equal(a.torque, zero.torque)  # the agent does act here
+
+
+def test_envelope_is_inert_on_the_nominal_plant_and_sees_a_wall_beyond_training() -> None:
+    """At sigma 8 the committed agent never falls back on the nominal plant, but does on a 3e4 N/m wall
+    (training walls: 5e3-1.5e4 N/m)."""
+    config, act, fb = agent_policy(resolve_model(AGENT), 8.0)
+    assert fb is not None
+    episode(_env(config.env), act, 95002)
+    assert fb.decisions > 0 and fb.fallbacks == 0
+    fb.reset_counts()
+    stiff = MismatchConfig(name="wall_3e4", plant=PlantMismatch(wall_stiffness=3e4))
+    episode(_env(config.env, stiff), act, 95002)
+    assert fb.fraction > 0.05
+
+
+def test_committed_agent_deploys_with_its_fallback() -> None:
+    """The committed agent's run sets sigma 6, load_policy applies it, and it falls back more often on a
+    3e4 N/m wall than on the nominal plant."""
+    config, act, fb = agent_policy(resolve_model("residual_fid_ppo_fallback"))
+    assert config.fallback_sigma == 6.0 and fb is not None and fb.sigma == 6.0
+    episode(_env(config.env), act, 95003)
+    nominal = fb.fraction
+    fb.reset_counts()
+    episode(_env(config.env, MismatchConfig(name="wall_3e4", plant=PlantMismatch(wall_stiffness=3e4))), act, 95003)
+    assert fb.fraction > nominal + 0.2
+
+
+def test_fallback_needs_normalisation_statistics() -> None:
+    """fallback_sigma is refused without VecNormalize (no envelope) and for sigma <= 0."""
+    with pytest.raises(ConfigError, match="fallback_sigma: expected a value > 0 with normalize: true"):
+        TrainConfig(name="x", fallback_sigma=8.0)
+    with pytest.raises(ConfigError, match="fallback_sigma: expected a value > 0"):
+        TrainConfig(name="x", normalize=True, fallback_sigma=0.0)
+    with pytest.raises(ConfigError, match="expected a run with normalize: true"):
+        agent_policy(resolve_model("residual_ppo"), 8.0)
+
+
+def test_training_validates_with_the_fallback(tmp_path: Path) -> None:
+    """A run whose fallback covers every decision (sigma 1e-12) validates the base alone: every
+    evaluation in eval.json is admissible with score exactly 0."""
+    cfg = TrainConfig(
+        name="fb", algorithm="PPO", env=ResidualEnvConfig(mismatch="randomized", setpoint_channels=("wall",)),
+        total_timesteps=64, n_envs=1, n_steps=32, batch_size=32, n_epochs=1, net_arch=(16,), normalize=True,
+        eval_every=32, eval_episodes=1, checkpoint_every=64, progress_bar=False, fallback_sigma=1e-12,
+    )
+    train(cfg, tmp_path)
+    curve = json.loads((tmp_path / "eval.json").read_text())
+    assert len(curve) >= 2
+    assert all(e["admissible"] and e["score"] == 0.0 for e in curve)
+    for e in curve:
+        for row in e["rows"]:
+            assert row["policy"] == row["base"]
+
+
+def test_evaluation_reports_the_fallback_fraction(tmp_path: Path) -> None:
+    """evaluate_agent records the sigma and fraction; --fallback-sigma off records a fraction of 0."""
+    doc, _ = evaluate_agent(resolve_model(AGENT), "nominal", 1, 0, baselines=(), fallback_sigma=1e-12)
+    assert doc["fallback"] == {"sigma": 1e-12, "fraction": 1.0}
+    assert doc["summary"]["contact_force_error_rms"]["agent"]["mean"] > 0
+    assert main(["evaluate", "--policy", "residual", "--model", AGENT, "--mismatch", "nominal", "--episodes", "1",
+                 "--fallback-sigma", "off", "--out", str(tmp_path)]) == 0
+    saved = json.loads((tmp_path / "evaluation.json").read_text())["nominal"]
+    assert saved["fallback"] == {"sigma": math.inf, "fraction": 0.0}
