@@ -49,16 +49,18 @@ Experiments on ``wall_all_loops`` (zero residual = the base controller alone), s
    of constant contact-phase actions (z offset, S_env factor) on nominal, the training mix and the
    held-out mix (seeds ``HELD_OUT_SEED_BASE + 9200 + k``); the per-episode best (an oracle that knows
    the plant) and the best single constant, with where the base's episodes end.
-16. ``extrapolation --model M [M ...]``: each agent against its base, without and with its run's
+16. ``no_contact``: cascade_pi_fid on held-out draws (seeds as 15): the episodes that never touch the
+   wall while contact is commanded, their active groups and object z error.
+17. ``extrapolation --model M [M ...]``: each agent against its base, without and with its run's
    fallback, and the best constant wall action, on single walls from 5e3 to 3e4 N/m (training:
    5e3-1.5e4), seeds 95000 + k: whether the learner's effect follows the wall's distance from the
    training range.
-17. ``fallback --model M [M ...]``: the fallback's sigma from off to 4: the largest |z| seen on
+18. ``fallback --model M [M ...]``: the fallback's sigma from off to 4: the largest |z| seen on
    nominal and training-mix episodes (seeds 95000 + k), and per sigma the errors vs the base and the
    fraction of decisions in fallback on nominal, the training mix and the held-out mix (seeds as 15).
 
 Run: ``python scripts/residual_experiments.py EXPERIMENT [--episodes N] [--model M ...]`` (``--model``:
-experiments 14, 16, 17).
+experiments 14, 17, 18).
 """
 
 from __future__ import annotations
@@ -525,6 +527,44 @@ def headroom(episodes: int) -> None:
     print("\n".join(detail), flush=True)
 
 
+def no_contact(episodes: int) -> None:
+    """cascade_pi_fid alone on held-out draws (seeds ``HELD_OUT_SEED_BASE + 9200 + k``): the episodes
+    that never touch the wall while contact is commanded (contact force below 0.1 N throughout), with
+    their active mismatch groups and the mean object z position error (commanded - actual) over the
+    contact phase, against cascade_pi's 5 mm set-point bound and the wall channel's 1 mm; whether the
+    same draw with nominal links (link mass factor 1) touches; and how often each group is active in
+    those episodes and in all of them."""
+    env = _env("randomized_heldout", "cascade_pi_fid", residual="setpoint")
+    start = env.scenario.contact.ramp.start
+    zero = np.zeros(env.action_space.shape, np.float32)
+    rows, missed, total = [], collections.Counter(), collections.Counter()
+    n_missed = 0
+    for k in range(episodes):
+        r = episode(env, lambda obs: zero, SEED0 + 200 + k)
+        active = _active(env.plant)
+        total.update(active)
+        c = r.time >= start
+        if c.any() and np.all(np.linalg.norm(r.contact_force[c], axis=1) < 0.1):
+            n_missed += 1
+            missed.update(active)
+            dz = 1e3 * float(np.mean(r.object_position_error[c, 2]))
+            touches = "-"
+            if "link_mass_factor" in active:  # the same draw with nominal links: does it reach the wall?
+                light = dataclasses.replace(env.plant, link_mass_factor=1.0)
+                e2 = _env(MismatchConfig(name="light_links", plant=light), "cascade_pi_fid", residual="setpoint")
+                r2 = episode(e2, lambda obs: zero, SEED0 + 200 + k)
+                touches = "yes" if np.any(np.linalg.norm(r2.contact_force[r2.time >= start], axis=1) >= 0.1) else "no"
+                e2.close()
+            rows.append(f"| {SEED0 + 200 + k} | {', '.join(active)} | {dz:+.2f} | {r.time[-1]:.2f} | {touches} |")
+    print(f"{n_missed} of {episodes} episodes reach the contact phase and never touch the wall\n")
+    print("| seed | active groups | mean z error over the contact phase [mm] | ended at [s] | "
+          "touches with nominal links |")
+    print("|---|---|---|---|---|")
+    print("\n".join(rows))
+    print("\n| group | active in the no-contact episodes | in all episodes |\n|---|---|---|")
+    for g in GROUPS:
+        print(f"| {g} | {missed[g]} of {n_missed} | {total[g]} of {episodes} |")
+
 def _mean_errors(env: CoopImpedanceResidualEnv, act: Callable[[np.ndarray], np.ndarray], seeds: range) -> np.ndarray:
     """Mean RMS contact-force and internal-wrench errors of ``act`` over episodes with ``seeds``."""
     start = env.scenario.contact.ramp.start
@@ -660,7 +700,7 @@ EXPERIMENTS = {"types": types, "friction": friction, "authority": authority, "tr
                "calibrate": calibrate, "throughput": throughput, "attribution": attribution,
                "compensation": compensation, "solver": solver,
                "adaptive": adaptive, "fid_sensitivity": fid_sensitivity, "gains": gains,
-               "split": split, "headroom": headroom}
+               "split": split, "headroom": headroom, "no_contact": no_contact}
 MODEL_EXPERIMENTS = {"mean_rms": mean_rms, "extrapolation": extrapolation, "fallback": fallback_sensitivity}
 
 if __name__ == "__main__":
