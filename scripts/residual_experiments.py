@@ -530,10 +530,10 @@ def headroom(episodes: int) -> None:
 def no_contact(episodes: int) -> None:
     """cascade_pi_fid alone on held-out draws (seeds ``HELD_OUT_SEED_BASE + 9200 + k``): the episodes
     that never touch the wall while contact is commanded (contact force below 0.1 N throughout), with
-    their active mismatch groups and the mean object z position error (commanded - actual) over the
-    contact phase, against cascade_pi's 5 mm set-point bound and the wall channel's 1 mm; whether the
-    same draw with nominal links (link mass factor 1) touches; and how often each group is active in
-    those episodes and in all of them."""
+    their active mismatch groups and the mean object x (gravity) and z (wall) position errors
+    (commanded - actual) over the contact phase, against cascade_pi's 5 mm set-point bound and the wall
+    channel's 1 mm; whether the same draw with nominal links (link mass factor 1) touches; and how often
+    each group is active in those episodes and in all of them."""
     env = _env("randomized_heldout", "cascade_pi_fid", residual="setpoint")
     start = env.scenario.contact.ramp.start
     zero = np.zeros(env.action_space.shape, np.float32)
@@ -547,7 +547,7 @@ def no_contact(episodes: int) -> None:
         if c.any() and np.all(np.linalg.norm(r.contact_force[c], axis=1) < 0.1):
             n_missed += 1
             missed.update(active)
-            dz = 1e3 * float(np.mean(r.object_position_error[c, 2]))
+            dx, _, dz = 1e3 * np.mean(r.object_position_error[c], axis=0)
             touches = "-"
             if "link_mass_factor" in active:  # the same draw with nominal links: does it reach the wall?
                 light = dataclasses.replace(env.plant, link_mass_factor=1.0)
@@ -555,11 +555,12 @@ def no_contact(episodes: int) -> None:
                 r2 = episode(e2, lambda obs: zero, SEED0 + 200 + k)
                 touches = "yes" if np.any(np.linalg.norm(r2.contact_force[r2.time >= start], axis=1) >= 0.1) else "no"
                 e2.close()
-            rows.append(f"| {SEED0 + 200 + k} | {', '.join(active)} | {dz:+.2f} | {r.time[-1]:.2f} | {touches} |")
+            rows.append(f"| {SEED0 + 200 + k} | {', '.join(active)} | {dx:+.2f} | {dz:+.2f} | {r.time[-1]:.2f} | "
+                        f"{touches} |")
     print(f"{n_missed} of {episodes} episodes reach the contact phase and never touch the wall\n")
-    print("| seed | active groups | mean z error over the contact phase [mm] | ended at [s] | "
+    print("| seed | active groups | mean x error, contact phase [mm] | mean z error [mm] | ended at [s] | "
           "touches with nominal links |")
-    print("|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|")
     print("\n".join(rows))
     print("\n| group | active in the no-contact episodes | in all episodes |\n|---|---|---|")
     for g in GROUPS:
