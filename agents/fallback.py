@@ -17,11 +17,15 @@ training, never to the actions training collects (PPO's updates assume the polic
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from coop_envs.errors import ConfigError
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.running_mean_std import RunningMeanStd
 
 Act = Callable[[NDArray[np.float32]], NDArray[np.float32]]
 
@@ -46,9 +50,9 @@ class Fallback:
         self.fallbacks = 0  # of those, outside the envelope
 
     @classmethod
-    def from_running_stats(cls, obs_rms: object, epsilon: float, sigma: float) -> Fallback:
-        """From a VecNormalize's ``obs_rms`` (a RunningMeanStd with ``mean`` and ``var``) and ``epsilon``."""
-        return cls(np.asarray(obs_rms.mean, float), np.asarray(obs_rms.var, float), epsilon, sigma)  # type: ignore[attr-defined]
+    def from_running_stats(cls, obs_rms: RunningMeanStd, epsilon: float, sigma: float) -> Fallback:
+        """From a VecNormalize's ``obs_rms`` and ``epsilon`` (a copy: later updates do not move the envelope)."""
+        return cls(np.array(obs_rms.mean, float), np.array(obs_rms.var, float), epsilon, sigma)
 
     def outside(self, obs: NDArray[np.float32]) -> bool:
         """True when some entry of the raw (unnormalised) observation ``obs`` leaves the envelope;
