@@ -2,12 +2,13 @@
 
 A residual policy is a network fitted on the observations training produced; on a plant beyond the
 training ranges it extrapolates, and there the learned correction can hurt where the base controller
-alone would not (docs/residual_rl.md, "The learner beyond its training range"). The envelope is the
-training run's own observation statistics, the running mean and variance VecNormalize kept
-(:class:`stable_baselines3.common.running_mean_std.RunningMeanStd`): a decision is *inside* when every
-observation entry lies within ``sigma`` standard deviations of its training mean. Outside, the
-residual is zero and the base controller acts alone for that decision (the residual env's zero
-action is the base bit for bit). The check is per decision and holds no state.
+alone would not (docs/residual_rl.md, "What the wall channels can buy, and where the learner hurts").
+The envelope is the training run's own observation statistics, the running mean and variance
+VecNormalize kept (:class:`stable_baselines3.common.running_mean_std.RunningMeanStd`): a decision is
+*inside* when every observation entry lies within ``sigma`` standard deviations of its training mean
+(a NaN entry is outside). Outside, the residual is zero and the base controller acts alone for that
+decision (the residual env's zero action is the base bit for bit). The check is per decision and
+holds no state.
 
 ``TrainConfig.fallback_sigma`` sets ``sigma`` (None: no fallback). It applies when the policy is
 deployed (:func:`coop_envs.agents.evaluate.load_policy`) and in the do-no-harm validation during
@@ -55,9 +56,9 @@ class Fallback:
         return cls(np.array(obs_rms.mean, float), np.array(obs_rms.var, float), epsilon, sigma)
 
     def outside(self, obs: NDArray[np.float32]) -> bool:
-        """True when some entry of the raw (unnormalised) observation ``obs`` leaves the envelope;
-        counts the decision."""
-        out = bool(np.any(obs < self.low) or np.any(obs > self.high))
+        """True when some entry of the raw (unnormalised) observation ``obs`` leaves the envelope or is
+        NaN; counts the decision."""
+        out = not bool(np.all((obs >= self.low) & (obs <= self.high)))
         self.decisions += 1
         self.fallbacks += out
         return out

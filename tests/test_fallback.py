@@ -27,13 +27,14 @@ def _env(config: ResidualEnvConfig, mismatch: str | MismatchConfig = "nominal") 
 
 
 def test_envelope_is_sigma_standard_deviations_of_the_training_statistics() -> None:
-    """An entry sigma sqrt(var + eps) from its mean is inside, a hair beyond is outside; counts follow."""
+    """An entry sigma sqrt(var + eps) from its mean is inside, a hair beyond or NaN is outside; counts follow."""
     mean, var = np.array([1.0, -2.0]), np.array([4.0, 0.25])
     fb = Fallback(mean, var, 0.0, 3.0)
     assert not fb.outside(np.array([1.0 + 3 * 2.0, -2.0 - 3 * 0.5], np.float32))
     assert fb.outside(np.array([1.0, -2.0 - 3 * 0.5 * 1.001], np.float32))
     assert fb.outside(np.array([1.0 + 3 * 2.0 * 1.001, -2.0], np.float32))
     assert (fb.decisions, fb.fallbacks, fb.fraction) == (3, 2, 2 / 3)
+    assert fb.outside(np.array([math.nan, -2.0], np.float32))  # NaN is never inside
     zero_var = Fallback(np.zeros(1), np.zeros(1), 1e-8, 2.0)  # VecNormalize's epsilon keeps the envelope open
     assert not zero_var.outside(np.array([1.9e-4], np.float32)) and zero_var.outside(np.array([2.1e-4], np.float32))
     assert not Fallback(mean, var, 0.0, math.inf).outside(np.array([1e30, -1e30], np.float32))
