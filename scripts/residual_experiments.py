@@ -566,6 +566,7 @@ def no_contact(episodes: int) -> None:
     for g in GROUPS:
         print(f"| {g} | {missed[g]} of {n_missed} | {total[g]} of {episodes} |")
 
+
 def _mean_errors(env: CoopImpedanceResidualEnv, act: Callable[[np.ndarray], np.ndarray], seeds: range) -> np.ndarray:
     """Mean RMS contact-force and internal-wrench errors of ``act`` over episodes with ``seeds``."""
     start = env.scenario.contact.ramp.start
@@ -688,8 +689,8 @@ def main() -> None:
     parser.add_argument("experiment", choices=[*EXPERIMENTS, *MODEL_EXPERIMENTS])
     parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--model", nargs="+", default=["residual_fid_ppo_squared"],
-                        help="mean_rms, extrapolation: agents (model.zip paths or shipped names), each against "
-                             "its base")
+                        help="mean_rms, extrapolation, fallback: agents (model.zip paths or shipped names), "
+                             "each against its base")
     args = parser.parse_args()
     if args.experiment in MODEL_EXPERIMENTS:
         MODEL_EXPERIMENTS[args.experiment](args.episodes, args.model)
