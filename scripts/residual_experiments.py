@@ -51,16 +51,18 @@ Experiments on ``wall_all_loops`` (zero residual = the base controller alone), s
    the plant) and the best single constant, with where the base's episodes end.
 16. ``no_contact``: cascade_pi_fid on held-out draws (seeds as 15): the episodes that never touch the
    wall while contact is commanded, their active groups and object z error.
-17. ``extrapolation --model M [M ...]``: each agent against its base, without and with its run's
+17. ``pose_integral``: the naive remedy for 16, as an experiment: the object position error integrated
+   into the commanded position at the decision rate before contact (held after), over cascade_pi_fid.
+18. ``extrapolation --model M [M ...]``: each agent against its base, without and with its run's
    fallback, and the best constant wall action, on single walls from 5e3 to 3e4 N/m (training:
    5e3-1.5e4), seeds 95000 + k: whether the learner's effect follows the wall's distance from the
    training range.
-18. ``fallback --model M [M ...]``: the fallback's sigma from off to 4: the largest |z| seen on
+19. ``fallback --model M [M ...]``: the fallback's sigma from off to 4: the largest |z| seen on
    nominal and training-mix episodes (seeds 95000 + k), and per sigma the errors vs the base and the
    fraction of decisions in fallback on nominal, the training mix and the held-out mix (seeds as 15).
 
 Run: ``python scripts/residual_experiments.py EXPERIMENT [--episodes N] [--model M ...]`` (``--model``:
-experiments 14, 17, 18).
+experiments 14, 18, 19).
 """
 
 from __future__ import annotations
@@ -88,6 +90,7 @@ from coop_envs.agents.evaluate import (
 from coop_envs.agents.mismatch import MismatchConfig, PlantMismatch
 from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
 from coop_envs.agents.train import HELD_OUT_SEED_BASE, load_train_config
+from coop_envs.baselines.evaluate import Rollout
 
 from coop_envs.config import CONFIG_ROOT
 from coop_envs.task import wrench_error
@@ -567,6 +570,58 @@ def no_contact(episodes: int) -> None:
         print(f"| {g} | {missed[g]} of {n_missed} | {total[g]} of {episodes} |")
 
 
+def pose_integral(episodes: int) -> None:
+    """The candidate remedy for the no-contact draws, as an experiment (nothing of it is in the
+    controller): cascade_pi_fid with, at every decision (50 Hz) before contact is commanded, the object
+    position error p_c - p_o integrated into the commanded position (the controller's d_pose
+    modulation, ki [1/s], clipped to +-bound; from time t0 on), held once contact is commanded. On the
+    held-out draws of ``no_contact`` (seeds ``HELD_OUT_SEED_BASE + 9200 + k``) and on the nominal plant
+    (seeds 95000 + k): how many held-out episodes touch the wall, how many end early, the mean RMS errors."""
+    print("| ki [1/s] | bound [mm] | from t [s] | held-out: touch / ended early | held-out CF / IW | "
+          "nominal CF / IW |")
+    print("|---|---|---|---|---|---|")
+    for ki, bound, t0 in ((0.0, 0.0, 0.0), (0.5, 0.04, 0.0), (1.0, 0.04, 0.0), (2.0, 0.04, 0.0), (5.0, 0.04, 0.0),
+                          (10.0, 0.04, 0.0), (0.5, 0.04, 0.3), (2.0, 0.04, 0.3), (5.0, 0.04, 0.3)):
+        cells = []
+        for plant, seed0 in (("randomized_heldout", SEED0 + 200), ("nominal", VALIDATION)):
+            env = _env(plant, "cascade_pi_fid")
+            assert env._policy is not None
+            ctl, lay = env._policy.controller, env.inner.obs_layout
+            dt = 1.0 / env.config.decision_hz
+            start = env.scenario.contact.ramp.start
+            zero = np.zeros(env.action_space.shape, np.float32)
+            touch = ended = 0
+            ms = []
+            for k in range(episodes):
+                obs, _ = env.reset(seed=seed0 + k)
+                offset = np.zeros(6)
+                traces, done = [], False
+                while not done:
+                    o = env._inner_obs.astype(float)
+                    before = env.obs_layout.get(obs, "contact_phase")[0] < 0.5
+                    if ki > 0.0 and before and lay.get(o, "time")[0] >= t0:
+                        err = lay.get(o, "ref_pos") - lay.get(o, "object_pos")
+                        offset[:3] = np.clip(offset[:3] + ki * dt * err, -bound, bound)
+                        ctl.set_modulation(d_pose=offset)
+                    obs, _, terminated, truncated, info = env.step(zero)
+                    traces.append(info["trace"])
+                    done = terminated or truncated
+                ctl.set_modulation()
+                f = np.concatenate([t["contact_force"] for t in traces])
+                t_s = np.concatenate([t["time"] for t in traces])
+                touch += bool(np.any(np.linalg.norm(f[t_s >= start], axis=1) >= 0.1))
+                ended += bool(terminated)
+                series = {key: np.concatenate([t[key] for t in traces]) for key in traces[0] if key != "clipped"}
+                r = Rollout(**series, clipped=0, terminated=bool(terminated))
+                ms.append(tracking_metrics(r, start))
+            cf = np.mean([m["contact_force_error_rms"] for m in ms])
+            iw = np.mean([m["internal_wrench_error_rms"] for m in ms])
+            cells.append((touch, ended, cf, iw))
+            env.close()
+        (t1, e1, cf1, iw1), (_, _, cf2, iw2) = cells
+        print(f"| {ki:g} | {bound * 1e3:g} | {t0:g} | {t1} / {e1} of {episodes} | {cf1:.3f} / {iw1:.3f} | "
+              f"{cf2:.3f} / {iw2:.4f} |", flush=True)
+
 def _mean_errors(env: CoopImpedanceResidualEnv, act: Callable[[np.ndarray], np.ndarray], seeds: range) -> np.ndarray:
     """Mean RMS contact-force and internal-wrench errors of ``act`` over episodes with ``seeds``."""
     start = env.scenario.contact.ramp.start
@@ -702,7 +757,8 @@ EXPERIMENTS = {"types": types, "friction": friction, "authority": authority, "tr
                "calibrate": calibrate, "throughput": throughput, "attribution": attribution,
                "compensation": compensation, "solver": solver,
                "adaptive": adaptive, "fid_sensitivity": fid_sensitivity, "gains": gains,
-               "split": split, "headroom": headroom, "no_contact": no_contact}
+               "split": split, "headroom": headroom, "no_contact": no_contact,
+               "pose_integral": pose_integral}
 MODEL_EXPERIMENTS = {"mean_rms": mean_rms, "extrapolation": extrapolation, "fallback": fallback_sensitivity}
 
 if __name__ == "__main__":
