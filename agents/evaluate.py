@@ -317,14 +317,23 @@ def agent_policy(
     if sigma is not None and vn is None:
         raise ConfigError(f"fallback_sigma: expected a run with normalize: true (its statistics are the envelope), "
                           f"got {model_path}, which does not normalise")
+    act, fallback = policy_act(model, vn, sigma)
+    return config, act, fallback
+
+
+def policy_act(model: Any, vn: Any, sigma: float | None) -> tuple[Act, Fallback | None]:
+    """The deterministic action function of an SB3 ``model`` as deployed: observations normalised by
+    the VecNormalize ``vn`` (None: raw) and, with ``sigma``, the fallback to the base outside its
+    statistics' envelope (needs ``vn``); used by :func:`agent_policy` and by training's do-no-harm
+    validation (with the statistics of that moment)."""
 
     def act(obs: NDArray[np.float32]) -> NDArray[np.float32]:
         return model.predict(vn.normalize_obs(obs).astype(np.float32) if vn is not None else obs, deterministic=True)[0]
 
     if sigma is None:
-        return config, act, None
+        return act, None
     fallback = Fallback.from_running_stats(vn.obs_rms, vn.epsilon, sigma)
-    return config, fallback.wrap(act), fallback
+    return fallback.wrap(act), fallback
 
 
 def vec_normalize_stats(model_path: Path, config: TrainConfig) -> Any:

@@ -57,7 +57,6 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from coop_envs.agents.fallback import Fallback
 from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
 
 from coop_envs.config import CONFIG_ROOT, load_named, non_negative, positive, to_dict
@@ -384,7 +383,7 @@ def save_model(model: Any, path: Path) -> None:
 def _do_no_harm_callback(config: TrainConfig, out_dir: Path) -> Any:
     """The SB3 callback of the do-no-harm selection (module docstring): evaluates every
     ``eval_every`` decisions, keeps the best admissible policy as ``model.zip``, writes ``eval.json``."""
-    from coop_envs.agents.evaluate import Validator
+    from coop_envs.agents.evaluate import Validator, policy_act
     from stable_baselines3.common.callbacks import BaseCallback
 
     envs = tuple(dict.fromkeys(worker_env_config(config, k) for k in range(config.n_envs)))
@@ -405,15 +404,8 @@ def _do_no_harm_callback(config: TrainConfig, out_dir: Path) -> Any:
             return True
 
         def evaluate(self) -> None:
-            vn = _vec_normalize(self.training_env)
             model = self.model
-
-            def act(obs: Any) -> Any:
-                o = vn.normalize_obs(obs) if vn is not None else obs
-                return model.predict(o, deterministic=True)[0]
-
-            if config.fallback_sigma is not None:  # validate what is deployed (agents.fallback)
-                act = Fallback.from_running_stats(vn.obs_rms, vn.epsilon, config.fallback_sigma).wrap(act)
+            act, _ = policy_act(model, _vec_normalize(self.training_env), config.fallback_sigma)  # as deployed
             t_eval = time.perf_counter()
             res = validator.run(act)
             res |= {"decisions": int(self.num_timesteps), "wall_time_s": t_eval - self.t0,

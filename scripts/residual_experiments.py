@@ -74,22 +74,25 @@ import math
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from coop_envs.agents.evaluate import (
     MOMENT_WEIGHT,
-    agent_policy,
     episode,
     episode_with_info,
     evaluation_config,
+    load_model,
     load_policy,
+    policy_act,
     resolve_model,
+    run_config,
     tracking_metrics,
     vec_normalize_stats,
 )
 from coop_envs.agents.mismatch import MismatchConfig, PlantMismatch
 from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
-from coop_envs.agents.train import HELD_OUT_SEED_BASE, load_train_config
+from coop_envs.agents.train import HELD_OUT_SEED_BASE, TrainConfig, load_train_config
 from coop_envs.baselines.evaluate import Rollout
 
 from coop_envs.config import CONFIG_ROOT
@@ -530,6 +533,11 @@ def headroom(episodes: int) -> None:
     print("\n".join(detail), flush=True)
 
 
+def _touches(r: Rollout, start: float) -> bool:
+    """Whether rollout ``r`` touches the wall (contact force >= 0.1 N) once contact is commanded (t >= start)."""
+    return bool(np.any(np.linalg.norm(r.contact_force[r.time >= start], axis=1) >= 0.1))
+
+
 def no_contact(episodes: int) -> None:
     """cascade_pi_fid alone on held-out draws (seeds ``HELD_OUT_SEED_BASE + 9200 + k``): the episodes
     that never touch the wall while contact is commanded (contact force below 0.1 N throughout), with
@@ -547,7 +555,7 @@ def no_contact(episodes: int) -> None:
         active = _active(env.plant)
         total.update(active)
         c = r.time >= start
-        if c.any() and np.all(np.linalg.norm(r.contact_force[c], axis=1) < 0.1):
+        if c.any() and not _touches(r, start):
             n_missed += 1
             missed.update(active)
             dx, _, dz = 1e3 * np.mean(r.object_position_error[c], axis=0)
@@ -556,7 +564,7 @@ def no_contact(episodes: int) -> None:
                 light = dataclasses.replace(env.plant, link_mass_factor=1.0)
                 e2 = _env(MismatchConfig(name="light_links", plant=light), "cascade_pi_fid", residual="setpoint")
                 r2 = episode(e2, lambda obs: zero, SEED0 + 200 + k)
-                touches = "yes" if np.any(np.linalg.norm(r2.contact_force[r2.time >= start], axis=1) >= 0.1) else "no"
+                touches = "yes" if _touches(r2, start) else "no"
                 e2.close()
             rows.append(f"| {SEED0 + 200 + k} | {', '.join(active)} | {dx:+.2f} | {dz:+.2f} | {r.time[-1]:.2f} | "
                         f"{touches} |")
@@ -568,6 +576,29 @@ def no_contact(episodes: int) -> None:
     print("\n| group | active in the no-contact episodes | in all episodes |\n|---|---|---|")
     for g in GROUPS:
         print(f"| {g} | {missed[g]} of {n_missed} | {total[g]} of {episodes} |")
+
+
+class _PoseIntegral:
+    """The zero residual of ``env`` that, at each decision before contact is commanded and from time
+    ``t0`` [s] on, integrates the object position error p_c - p_o into the controller's commanded
+    position (d_pose, ``ki`` [1/s], clipped to +-``bound`` [m]); the offset is held after. One episode."""
+
+    def __init__(self, env: CoopImpedanceResidualEnv, ki: float, bound: float, t0: float) -> None:
+        assert env._policy is not None
+        self.env, self.ki, self.bound, self.t0 = env, ki, bound, t0
+        self.controller, self.layout = env._policy.controller, env.inner.obs_layout
+        self.dt = 1.0 / env.config.decision_hz
+        self.offset = np.zeros(6)
+        self.zero = np.zeros(env.action_space.shape, np.float32)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        o, lay = self.env._inner_obs.astype(float), self.layout
+        before = self.env.obs_layout.get(obs, "contact_phase")[0] < 0.5
+        if self.ki > 0.0 and before and lay.get(o, "time")[0] >= self.t0:
+            err = lay.get(o, "ref_pos") - lay.get(o, "object_pos")
+            self.offset[:3] = np.clip(self.offset[:3] + self.ki * self.dt * err, -self.bound, self.bound)
+            self.controller.set_modulation(d_pose=self.offset)
+        return self.zero
 
 
 def pose_integral(episodes: int) -> None:
@@ -585,34 +616,15 @@ def pose_integral(episodes: int) -> None:
         cells = []
         for plant, seed0 in (("randomized_heldout", SEED0 + 200), ("nominal", VALIDATION)):
             env = _env(plant, "cascade_pi_fid")
-            assert env._policy is not None
-            ctl, lay = env._policy.controller, env.inner.obs_layout
-            dt = 1.0 / env.config.decision_hz
             start = env.scenario.contact.ramp.start
-            zero = np.zeros(env.action_space.shape, np.float32)
             touch = ended = 0
             ms = []
             for k in range(episodes):
-                obs, _ = env.reset(seed=seed0 + k)
-                offset = np.zeros(6)
-                traces, done = [], False
-                while not done:
-                    o = env._inner_obs.astype(float)
-                    before = env.obs_layout.get(obs, "contact_phase")[0] < 0.5
-                    if ki > 0.0 and before and lay.get(o, "time")[0] >= t0:
-                        err = lay.get(o, "ref_pos") - lay.get(o, "object_pos")
-                        offset[:3] = np.clip(offset[:3] + ki * dt * err, -bound, bound)
-                        ctl.set_modulation(d_pose=offset)
-                    obs, _, terminated, truncated, info = env.step(zero)
-                    traces.append(info["trace"])
-                    done = terminated or truncated
-                ctl.set_modulation()
-                f = np.concatenate([t["contact_force"] for t in traces])
-                t_s = np.concatenate([t["time"] for t in traces])
-                touch += bool(np.any(np.linalg.norm(f[t_s >= start], axis=1) >= 0.1))
-                ended += bool(terminated)
-                series = {key: np.concatenate([t[key] for t in traces]) for key in traces[0] if key != "clipped"}
-                r = Rollout(**series, clipped=0, terminated=bool(terminated))
+                act = _PoseIntegral(env, ki, bound, t0)
+                r = episode(env, act, seed0 + k)
+                act.controller.set_modulation()  # neutral again before the next episode
+                touch += _touches(r, start)
+                ended += r.terminated
                 ms.append(tracking_metrics(r, start))
             cf = np.mean([m["contact_force_error_rms"] for m in ms])
             iw = np.mean([m["internal_wrench_error_rms"] for m in ms])
@@ -622,11 +634,19 @@ def pose_integral(episodes: int) -> None:
         print(f"| {ki:g} | {bound * 1e3:g} | {t0:g} | {t1} / {e1} of {episodes} | {cf1:.3f} / {iw1:.3f} | "
               f"{cf2:.3f} / {iw2:.4f} |", flush=True)
 
+
 def _mean_errors(env: CoopImpedanceResidualEnv, act: Callable[[np.ndarray], np.ndarray], seeds: range) -> np.ndarray:
     """Mean RMS contact-force and internal-wrench errors of ``act`` over episodes with ``seeds``."""
     start = env.scenario.contact.ramp.start
     ms = [tracking_metrics(episode(env, act, s), start) for s in seeds]
     return np.array([np.mean([m[key] for m in ms]) for key in ("contact_force_error_rms", "internal_wrench_error_rms")])
+
+
+def _agent(path: str) -> tuple[TrainConfig, Any, Any]:
+    """A trained agent (model.zip path or shipped name): its run config, SB3 model and VecNormalize."""
+    model_path = resolve_model(path)
+    config = run_config(model_path)
+    return config, load_model(model_path, config), vec_normalize_stats(model_path, config)
 
 
 class _LargestZ:
@@ -654,10 +674,10 @@ def extrapolation(episodes: int, models: list[str]) -> None:
           "in fallback) | best constant | its CF / IW vs base |")
     print("|---|---|---|---|---|---|---|---|")
     for path in models:
-        config, act, _ = agent_policy(resolve_model(path), math.inf)
-        _, gated, fallback = agent_policy(resolve_model(path), config.fallback_sigma or math.inf)
+        config, model, stats = _agent(path)
+        act, _ = policy_act(model, stats, None)
+        gated, fallback = policy_act(model, stats, config.fallback_sigma or math.inf)
         assert fallback is not None
-        stats = vec_normalize_stats(resolve_model(path), config)
         sp = config.env.setpoint
         for wall in (5e3, 1e4, 1.5e4, 2e4, 2.5e4, 3e4):
             mismatch = MismatchConfig(name=f"wall_{wall:g}", plant=PlantMismatch(wall_stiffness=wall))
@@ -690,8 +710,8 @@ def fallback_sensitivity(episodes: int, models: list[str]) -> None:
     ``HELD_OUT_SEED_BASE + 9200 + k``, no evaluation's)."""
     plants = (("nominal", VALIDATION), ("randomized", VALIDATION), ("randomized_heldout", SEED0 + 200))
     for path in models:
-        config, act, _ = agent_policy(resolve_model(path), math.inf)
-        watched = _LargestZ(act, vec_normalize_stats(resolve_model(path), config))
+        config, model, stats = _agent(path)
+        watched = _LargestZ(policy_act(model, stats, None)[0], stats)
         env_config = evaluation_config(dataclasses.replace(config.env, scenario="wall_all_loops"))
         envs = {p: CoopImpedanceResidualEnv(env_config, mismatch=p, record=True) for p, _ in plants}
         for plant, seed0 in plants[:2]:
@@ -704,7 +724,7 @@ def fallback_sensitivity(episodes: int, models: list[str]) -> None:
                 for p, s0 in plants}
         for sigma in (math.inf, 12.0, 10.0, 8.0, 6.0, 4.0):
             cells = []
-            _, gated, fallback = agent_policy(resolve_model(path), sigma)
+            gated, fallback = policy_act(model, stats, sigma)
             assert fallback is not None
             for plant, seed0 in plants:
                 fallback.reset_counts()

@@ -1,5 +1,5 @@
-"""Training throughput of the committed agent's setting: decisions/s and gradient steps/s, PPO and SAC,
-one worker (DummyVecEnv) and two (SubprocVecEnv).
+"""Training throughput of residual_fid_ppo's setting (the env design of the shipped set-point agents):
+decisions/s and gradient steps/s, PPO and SAC, one worker (DummyVecEnv) and two (SubprocVecEnv).
 
 Usage: ``python scripts/train_throughput.py --out DIR [--seconds 120]``. Each variant is
 configs/train/residual_fid_ppo.yaml (set-point wall channels over cascade_pi_fid, counterfactual reward,
