@@ -1,8 +1,9 @@
 """Pool the episodes of several ``coop-envs evaluate --policy residual`` runs (e.g. two seed sets) per
 mismatch and print the agent against every baseline, with 95% bootstrap CIs over the pooled episodes.
 
-Run: ``python scripts/pool_evaluations.py OUT_A/evaluation.json OUT_B/evaluation.json [...]``. The
-runs must evaluate the same model and scenario on disjoint seeds.
+Run: ``python scripts/pool_evaluations.py OUT_A/evaluation.json OUT_B/evaluation.json [...]
+[--exclude-seeds S ...]``. The runs must evaluate the same model and scenario on disjoint seeds;
+``--exclude-seeds`` leaves those episodes out (to see how much single episodes carry a mean).
 """
 
 from __future__ import annotations
@@ -15,9 +16,9 @@ from typing import Any
 from coop_envs.agents.evaluate import print_summary, summarize
 
 
-def pooled(paths: list[Path]) -> dict[str, dict[str, Any]]:
-    """Mismatch name -> the summary of all runs' episodes of it (checked: same model and scenario,
-    no seed twice)."""
+def pooled(paths: list[Path], exclude: frozenset[int] = frozenset()) -> dict[str, dict[str, Any]]:
+    """Mismatch name -> the summary of all runs' episodes of it but those with a seed in ``exclude``
+    (checked: same model and scenario, no seed twice)."""
     docs = [json.loads(p.read_text()) for p in paths]
     out: dict[str, dict[str, Any]] = {}
     for name in docs[0]:
@@ -26,15 +27,19 @@ def pooled(paths: list[Path]) -> dict[str, dict[str, Any]]:
         seeds = [s for r in runs for s in r["seeds"]]
         if len(keys) != 1 or len(set(seeds)) != len(seeds):
             raise SystemExit(f"{name}: expected one model and scenario on disjoint seeds, got {sorted(keys)}")
+        kept = [s not in exclude for s in seeds]
         episodes = {policy: [ep for r in runs for ep in r["per_episode"][policy]] for policy in runs[0]["per_episode"]}
-        out[name] = {"scenario": runs[0]["scenario"], "episodes": len(seeds), "summary": summarize(episodes)}
+        episodes = {policy: [ep for ep, k in zip(eps, kept, strict=True) if k] for policy, eps in episodes.items()}
+        out[name] = {"scenario": runs[0]["scenario"], "episodes": sum(kept), "summary": summarize(episodes)}
     return out
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("evaluations", nargs="+", type=Path)
-    for name, doc in pooled(parser.parse_args().evaluations).items():
+    parser.add_argument("--exclude-seeds", nargs="+", type=int, default=[], help="episodes (reset seeds) to leave out")
+    args = parser.parse_args()
+    for name, doc in pooled(args.evaluations, frozenset(args.exclude_seeds)).items():
         print_summary(f"{name} / {doc['scenario']}: {doc['episodes']} episodes", doc["summary"])
 
 
