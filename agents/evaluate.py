@@ -7,8 +7,9 @@ for a randomized mismatch the seed also fixes the plant draw) once with the agen
 baseline: ``cascade`` (the agent's base controller with a zero residual, bit-identical to the cascade
 alone on that plant), ``cascade_pi`` (the same controller with the integral set-point adaptation
 of ``configs/controllers/cascade_pi.yaml``, :func:`with_adaptation`), ``cascade_fid`` (with the
-online friction identification of ``configs/controllers/cascade_fid.yaml``) and ``cascade_pi_fid``
-(both). The env config is the one the
+online friction identification of ``configs/controllers/cascade_fid.yaml``), ``cascade_pi_fid``
+(both), and ``cascade_mfid`` / ``cascade_pi_mfid`` (the same with the identified link-mass error
+compensated as well, ``configs/controllers/cascade_mfid.yaml``). The env config is the one the
 agent was trained with (``config.yaml`` of its run directory); ``--scenario`` / ``--controller``
 replace its scenario / base controller for agent and baselines alike.
 
@@ -105,7 +106,7 @@ BOOTSTRAP_SAMPLES = 10_000
 VALIDATION_METRICS = ("contact_force_error_rms", "internal_wrench_error_rms")
 ZERO_RESIDUAL = "zero"  # --model zero: the zero residual (no trained agent)
 # The baselines evaluated beside the agent on the same episodes.
-DEFAULT_BASELINES = ("cascade", "cascade_pi", "cascade_fid", "cascade_pi_fid")
+DEFAULT_BASELINES = ("cascade", "cascade_pi", "cascade_fid", "cascade_pi_fid", "cascade_mfid", "cascade_pi_mfid")
 
 
 def episode(env: CoopImpedanceResidualEnv, act: Act, seed: int) -> Rollout:
@@ -354,9 +355,9 @@ def vec_normalize_stats(model_path: Path, config: TrainConfig) -> Any:
 
 
 def baseline_controller(name: str, base: CascadeConfig) -> CascadeConfig:
-    """The controller of baseline ``name``: ``cascade`` = ``base``; an adaptive baseline
-    (``cascade_pi``, ``cascade_fid``, ``cascade_pi_fid``; ADAPTIVE_BASES) = ``base`` with its adaptive
-    parts; any other name is a controller config."""
+    """The controller of baseline ``name``: ``cascade`` = ``base``; an adaptive baseline (``cascade_pi``,
+    ``cascade_fid``, ``cascade_pi_fid``, ``cascade_mfid``, ``cascade_pi_mfid``; ADAPTIVE_BASES) = ``base``
+    with its adaptive parts; any other name is a controller config."""
     if name in ADAPTIVE_BASES:
         return with_adaptation(base, name)
     return load_controller_config(name)

@@ -33,7 +33,8 @@ decides at ``decision_hz`` (default 50 Hz = 20 physics steps per decision); its 
 the whole torque, torque_scale = the torque limits. ``base="cascade_pi"`` is the cascade with the
 integral set-point adaptation of ``configs/controllers/cascade_pi.yaml``, ``"cascade_fid"`` with the
 online friction identification of ``configs/controllers/cascade_fid.yaml``, ``"cascade_pi_fid"``
-with both (:data:`ADAPTIVE_BASES`). With ``a = 0`` the
+with both, ``"cascade_mfid"`` / ``"cascade_pi_mfid"`` the same with the identified link-mass error
+compensated as well (``configs/controllers/cascade_mfid.yaml``; :data:`ADAPTIVE_BASES`). With ``a = 0`` the
 rollout is bit-identical to the base controller alone on the same plant.
 
 Observation: see :func:`residual_observation_layout` (``env.obs_layout`` maps names to slices): the
@@ -361,7 +362,9 @@ class ResidualEnvConfig:
     mismatch: str = "nominal"  # configs/mismatch/NAME.yaml or a path
     initial_offset_std: tuple[float, float] = (0.002, 0.01)  # [m], [rad]
     decision_hz: float = 50.0
-    base: Literal["cascade", "cascade_pi", "cascade_fid", "cascade_pi_fid", "none"] = "cascade"
+    base: Literal[
+        "cascade", "cascade_pi", "cascade_fid", "cascade_pi_fid", "cascade_mfid", "cascade_pi_mfid", "none"
+    ] = "cascade"
     residual: Literal["setpoint", "ee_wrench", "joint_torque"] = "setpoint"
     setpoint: SetpointScales = field(default_factory=SetpointScales)
     setpoint_channels: tuple[str, ...] = ("pose", "internal", "gains")  # setpoint: the groups the action holds
@@ -461,9 +464,12 @@ def residual_scenario(config: ResidualEnvConfig) -> ScenarioConfig:
 # set-point adaptation, the friction identification) are added to the base controller.
 ADAPTIVE_BASES: dict[str, tuple[str, ...]] = {
     "cascade": (), "cascade_pi": ("cascade_pi",), "cascade_fid": ("cascade_fid",),
-    "cascade_pi_fid": ("cascade_pi", "cascade_fid"),
+    "cascade_pi_fid": ("cascade_pi", "cascade_fid"), "cascade_mfid": ("cascade_mfid",),
+    "cascade_pi_mfid": ("cascade_pi", "cascade_mfid"),
 }
-_ADAPTIVE_FIELDS = {"cascade_pi": "adaptation", "cascade_fid": "friction_identification"}
+_ADAPTIVE_FIELDS = {
+    "cascade_pi": "adaptation", "cascade_fid": "friction_identification", "cascade_mfid": "friction_identification",
+}
 
 
 def with_adaptation(base: CascadeConfig, name: str) -> CascadeConfig:

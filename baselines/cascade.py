@@ -41,7 +41,11 @@ from coop_envs.baselines.kernel import (
     FP_FID_CMAX,
     FP_FID_DB,
     FP_FID_DC,
+    FP_FID_DM,
     FP_FID_LAM,
+    FP_FID_MEXC,
+    FP_FID_MJOINTS,
+    FP_FID_MMAX,
     FP_FID_P0,
     FP_FRIC_B,
     FP_FRIC_C,
@@ -213,6 +217,8 @@ class CascadeController:
         fid = cfg.friction_identification
         fp[FP_FID_LAM], fp[FP_FID_P0] = fid.forgetting, fid.initial_covariance
         (fp[FP_FID_DB], fp[FP_FID_DC]), (fp[FP_FID_BMAX], fp[FP_FID_CMAX]) = fid.dead_zone, fid.max_compensation
+        fp[FP_FID_DM], fp[FP_FID_MMAX] = fid.mass_dead_zone, fid.max_mass_compensation
+        fp[FP_FID_MEXC], fp[FP_FID_MJOINTS] = fid.mass_excitation, fid.mass_min_joints
         return fp
 
     def _gain_rows(self) -> Array:

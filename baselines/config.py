@@ -169,12 +169,24 @@ class FrictionIdentificationConfig:
     clip(th1 - dead_zone[0], 0, max_compensation[0]) qd + clip(th2 - dead_zone[1], 0, max_compensation[1])
     tanh(qd / eps) to the joint torques (eps = CascadeConfig.friction_velocity_scale). The dead zone
     keeps estimation noise on a frictionless plant from being fed back (docs/residual_rl.md).
+    With ``max_mass_compensation`` > 0 the link-mass error is compensated as well (certainty
+    equivalence on its regressor): the model's inverse dynamics RNEA_model(q, qd, qdd_des) times 1 + m,
+    m = sign(th) clip(|th| - mass_dead_zone, 0, max_mass_compensation), where th is the consensus of
+    per-joint estimates (scalar RLS per joint on the same equation, the shared friction estimates
+    subtracted): over the joints whose regressor had an RMS of at least ``mass_excitation`` over the
+    memory, if at least ``mass_min_joints`` take part and all agree in sign, the least in magnitude, else 0. A link-mass
+    error scales every joint alike; an actuator gain error (per joint, either sign) biases the shared
+    th0 but not this consensus. 0 = not compensated (the estimates are not even run).
     """
 
     forgetting: float = 0.0  # [-] per step, in (0, 1]; 0 = off
     initial_covariance: float = 100.0  # [-]
     dead_zone: tuple[float, float] = (0.02, 0.002)  # [N m s/rad, N m]
     max_compensation: tuple[float, float] = (0.1, 0.01)  # [N m s/rad, N m]
+    mass_dead_zone: float = 0.05  # [-], on the link-mass factor - 1
+    max_mass_compensation: float = 0.0  # [-], bound of |m|; 0 = the link-mass estimate is not fed back
+    mass_excitation: float = 0.3  # [N m], regressor RMS a joint needs to take part in the consensus
+    mass_min_joints: int = 3  # joints that must take part (Philips arms: joints 1-3 carry the gravity load)
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.forgetting <= 1.0:
@@ -184,6 +196,12 @@ class FrictionIdentificationConfig:
             v = getattr(self, name)
             if len(v) != 2 or min(v) < 0:
                 raise ConfigError(f"friction_identification.{name}: expected 2 numbers >= 0, got {v!r}")
+        for name in ("mass_dead_zone", "max_mass_compensation", "mass_excitation"):
+            if not getattr(self, name) >= 0.0:
+                raise ConfigError(f"friction_identification.{name}: expected a number >= 0, got {getattr(self, name)}")
+        if self.mass_min_joints < 1:
+            raise ConfigError(
+                f"friction_identification.mass_min_joints: expected an integer >= 1, got {self.mass_min_joints}")
 
 
 @dataclass(frozen=True)

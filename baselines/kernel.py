@@ -70,9 +70,12 @@ FP_WALL_Z, FP_RADIUS, FP_S_ENV, FP_B_ENV, FP_DT, FP_ALPHA, FP_SING_DET, FP_LAM2 
 FP_SCALE, FP_KC, FP_CMAX, FP_KI_INT, FP_KI_FORCE, FP_ZBOUND = 8, 9, 10, 11, 12, 13
 FP_FRIC_B, FP_FRIC_C, FP_FRIC_EPS = 14, 15, 16  # model joint friction b [N m s/rad], c [N m], eps [rad/s]
 # Online friction identification (FrictionIdentificationConfig): RLS forgetting (0 = off), P(0) scale,
-# dead zones and bounds of the compensated (b, c).
+# dead zones and bounds of the compensated (b, c); dead zone and bound of the compensated link-mass
+# factor - 1 (bound 0 = not compensated), the regressor RMS [N m] a joint needs to take part in it and
+# how many joints must take part.
 FP_FID_LAM, FP_FID_P0, FP_FID_DB, FP_FID_DC, FP_FID_BMAX, FP_FID_CMAX = 17, 18, 19, 20, 21, 22
-FP_SIZE = 23
+FP_FID_DM, FP_FID_MMAX, FP_FID_MEXC, FP_FID_MJOINTS = 23, 24, 25, 26
+FP_SIZE = 27
 
 # --- Rows of KernelParams.g6 (diagonals of 6x6 gains). ---
 G_KP, G_KV, G_SEL, G_SO, G_BO, G_DOINV, G_S0, G_B0 = 0, 1, 2, 3, 4, 5, 6, 7
@@ -102,6 +105,7 @@ STATE_FIELDS = (
     "ob", "tp", "tr", "tv", "tw", "ta", "tdw", "grasp_r", "grasp_rot", "r0", "dinv", "bimp", "simp",
     "hint", "hfilt", "hoff", "hmeas", "gram", "sc", "p", "r", "jac", "jdq", "qdd", "mm", "sm", "sv",
     *CHAIN_WORK_FIELDS, "qpost", *NULLSPACE_FIELDS, "fid_th", "fid_p", "fid_qd", "fid_tau", "fid_v",
+    "fid_m",
 )
 PARAM_FIELDS = ("fp", "g6", *Chain._fields, "nskp", "nskd")
 
@@ -119,6 +123,7 @@ def state_shapes(n: int, nj: int, obs_size: int) -> dict[str, tuple[int, ...]]:
         "jdq": (n, 6), "qdd": (n, nj), "mm": (n, nj, nj), "sm": (6, k, k), "sv": (12, k),
         **work, "qpost": (n, nj), **ns,
         "fid_th": (3,), "fid_p": (3, 3), "fid_qd": (n, nj), "fid_tau": (n, nj), "fid_v": (2, nj),
+        "fid_m": (2, nj),
     }
 
 
@@ -190,6 +195,7 @@ class KernelState(NamedTuple):
     fid_qd: Array  # (n, nj) qd of the previous step [rad/s]
     fid_tau: Array  # (n, nj) the torques of the previous step [N m]
     fid_v: Array  # (2, nj) scratch: [RNEA at the measured acceleration, measured acceleration]
+    fid_m: Array  # (2, nj) per-joint link-mass estimates (factor - 1) [-] and their RLS covariances
 
 
 @njit(cache=True, inline="always")
@@ -239,8 +245,9 @@ def unpack(state: tuple, params: tuple) -> tuple[KernelState, KernelParams]:
         NullspaceWork(view2(sf, tab, 38), view2(sf, tab, 39), view2(sf, tab, 40), view2(sf, tab, 41),
                       view1(sf, tab, 42), view1(sf, tab, 43)),
         view1(sf, tab, 44), view2(sf, tab, 45), view2(sf, tab, 46), view2(sf, tab, 47), view2(sf, tab, 48),
+        view2(sf, tab, 49),
     )
-    q = 49  # first params row
+    q = 50  # first params row
     chain = Chain(view4(pf, tab, q + 2), view3(pf, tab, q + 3), view3(pf, tab, q + 4), view2(pf, tab, q + 5),
                   view3(pf, tab, q + 6), view4(pf, tab, q + 7), view2(pf, tab, q + 8), view3(pf, tab, q + 9),
                   view2(pf, tab, q + 10), view2(pf, tab, q + 11))
@@ -628,6 +635,9 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
             st.fid_th[r] = 0.0
             for c in range(3):
                 st.fid_p[r, c] = fp[FP_FID_P0] if r == c else 0.0
+        for a in range(nj):
+            st.fid_m[0, a] = 0.0
+            st.fid_m[1, a] = fp[FP_FID_P0]
 
     # Commanded object trajectory x_oc, with the set-point modulation and the cascade_pi z offset.
     o = ip[IP_REF_POS]
@@ -734,6 +744,14 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
         fric_b += min(max(st.fid_th[1] - fp[FP_FID_DB], 0.0), fp[FP_FID_BMAX])
         fric_c += min(max(st.fid_th[2] - fp[FP_FID_DC], 0.0), fp[FP_FID_CMAX])
     fric = fric_b != 0.0 or fric_c != 0.0
+    # Link-mass compensation (certainty equivalence on the regressor RNEA_model): the model's inverse
+    # dynamics times 1 + m, m = the per-joint estimates' consensus (_mass_consensus) soft-thresholded
+    # by the dead zone, clipped to the bound.
+    mass = 0.0
+    if identify and fp[FP_FID_MMAX] > 0.0:
+        m_est = _mass_consensus(fp, st.fid_m, nj)
+        m_abs = min(max(abs(m_est) - fp[FP_FID_DM], 0.0), fp[FP_FID_MMAX])
+        mass = m_abs if m_est >= 0.0 else -m_abs
 
     singular = 0
     kp, kv = g6[G_KP], g6[G_KV]
@@ -827,6 +845,8 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
             acc = 0.0
             for r in range(6):
                 acc += jac[r, a] * ob[owr + 6 * i + r]
+            if mass != 0.0:
+                tq[a] *= 1.0 + mass
             tq[a] += acc + mod[m_tau + i * nj + a]
             if fric:
                 tq[a] += fric_b * qd[a] + fric_c * math.tanh(qd[a] / fp[FP_FRIC_EPS])
@@ -891,6 +911,34 @@ def _identify_friction(prm: KernelParams, st: KernelState, i: int, nj: int, qd: 
         for r in range(3):
             for c in range(3):
                 pm[r, c] = (pm[r, c] - gs[r] * ps[c]) / lam
+        if fp[FP_FID_MMAX] > 0.0:
+            # Joint a's own link-mass estimate: scalar RLS on the same equation with the shared friction
+            # estimates subtracted, d - th1 f1 - th2 f2 = th0_a f0 (both arms' joint a pooled).
+            pa = st.fid_m[1, a]
+            ka = pa * f0 / (lam + f0 * f0 * pa)
+            st.fid_m[0, a] += ka * (d - th[1] * f1 - th[2] * f2 - f0 * st.fid_m[0, a])
+            st.fid_m[1, a] = (pa - ka * f0 * pa) / lam
+
+
+@njit(cache=True)
+def _mass_consensus(fp: Array, fid_m: Array, nj: int) -> float:
+    """The link-mass error (factor - 1) that every excited joint agrees on. Joint a takes part when
+    its information 1 / P_a reached MEXC^2 / (1 - lambda) (FP_FID_MEXC [N m]: that of a regressor
+    RNEA_model of RMS MEXC over the RLS memory, summed over the arms); with at least FP_FID_MJOINTS of
+    them and one sign among their estimates, the estimate of least magnitude, else 0. A link-mass error scales
+    every joint's inverse dynamics alike; a per-joint error (an actuator gain) does not, and is not fed back."""
+    need = fp[FP_FID_MEXC] ** 2 / (1.0 - fp[FP_FID_LAM]) if fp[FP_FID_LAM] < 1.0 else math.inf
+    count, pos, neg, least = 0, 0, 0, math.inf
+    for a in range(nj):
+        if 1.0 / fid_m[1, a] >= need:
+            count += 1
+            v = fid_m[0, a]
+            pos += v > 0.0
+            neg += v < 0.0
+            least = min(least, abs(v))
+    if count < fp[FP_FID_MJOINTS] or (pos > 0 and neg > 0):
+        return 0.0
+    return least if pos > 0 else -least
 
 
 @njit(cache=True)

@@ -60,6 +60,9 @@ Experiments on ``wall_all_loops`` (zero residual = the base controller alone), s
 19. ``fallback --model M [M ...]``: the fallback's sigma from off to 4: the largest |z| seen on
    nominal and training-mix episodes (seeds 95000 + k), and per sigma the errors vs the base and the
    fraction of decisions in fallback on nominal, the training mix and the held-out mix (seeds as 15).
+20. ``mass_compensation``: the classical remedy for 16 (cascade_pi_mfid, the identified link-mass error
+   compensated in the kernel), its bound and dead zone varied: whether the held-out contacts follow the
+   compensation, and what it costs on nominal and the training mix.
 
 Run: ``python scripts/residual_experiments.py EXPERIMENT [--episodes N] [--model M ...]`` (``--model``:
 experiments 14, 18, 19).
@@ -79,6 +82,7 @@ from typing import Any
 import numpy as np
 from coop_envs.agents.evaluate import (
     MOMENT_WEIGHT,
+    commanded_force_profile,
     episode,
     episode_with_info,
     evaluation_config,
@@ -91,7 +95,7 @@ from coop_envs.agents.evaluate import (
     vec_normalize_stats,
 )
 from coop_envs.agents.mismatch import MismatchConfig, PlantMismatch
-from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
+from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig, base_controller_config
 from coop_envs.agents.train import HELD_OUT_SEED_BASE, TrainConfig, load_train_config
 from coop_envs.baselines.evaluate import Rollout
 
@@ -196,11 +200,16 @@ def calibrate(episodes: int) -> None:
     print("|---|---|---|---|")
     committed = {name: dataclasses.replace(load_train_config(CONFIG_ROOT / "train" / f"{name}.yaml").env,
                                            curriculum=None)
-                 for name in ("residual_fid_ppo", "residual_fid_ppo_squared")}
+                 for name in ("residual_fid_ppo", "residual_fid_ppo_squared", "residual_mfid_ppo_fallback")}
+    mfid = committed["residual_mfid_ppo_fallback"]
     for label, cfg in (("setpoint, all channels", ResidualEnvConfig(base="cascade_pi")),
                        ("setpoint, wall channels", ResidualEnvConfig(base="cascade_pi", setpoint_channels=("wall",))),
                        ("joint_torque", ResidualEnvConfig(base="cascade_pi", residual="joint_torque")),
-                       *((f"{name}'s env", c) for name, c in committed.items())):
+                       *((f"{name}'s env", c) for name, c in committed.items()),
+                       ("residual_mfid_ppo_fallback's env, all set-point channels",
+                        dataclasses.replace(mfid, setpoint_channels=ResidualEnvConfig.setpoint_channels)),
+                       ("residual_mfid_ppo_fallback's env, joint_torque",
+                        dataclasses.replace(mfid, residual="joint_torque"))):
         env = CoopImpedanceResidualEnv(cfg, mismatch="nominal")
         rng = np.random.default_rng(0)
         for m in (0.1, 0.3):
@@ -374,8 +383,6 @@ def solver(episodes: int) -> None:
 
 
 def adaptive(episodes: int) -> None:
-    from coop_envs.agents.evaluate import commanded_force_profile
-
     print("| scenario | plant | base | ended early | CF RMS run / horizon [N] | IW RMS run / horizon [N-eq] |")
     print("|---|---|---|---|---|---|")
     for scenario in ("wall_all_loops", "free_motion_internal"):
@@ -578,6 +585,58 @@ def no_contact(episodes: int) -> None:
         print(f"| {g} | {missed[g]} of {n_missed} | {total[g]} of {episodes} |")
 
 
+def mass_compensation(episodes: int) -> None:
+    """cascade_pi_mfid with its link-mass compensation varied: the bound (0 = cascade_pi_fid's torques;
+    0.5 = the config), the dead zone, and how many joints the consensus needs (1: any excited joint's
+    estimate alone). On the held-out mix (seeds as 15): how many draws touch the wall once contact is
+    commanded, how many end early, the mean RMS errors over the steps run and over the horizon, and the
+    internal-wrench error over the draws that every variant completes; the errors on nominal and the
+    training mix (seeds 95000 + k). First the shared estimate's error |th0 - (link-mass factor - 1)| at
+    the contact command on the training mix, which sets the dead zone."""
+    env = _env("randomized", "cascade_pi_mfid", residual="setpoint")
+    zero = np.zeros(env.action_space.shape, np.float32)
+    err = []
+    for k in range(episodes):
+        r = episode(env, lambda obs: zero, VALIDATION + k)
+        if r.time[-1] >= env.scenario.contact.ramp.start:
+            err.append(abs(env.base_policy.controller.friction_estimate[0] - (env.plant.link_mass_factor - 1.0)))
+    print(f"training mix, {len(err)} of {episodes} draws reach the contact command: largest |th0 - (factor - 1)| "
+          f"= {max(err):.4f}, median {np.median(err):.4f}\n")
+    base = base_controller_config(ResidualEnvConfig(scenario="wall_all_loops", base="cascade_pi_mfid"), env.scenario)
+    variants = ((0.01, 0.0, 3), (0.01, 0.05, 3), (0.01, 0.1, 3), (0.01, 0.2, 3), (0.01, 0.5, 3), (0.05, 0.5, 3),
+                (0.1, 0.5, 3), (0.01, 0.5, 2), (0.01, 0.5, 1))
+    cfg = evaluation_config(ResidualEnvConfig(scenario="wall_all_loops", residual="setpoint"))
+    rows, held = [], []
+    for dead_zone, bound, joints in variants:
+        fid = dataclasses.replace(base.friction_identification, mass_dead_zone=dead_zone,
+                                  max_mass_compensation=bound, mass_min_joints=joints)
+        ctrl = dataclasses.replace(base, friction_identification=fid)
+        envs = {m: CoopImpedanceResidualEnv(cfg, mismatch=m, record=True, controller=ctrl)
+                for m in ("randomized_heldout", "randomized", "nominal")}
+        e = envs["randomized_heldout"]
+        start, horizon = e.scenario.contact.ramp.start, commanded_force_profile(e)
+        rs = [episode(e, lambda obs: zero, SEED0 + 200 + k) for k in range(episodes)]
+        ms = [tracking_metrics(r, start, horizon) for r in rs]
+        held.append((rs, ms))
+        tr = _mean_errors(envs["randomized"], lambda obs: zero, range(VALIDATION, VALIDATION + episodes))
+        nom = _mean_errors(envs["nominal"], lambda obs: zero, range(VALIDATION, VALIDATION + episodes))
+        rows.append((dead_zone, bound, joints, tr, nom))
+    complete = [k for k in range(episodes) if all(not rs[k].terminated for rs, _ in held)]
+    print(f"| dead zone | bound | joints | held-out: touch / end early (of {episodes}) | held-out CF / IW, run | "
+          f"horizon | IW, the {len(complete)} draws all complete | training mix CF / IW | nominal CF / IW |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for (dead_zone, bound, joints, tr, nom), (rs, ms) in zip(rows, held, strict=True):
+        touch = sum(_touches(r, start) for r in rs)
+        ended = sum(bool(r.terminated) for r in rs)
+
+        def mean(key: str, ks: list[int] | range = range(episodes), ms: list[dict[str, float]] = ms) -> float:
+            return float(np.mean([ms[k][key] for k in ks]))
+
+        print(f"| {dead_zone} | {bound} | {joints} | {touch} / {ended} | {mean('contact_force_error_rms'):.3f} / "
+              f"{mean('internal_wrench_error_rms'):.4f} | {mean('contact_force_error_rms_horizon'):.3f} / "
+              f"{mean('internal_wrench_error_rms_horizon'):.3f} | {mean('internal_wrench_error_rms', complete):.4f} | "
+              f"{tr[0]:.3f} / {tr[1]:.4f} | {nom[0]:.3f} / {nom[1]:.4f} |", flush=True)
+
 class _PoseIntegral:
     """The zero residual of ``env`` that, at each decision before contact is commanded and from time
     ``t0`` [s] on, integrates the object position error p_c - p_o into the controller's commanded
@@ -778,7 +837,7 @@ EXPERIMENTS = {"types": types, "friction": friction, "authority": authority, "tr
                "compensation": compensation, "solver": solver,
                "adaptive": adaptive, "fid_sensitivity": fid_sensitivity, "gains": gains,
                "split": split, "headroom": headroom, "no_contact": no_contact,
-               "pose_integral": pose_integral}
+               "pose_integral": pose_integral, "mass_compensation": mass_compensation}
 MODEL_EXPERIMENTS = {"mean_rms": mean_rms, "extrapolation": extrapolation, "fallback": fallback_sensitivity}
 
 if __name__ == "__main__":

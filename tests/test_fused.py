@@ -59,11 +59,14 @@ def test_residual_ee_wrench_and_zero_residual_match(assert_same_steps: Same) -> 
     assert_same_steps(_decisions(True, 6, 5, 0.0, **kw), _decisions(False, 6, 5, 0.0, **kw))
 
 
-@pytest.mark.parametrize("mismatch", ["joint_friction", "randomized_heldout"])
-def test_friction_identification_and_channel_match(mismatch: str, assert_same_steps: Same) -> None:
-    """cascade_pi_fid (friction identification + compensation inside the kernel) under random
-    set-point residuals on the wall and friction channels, two episodes: bit-identical."""
-    kw = {"config": {"base": "cascade_pi_fid", "setpoint_channels": ["wall", "friction"]}, "mismatch": mismatch}
+@pytest.mark.parametrize(("base", "mismatch"), [
+    ("cascade_pi_fid", "joint_friction"), ("cascade_pi_fid", "randomized_heldout"),
+    ("cascade_pi_mfid", "heavy_links"), ("cascade_pi_mfid", "randomized_heldout"),
+])
+def test_friction_identification_and_channel_match(base: str, mismatch: str, assert_same_steps: Same) -> None:
+    """cascade_pi_fid / cascade_pi_mfid (identification + friction and link-mass compensation inside
+    the kernel) under random set-point residuals on the wall and friction channels, two episodes: bit-identical."""
+    kw = {"config": {"base": base, "setpoint_channels": ["wall", "friction"]}, "mismatch": mismatch}
     assert_same_steps(_decisions(True, 40, 3, 0.5, **kw), _decisions(False, 40, 3, 0.5, **kw))
 
 
