@@ -216,7 +216,7 @@ def test_resume_from_checkpoint(smoke_runs: tuple[Path, Path], tmp_path: Path) -
 
 def test_committed_agent_loads_and_evaluates() -> None:
     """The committed agent loads with its fallback and its evaluation on two held-out episodes runs."""
-    doc, first = evaluate_agent(resolve_model("residual_fid_ppo_fallback"), "randomized_heldout", 2, 0)
+    doc, first = evaluate_agent(resolve_model("residual_mfid_ppo_fallback"), "randomized_heldout", 2, 0)
     assert doc["seeds"] == [HELD_OUT_SEED_BASE, HELD_OUT_SEED_BASE + 1] and doc["name"] == "randomized_heldout"
     assert doc["fallback"]["sigma"] == 6.0 and 0.0 <= doc["fallback"]["fraction"] <= 1.0
     s = doc["summary"]["contact_force_error_rms"]

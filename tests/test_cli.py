@@ -100,7 +100,8 @@ BAD_INPUTS = [
      "coop-envs evaluate: error: --model: file not found: /nonexistent.zip"),
     (["evaluate", "--policy", "residual", "--model", "nope"],
      "coop-envs evaluate: error: --model: unknown agent 'nope' (not a file either); shipped agents: "
-     "['residual_fid_ppo', 'residual_fid_ppo_fallback', 'residual_fid_ppo_squared', 'residual_ppo', "),
+     "['residual_fid_ppo', 'residual_fid_ppo_fallback', 'residual_fid_ppo_squared', 'residual_mfid_ppo_fallback', "
+     "'residual_ppo', "),
     (["evaluate", "--policy", "residual", "--model", "{corrupt}"],
      "coop-envs evaluate: error: {corrupt}: not a stable-baselines3 model file (BadZipFile: File is not a zip file)"),
     (["evaluate", "--policy", "residual", "--model", "residual_ppo",
