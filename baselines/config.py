@@ -174,16 +174,17 @@ class FrictionIdentificationConfig:
     m = sign(th) clip(|th| - mass_dead_zone, 0, max_mass_compensation), where th is the consensus of
     per-joint estimates (scalar RLS per joint on the same equation, the shared friction estimates
     subtracted): over the joints whose regressor had an RMS of at least ``mass_excitation`` over the
-    memory, if at least ``mass_min_joints`` take part and all agree in sign, the least in magnitude, else 0. A link-mass
-    error scales every joint alike; an actuator gain error (per joint, either sign) biases the shared
-    th0 but not this consensus. 0 = not compensated (the estimates are not even run).
+    memory 1 / (1 - forgetting) steps, if at least ``mass_min_joints`` take part and all agree in sign,
+    the least in magnitude, else 0. A link-mass error scales every joint alike; an actuator gain error
+    (per joint, either sign) biases the shared th0 but not this consensus. Applied in free motion and
+    in contact (with the estimates frozen there). 0 = not compensated (the per-joint estimates are not run).
     """
 
     forgetting: float = 0.0  # [-] per step, in (0, 1]; 0 = off
     initial_covariance: float = 100.0  # [-]
     dead_zone: tuple[float, float] = (0.02, 0.002)  # [N m s/rad, N m]
     max_compensation: tuple[float, float] = (0.1, 0.01)  # [N m s/rad, N m]
-    mass_dead_zone: float = 0.05  # [-], on the link-mass factor - 1
+    mass_dead_zone: float = 0.01  # [-], on the link-mass factor - 1
     max_mass_compensation: float = 0.0  # [-], bound of |m|; 0 = the link-mass estimate is not fed back
     mass_excitation: float = 0.3  # [N m], regressor RMS a joint needs to take part in the consensus
     mass_min_joints: int = 3  # joints that must take part (Philips arms: joints 1-3 carry the gravity load)
@@ -202,6 +203,10 @@ class FrictionIdentificationConfig:
         if self.mass_min_joints < 1:
             raise ConfigError(
                 f"friction_identification.mass_min_joints: expected an integer >= 1, got {self.mass_min_joints}")
+        if self.max_mass_compensation > 0.0 and not 0.0 < self.forgetting < 1.0:
+            raise ConfigError(
+                "friction_identification.forgetting: expected a number in (0, 1) with max_mass_compensation > 0"
+                f" (its excitation test needs a finite memory), got {self.forgetting}")
 
 
 @dataclass(frozen=True)

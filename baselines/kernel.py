@@ -744,9 +744,9 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
         fric_b += min(max(st.fid_th[1] - fp[FP_FID_DB], 0.0), fp[FP_FID_BMAX])
         fric_c += min(max(st.fid_th[2] - fp[FP_FID_DC], 0.0), fp[FP_FID_CMAX])
     fric = fric_b != 0.0 or fric_c != 0.0
-    # Link-mass compensation (certainty equivalence on the regressor RNEA_model): the model's inverse
-    # dynamics times 1 + m, m = the per-joint estimates' consensus (_mass_consensus) soft-thresholded
-    # by the dead zone, clipped to the bound.
+    # Link-mass compensation (certainty equivalence on the regressor RNEA_model), in free motion and in
+    # contact: the model's inverse dynamics times 1 + m, m = the per-joint estimates' consensus
+    # (_mass_consensus) soft-thresholded by the dead zone, clipped to the bound.
     mass = 0.0
     if identify and fp[FP_FID_MMAX] > 0.0:
         m_est = _mass_consensus(fp, st.fid_m, nj)
@@ -927,7 +927,7 @@ def _mass_consensus(fp: Array, fid_m: Array, nj: int) -> float:
     RNEA_model of RMS MEXC over the RLS memory, summed over the arms); with at least FP_FID_MJOINTS of
     them and one sign among their estimates, the estimate of least magnitude, else 0. A link-mass error scales
     every joint's inverse dynamics alike; a per-joint error (an actuator gain) does not, and is not fed back."""
-    need = fp[FP_FID_MEXC] ** 2 / (1.0 - fp[FP_FID_LAM]) if fp[FP_FID_LAM] < 1.0 else math.inf
+    need = fp[FP_FID_MEXC] ** 2 / (1.0 - fp[FP_FID_LAM])  # lambda < 1 (FrictionIdentificationConfig)
     count, pos, neg, least = 0, 0, 0, math.inf
     for a in range(nj):
         if 1.0 / fid_m[1, a] >= need:

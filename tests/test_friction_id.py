@@ -111,7 +111,10 @@ def test_mass_compensation_config_rejects_negative_values(field: str) -> None:
         FrictionIdentificationConfig(**{field: -0.1})
 
 
-def test_mass_compensation_config_needs_a_joint() -> None:
-    """A consensus over fewer than one joint is refused."""
+def test_mass_compensation_config_needs_a_joint_and_a_finite_memory() -> None:
+    """A consensus over fewer than one joint, and a compensation without forgetting (whose excitation
+    test has no memory length), are refused."""
     with pytest.raises(ConfigError, match="mass_min_joints: expected an integer >= 1, got 0"):
         FrictionIdentificationConfig(mass_min_joints=0)
+    with pytest.raises(ConfigError, match=r"forgetting: expected a number in \(0, 1\) with max_mass_compensation"):
+        FrictionIdentificationConfig(forgetting=1.0, max_mass_compensation=0.5)
