@@ -43,7 +43,7 @@ from coop_envs.baselines.kernel import (
     FP_FID_DC,
     FP_FID_DM,
     FP_FID_LAM,
-    FP_FID_MEXC,
+    FP_FID_MINFO,
     FP_FID_MJOINTS,
     FP_FID_MMAX,
     FP_FID_P0,
@@ -218,7 +218,9 @@ class CascadeController:
         fp[FP_FID_LAM], fp[FP_FID_P0] = fid.forgetting, fid.initial_covariance
         (fp[FP_FID_DB], fp[FP_FID_DC]), (fp[FP_FID_BMAX], fp[FP_FID_CMAX]) = fid.dead_zone, fid.max_compensation
         fp[FP_FID_DM], fp[FP_FID_MMAX] = fid.mass_dead_zone, fid.max_mass_compensation
-        fp[FP_FID_MEXC], fp[FP_FID_MJOINTS] = fid.mass_excitation, fid.mass_min_joints
+        if fid.max_mass_compensation > 0.0:  # forgetting in (0, 1) then (FrictionIdentificationConfig)
+            fp[FP_FID_MINFO] = fid.mass_excitation**2 / (1.0 - fid.forgetting)
+        fp[FP_FID_MJOINTS] = fid.mass_min_joints
         return fp
 
     def _gain_rows(self) -> Array:
@@ -279,6 +281,12 @@ class CascadeController:
         """The friction identification's estimate (link-mass factor - 1 [-], b [N m s/rad], c [N m]);
         zeros with the identification off (FrictionIdentificationConfig)."""
         return self.views["fid_th"]
+
+    @property
+    def mass_compensation(self) -> float:
+        """The link-mass error m [-] the controller compensates (RNEA_model times 1 + m); 0 without the
+        compensation or while the per-joint estimates disagree (FrictionIdentificationConfig)."""
+        return float(self.views["fid_mass"][0])
 
     @property
     def singular_steps(self) -> int:

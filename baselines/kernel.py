@@ -71,10 +71,10 @@ FP_SCALE, FP_KC, FP_CMAX, FP_KI_INT, FP_KI_FORCE, FP_ZBOUND = 8, 9, 10, 11, 12, 
 FP_FRIC_B, FP_FRIC_C, FP_FRIC_EPS = 14, 15, 16  # model joint friction b [N m s/rad], c [N m], eps [rad/s]
 # Online friction identification (FrictionIdentificationConfig): RLS forgetting (0 = off), P(0) scale,
 # dead zones and bounds of the compensated (b, c); dead zone and bound of the compensated link-mass
-# factor - 1 (bound 0 = not compensated), the regressor RMS [N m] a joint needs to take part in it and
-# how many joints must take part.
+# factor - 1 (bound 0 = not compensated), the RLS information 1 / P a joint needs to take part in it
+# [(N m)^2] and how many joints must take part.
 FP_FID_LAM, FP_FID_P0, FP_FID_DB, FP_FID_DC, FP_FID_BMAX, FP_FID_CMAX = 17, 18, 19, 20, 21, 22
-FP_FID_DM, FP_FID_MMAX, FP_FID_MEXC, FP_FID_MJOINTS = 23, 24, 25, 26
+FP_FID_DM, FP_FID_MMAX, FP_FID_MINFO, FP_FID_MJOINTS = 23, 24, 25, 26
 FP_SIZE = 27
 
 # --- Rows of KernelParams.g6 (diagonals of 6x6 gains). ---
@@ -105,7 +105,7 @@ STATE_FIELDS = (
     "ob", "tp", "tr", "tv", "tw", "ta", "tdw", "grasp_r", "grasp_rot", "r0", "dinv", "bimp", "simp",
     "hint", "hfilt", "hoff", "hmeas", "gram", "sc", "p", "r", "jac", "jdq", "qdd", "mm", "sm", "sv",
     *CHAIN_WORK_FIELDS, "qpost", *NULLSPACE_FIELDS, "fid_th", "fid_p", "fid_qd", "fid_tau", "fid_v",
-    "fid_m",
+    "fid_m", "fid_mass",
 )
 PARAM_FIELDS = ("fp", "g6", *Chain._fields, "nskp", "nskd")
 
@@ -123,7 +123,7 @@ def state_shapes(n: int, nj: int, obs_size: int) -> dict[str, tuple[int, ...]]:
         "jdq": (n, 6), "qdd": (n, nj), "mm": (n, nj, nj), "sm": (6, k, k), "sv": (12, k),
         **work, "qpost": (n, nj), **ns,
         "fid_th": (3,), "fid_p": (3, 3), "fid_qd": (n, nj), "fid_tau": (n, nj), "fid_v": (2, nj),
-        "fid_m": (2, nj),
+        "fid_m": (2, nj), "fid_mass": (1,),
     }
 
 
@@ -196,6 +196,7 @@ class KernelState(NamedTuple):
     fid_tau: Array  # (n, nj) the torques of the previous step [N m]
     fid_v: Array  # (2, nj) scratch: [RNEA at the measured acceleration, measured acceleration]
     fid_m: Array  # (2, nj) per-joint link-mass estimates (factor - 1) [-] and their RLS covariances
+    fid_mass: Array  # (1,) the compensated link-mass error m [-] (updated with the estimates)
 
 
 @njit(cache=True, inline="always")
@@ -245,9 +246,9 @@ def unpack(state: tuple, params: tuple) -> tuple[KernelState, KernelParams]:
         NullspaceWork(view2(sf, tab, 38), view2(sf, tab, 39), view2(sf, tab, 40), view2(sf, tab, 41),
                       view1(sf, tab, 42), view1(sf, tab, 43)),
         view1(sf, tab, 44), view2(sf, tab, 45), view2(sf, tab, 46), view2(sf, tab, 47), view2(sf, tab, 48),
-        view2(sf, tab, 49),
+        view2(sf, tab, 49), view1(sf, tab, 50),
     )
-    q = 50  # first params row
+    q = 51  # first params row
     chain = Chain(view4(pf, tab, q + 2), view3(pf, tab, q + 3), view3(pf, tab, q + 4), view2(pf, tab, q + 5),
                   view3(pf, tab, q + 6), view4(pf, tab, q + 7), view2(pf, tab, q + 8), view3(pf, tab, q + 9),
                   view2(pf, tab, q + 10), view2(pf, tab, q + 11))
@@ -638,6 +639,7 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
         for a in range(nj):
             st.fid_m[0, a] = 0.0
             st.fid_m[1, a] = fp[FP_FID_P0]
+        st.fid_mass[0] = 0.0
 
     # Commanded object trajectory x_oc, with the set-point modulation and the cascade_pi z offset.
     o = ip[IP_REF_POS]
@@ -740,18 +742,15 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
             for i in range(n):
                 qd_i, h_i = ob[oqd + i * nj : oqd + (i + 1) * nj], ob[owr + 6 * i : owr + 6 * i + 6]
                 _identify_friction(prm, st, i, nj, qd_i, h_i)
+            if fp[FP_FID_MMAX] > 0.0:
+                st.fid_mass[0] = _mass_compensation(fp, st.fid_m, nj)
         st.ist[IS_FID_PREV] = 1
         fric_b += min(max(st.fid_th[1] - fp[FP_FID_DB], 0.0), fp[FP_FID_BMAX])
         fric_c += min(max(st.fid_th[2] - fp[FP_FID_DC], 0.0), fp[FP_FID_CMAX])
     fric = fric_b != 0.0 or fric_c != 0.0
     # Link-mass compensation (certainty equivalence on the regressor RNEA_model), in free motion and in
-    # contact: the model's inverse dynamics times 1 + m, m = the per-joint estimates' consensus
-    # (_mass_consensus) soft-thresholded by the dead zone, clipped to the bound.
-    mass = 0.0
-    if identify and fp[FP_FID_MMAX] > 0.0:
-        m_est = _mass_consensus(fp, st.fid_m, nj)
-        m_abs = min(max(abs(m_est) - fp[FP_FID_DM], 0.0), fp[FP_FID_MMAX])
-        mass = m_abs if m_est >= 0.0 else -m_abs
+    # contact: the model's inverse dynamics times 1 + m (m of _mass_compensation, held with the estimates).
+    mass = st.fid_mass[0]
 
     singular = 0
     kp, kv = g6[G_KP], g6[G_KV]
@@ -921,16 +920,16 @@ def _identify_friction(prm: KernelParams, st: KernelState, i: int, nj: int, qd: 
 
 
 @njit(cache=True)
-def _mass_consensus(fp: Array, fid_m: Array, nj: int) -> float:
-    """The link-mass error (factor - 1) that every excited joint agrees on. Joint a takes part when
-    its information 1 / P_a reached MEXC^2 / (1 - lambda) (FP_FID_MEXC [N m]: that of a regressor
-    RNEA_model of RMS MEXC over the RLS memory, summed over the arms); with at least FP_FID_MJOINTS of
-    them and one sign among their estimates, the estimate of least magnitude, else 0. A link-mass error scales
-    every joint's inverse dynamics alike; a per-joint error (an actuator gain) does not, and is not fed back."""
-    need = fp[FP_FID_MEXC] ** 2 / (1.0 - fp[FP_FID_LAM])  # lambda < 1 (FrictionIdentificationConfig)
+def _mass_compensation(fp: Array, fid_m: Array, nj: int) -> float:
+    """The compensated link-mass error m: the error (factor - 1) every excited joint agrees on,
+    soft-thresholded by the dead zone FP_FID_DM and clipped to FP_FID_MMAX. Joint a takes part when its
+    information 1 / P_a reached FP_FID_MINFO (that of a regressor RNEA_model of RMS mass_excitation over
+    the RLS memory, summed over the arms); with at least FP_FID_MJOINTS of them and one sign among their
+    estimates, the agreed error is the estimate of least magnitude, else 0. A link-mass error scales every
+    joint's inverse dynamics alike; a per-joint error (an actuator gain) does not, and is not fed back."""
     count, pos, neg, least = 0, 0, 0, math.inf
     for a in range(nj):
-        if 1.0 / fid_m[1, a] >= need:
+        if 1.0 / fid_m[1, a] >= fp[FP_FID_MINFO]:
             count += 1
             v = fid_m[0, a]
             pos += v > 0.0
@@ -938,7 +937,8 @@ def _mass_consensus(fp: Array, fid_m: Array, nj: int) -> float:
             least = min(least, abs(v))
     if count < fp[FP_FID_MJOINTS] or (pos > 0 and neg > 0):
         return 0.0
-    return least if pos > 0 else -least
+    m = min(max(least - fp[FP_FID_DM], 0.0), fp[FP_FID_MMAX])
+    return m if pos > 0 else -m
 
 
 @njit(cache=True)

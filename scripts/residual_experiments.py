@@ -637,6 +637,7 @@ def mass_compensation(episodes: int) -> None:
               f"{mean('internal_wrench_error_rms_horizon'):.3f} | {mean('internal_wrench_error_rms', complete):.4f} | "
               f"{tr[0]:.3f} / {tr[1]:.4f} | {nom[0]:.3f} / {nom[1]:.4f} |", flush=True)
 
+
 class _PoseIntegral:
     """The zero residual of ``env`` that, at each decision before contact is commanded and from time
     ``t0`` [s] on, integrates the object position error p_c - p_o into the controller's commanded
