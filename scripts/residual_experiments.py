@@ -592,7 +592,9 @@ def mass_compensation(episodes: int) -> None:
     commanded, how many end early, the mean RMS errors over the steps run and over the horizon, and the
     internal-wrench error over the draws that every variant completes; the errors on nominal and the
     training mix (seeds 95000 + k). First the shared estimate's error |th0 - (link-mass factor - 1)| at
-    the contact command on the training mix, which sets the dead zone."""
+    the contact command on the training mix, which sets the dead zone, and on the held-out draws with
+    nominal links how often the shared estimate and the compensated consensus m leave zero, with and
+    without an actuator gain error (what the consensus is for)."""
     env = _env("randomized", "cascade_pi_mfid", residual="setpoint")
     zero = np.zeros(env.action_space.shape, np.float32)
     err = []
@@ -602,6 +604,22 @@ def mass_compensation(episodes: int) -> None:
             err.append(abs(env.base_policy.controller.friction_estimate[0] - (env.plant.link_mass_factor - 1.0)))
     print(f"training mix, {len(err)} of {episodes} draws reach the contact command: largest |th0 - (factor - 1)| "
           f"= {max(err):.4f}, median {np.median(err):.4f}\n")
+    # The shared estimate against the compensated consensus m on the held-out draws with nominal links
+    # (values at the end of the episode, i.e. frozen at the contact command when it came).
+    held = _env("randomized_heldout", "cascade_pi_mfid", residual="setpoint")
+    counts = collections.Counter()
+    for k in range(episodes):
+        episode(held, lambda obs: zero, SEED0 + 200 + k)
+        if held.plant.link_mass_factor == 1.0:
+            gain = "with a gain error" if "actuator_gain" in _active(held.plant) else "without"
+            ctrl = held.base_policy.controller
+            counts[gain, "draws"] += 1
+            counts[gain, "shared"] += abs(ctrl.friction_estimate[0]) > 0.01
+            counts[gain, "m"] += ctrl.mass_compensation != 0.0
+    for gain in ("with a gain error", "without"):
+        print(f"held-out draws with nominal links, {gain}: {counts[gain, 'draws']}; shared |th0| beyond the dead zone "
+              f"0.01 in {counts[gain, 'shared']}, compensated m != 0 in {counts[gain, 'm']}")
+    print()
     base = base_controller_config(ResidualEnvConfig(scenario="wall_all_loops", base="cascade_pi_mfid"), env.scenario)
     variants = ((0.01, 0.0, 3), (0.01, 0.05, 3), (0.01, 0.1, 3), (0.01, 0.2, 3), (0.01, 0.5, 3), (0.05, 0.5, 3),
                 (0.1, 0.5, 3), (0.01, 0.5, 2), (0.01, 0.5, 1))
