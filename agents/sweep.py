@@ -152,7 +152,7 @@ class SweepConfig:
 
     name: str
     description: str = ""
-    train: str = "residual_ppo"  # configs/train/NAME.yaml or a YAML path
+    train: str = "residual_mfid_ppo_fallback"  # configs/train/NAME.yaml or a YAML path
     overrides: dict[str, Any] = field(default_factory=dict)
     variants: dict[str, dict[str, Any]] = field(default_factory=dict)
     grid: dict[str, tuple[Any, ...]] = field(default_factory=dict)

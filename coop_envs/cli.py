@@ -383,10 +383,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policy", default="cascade", choices=["cascade", "residual"],
                    help="cascade (default), or residual: a trained agent (--model) against the cascade")
     p.add_argument("--model", default=None, metavar="NAME_OR_PATH",
-                   help="residual: a shipped agent's name (residual_mfid_ppo_fallback, residual_fid_ppo_fallback, "
-                        "residual_fid_ppo_squared, "
-                        "residual_fid_ppo, residual_setpoint_ppo, residual_ppo, scratch_ppo; "
-                        "trained on Philips arms) or a model.zip of coop-envs train, whose run's config.yaml "
+                   help="residual: a shipped agent's name (residual_mfid_ppo_fallback: the recommended residual "
+                        "agent; scratch_ppo: the from-scratch baseline; both trained on Philips arms) or a model.zip of coop-envs train, whose run's config.yaml "
                         "sets the env; or 'zero' (default): "
                         "the zero residual on the default residual env, for any --arm-model")
     p.add_argument("--mismatch", nargs="+", default=["randomized_heldout"], metavar="NAME",

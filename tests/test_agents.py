@@ -27,7 +27,7 @@ from coop_envs.errors import ConfigError
 from coop_envs.params import load_scene
 from coop_envs.scenarios import References
 
-TRAINED = Path(__file__).resolve().parent.parent / "agents" / "trained" / "residual_ppo" / "model.zip"
+TRAINED = Path(__file__).resolve().parent.parent / "agents" / "trained" / "residual_mfid_ppo_fallback" / "model.zip"
 TINY = TrainConfig(
     name="smoke",
     env=ResidualEnvConfig(mismatch="randomized"),

@@ -59,7 +59,7 @@ def test_render_writes_png(tmp_path: Path) -> None:
 
 # --- bad input: one line `coop-envs CMD: error: ...`, exit status 2, nothing run (issue 8 §4-5) ---------
 REPO = Path(__file__).resolve().parent.parent
-SHIPPED = REPO / "agents" / "trained" / "residual_ppo"
+SHIPPED = REPO / "agents" / "trained" / "scratch_ppo"  # a shipped PPO agent without VecNormalize
 
 
 def _corrupt_model(tmp_path: Path) -> Path:
@@ -69,6 +69,14 @@ def _corrupt_model(tmp_path: Path) -> Path:
     (run / "config.yaml").write_text((SHIPPED / "config.yaml").read_text())
     (run / "model.zip").write_bytes(b"not a zip file")
     return run / "model.zip"
+
+
+def _sac_config(tmp_path: Path) -> Path:
+    """The shipped from-scratch training config with SAC as its algorithm."""
+    path = tmp_path / "sac.yaml"
+    text = (REPO / "configs" / "train" / "scratch_ppo.yaml").read_text()
+    path.write_text(text.replace("name: scratch_ppo", "name: scratch_sac").replace("algorithm: PPO", "algorithm: SAC"))
+    return path
 
 
 def _existing_run(tmp_path: Path) -> Path:
@@ -88,11 +96,11 @@ BAD_INPUTS = [
      "coop-envs render: error: argument --width: expected a positive integer, got '0'"),
     (["render", "--scenario", "wall_all_loops", "--out", "{tmp}/x.png", "--width", "5000"],
      "coop-envs render: error: width: expected an integer from 1 to 640 px (the scene's offscreen buffer), got 5000"),
-    (["train", "--config", "residual_ppo", "--out", "{tmp}/r", "--resume", "/nonexistent.zip"],
+    (["train", "--config", "scratch_ppo", "--out", "{tmp}/r", "--resume", "/nonexistent.zip"],
      "coop-envs train: error: --resume: file not found: /nonexistent.zip"),
-    (["train", "--config", "residual_sac", "--out", "{tmp}/r", "--resume", str(SHIPPED / "model.zip")],
+    (["train", "--config", "{sac}", "--out", "{tmp}/r", "--resume", str(SHIPPED / "model.zip")],
      f"coop-envs train: error: --resume: {SHIPPED / 'model.zip'} holds a PPO model, but the config says SAC"),
-    (["train", "--config", "residual_ppo", "--out", "{run}"],
+    (["train", "--config", "scratch_ppo", "--out", "{run}"],
      "coop-envs train: error: --out: {run} already holds a run (model.zip); pass --resume CHECKPOINT to continue it "
      "or --overwrite to replace it"),
     (["train", "--config", "nope"], "coop-envs train: error: unknown training config 'nope'; valid names: ["),
@@ -100,17 +108,16 @@ BAD_INPUTS = [
      "coop-envs evaluate: error: --model: file not found: /nonexistent.zip"),
     (["evaluate", "--policy", "residual", "--model", "nope"],
      "coop-envs evaluate: error: --model: unknown agent 'nope' (not a file either); shipped agents: "
-     "['residual_fid_ppo', 'residual_fid_ppo_fallback', 'residual_fid_ppo_squared', 'residual_mfid_ppo_fallback', "
-     "'residual_ppo', "),
+     "['residual_mfid_ppo_fallback', 'scratch_ppo']"),
     (["evaluate", "--policy", "residual", "--model", "{corrupt}"],
      "coop-envs evaluate: error: {corrupt}: not a stable-baselines3 model file (BadZipFile: File is not a zip file)"),
-    (["evaluate", "--policy", "residual", "--model", "residual_ppo",
+    (["evaluate", "--policy", "residual", "--model", "scratch_ppo",
       "--mismatch", "nominal", "nope", "--out", "{tmp}/e"],
      "coop-envs evaluate: error: unknown mismatch config 'nope'; valid names: ["),
     (["evaluate", "--scenario", "nope"], "coop-envs evaluate: error: unknown scenario 'nope'; valid names: ["),
     (["evaluate", "--fallback-sigma", "6"],
      "coop-envs evaluate: error: --fallback-sigma: only used with --policy residual"),
-    (["evaluate", "--policy", "residual", "--model", "residual_ppo", "--fallback-sigma", "6", "--out", "{tmp}/e"],
+    (["evaluate", "--policy", "residual", "--model", "scratch_ppo", "--fallback-sigma", "6", "--out", "{tmp}/e"],
      "coop-envs evaluate: error: --fallback-sigma: expected an agent trained with normalize: true (its statistics "
      "are the envelope), got "),
     (["evaluate", "--policy", "residual", "--fallback-sigma", "0"],
@@ -133,7 +140,7 @@ def test_bad_input_is_one_line_and_exit_2(
     """Each bad input of issue 8 ends in exactly one stderr line `coop-envs CMD: error: ...` and status 2,
     before any work: no output file appears and an existing run is left untouched."""
     fields = {"tmp": str(tmp_path), "run": str(_existing_run(tmp_path)), "corrupt": str(_corrupt_model(tmp_path)),
-              "file": str(tmp_path / "a_file")}
+              "file": str(tmp_path / "a_file"), "sac": str(_sac_config(tmp_path))}
     (tmp_path / "a_file").write_text("")
     argv = [a.format(**fields) for a in argv]
     with pytest.raises(SystemExit) as exit_info:
@@ -159,11 +166,11 @@ def test_evaluate_report_scenario_runs_on_ideal_arms(tmp_path: Path, capsys: pyt
 
 
 def test_evaluate_shipped_agent_by_name(tmp_path: Path) -> None:
-    """`--model residual_ppo` (a shipped agent's name) evaluates the packaged model: one held-out episode."""
-    assert main(["evaluate", "--policy", "residual", "--model", "residual_ppo", "--mismatch", "stiff_wall",
+    """`--model scratch_ppo` (a shipped agent's name) evaluates the packaged model: one held-out episode."""
+    assert main(["evaluate", "--policy", "residual", "--model", "scratch_ppo", "--mismatch", "stiff_wall",
                  "--episodes", "1", "--out", str(tmp_path)]) == 0
     doc = json.loads((tmp_path / "evaluation.json").read_text())["stiff_wall"]
-    assert doc["model"].endswith("residual_ppo/model.zip") and doc["mismatch"] == "stiff_wall"
+    assert doc["model"].endswith("scratch_ppo/model.zip") and doc["mismatch"] == "stiff_wall"
     assert doc["seeds"] == [100_000]
 
 

@@ -9,7 +9,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from coop_envs.agents.evaluate import agent_policy, episode, evaluate_agent, evaluation_config, resolve_model
+from coop_envs.agents.evaluate import (
+    agent_policy,
+    episode,
+    evaluate_agent,
+    evaluation_config,
+    load_model,
+    policy_act,
+    resolve_model,
+    run_config,
+    vec_normalize_stats,
+)
 from coop_envs.agents.fallback import Fallback
 from coop_envs.agents.mismatch import MismatchConfig, PlantMismatch
 from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
@@ -18,7 +28,7 @@ from coop_envs.agents.train import TrainConfig, train
 from coop_envs.cli import main
 from coop_envs.errors import ConfigError
 
-AGENT = "residual_fid_ppo_squared"
+AGENT = "residual_mfid_ppo_fallback"  # the shipped agent trained with normalize: true (and sigma 6)
 
 
 def _env(config: ResidualEnvConfig, mismatch: str | MismatchConfig = "nominal") -> CoopImpedanceResidualEnv:
@@ -66,8 +76,10 @@ def test_fallback_everywhere_is_the_base_bit_for_bit() -> None:
 
 def test_infinite_sigma_is_the_policy_without_fallback() -> None:
     """sigma = inf never falls back and gives the same episode as the run's policy without a fallback."""
-    config, plain, none = agent_policy(resolve_model(AGENT))
-    assert config.fallback_sigma is None and none is None
+    path = resolve_model(AGENT)
+    config = run_config(path)
+    plain, none = policy_act(load_model(path, config), vec_normalize_stats(Path(path), config), None)
+    assert none is None
     _, act, fb = agent_policy(resolve_model(AGENT), math.inf)
     env = _env(config.env)
     a, b = episode(env, plain, 95001), episode(env, act, 95001)
@@ -109,7 +121,7 @@ def test_fallback_needs_normalisation_statistics() -> None:
     with pytest.raises(ConfigError, match="fallback_sigma: expected a value > 0"):
         TrainConfig(name="x", normalize=True, fallback_sigma=0.0)
     with pytest.raises(ConfigError, match="expected a run with normalize: true"):
-        agent_policy(resolve_model("residual_ppo"), 8.0)
+        agent_policy(resolve_model("scratch_ppo"), 8.0)
 
 
 def test_training_validates_with_the_fallback(tmp_path: Path) -> None:

@@ -129,7 +129,7 @@ def test_wheel_ships_every_config_and_trained_agent(wheel: Path) -> None:
         for p in (REPO / "agents" / "trained").glob("*/*")
         if p.is_file()
     }
-    assert len(configs) > 30 and {f"coop_envs/agents/trained/residual_setpoint_ppo/{f}" for f in
+    assert len(configs) > 30 and {f"coop_envs/agents/trained/residual_mfid_ppo_fallback/{f}" for f in
                                   ("model.zip", "model_vecnormalize.pkl", "config.yaml")} <= agents
     assert configs <= names and agents <= names, sorted((configs | agents) - names)
 

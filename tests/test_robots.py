@@ -491,7 +491,7 @@ def test_residual_evaluate_cli_on_the_panda_pair(tmp_path: Path, capsys: pytest.
     assert docs["stiff_wall"]["summary"]["contact_force_error_rms"]["cascade"]["mean"] > \
         docs["nominal"]["summary"]["contact_force_error_rms"]["cascade"]["mean"]
     capsys.readouterr()
-    assert main(["evaluate", "--policy", "residual", "--model", "residual_ppo", "--arm-model", "panda",
+    assert main(["evaluate", "--policy", "residual", "--model", "scratch_ppo", "--arm-model", "panda",
                  "--out", str(tmp_path / "f")]) == 2
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and "trained on arm_model 'philips': expected an observation of size 94, got 102" in err[0]

@@ -122,16 +122,16 @@ def test_aggregate_groups_seeds_and_ranks_configurations() -> None:
 
 
 def test_variants_apply_their_overrides_and_form_configurations() -> None:
-    """configs/sweep/residual_ablations.yaml: each variant's trial config differs from the full design
+    """configs/sweep/residual_mfid_ablations.yaml: each variant's trial config differs from the full design
     in exactly the ablated fields, and a variant is its own configuration of the table."""
     from coop_envs.agents.sweep import _param_space, trial_train_config
 
-    config = load_sweep_config("residual_ablations")
+    config = load_sweep_config("residual_mfid_ablations")
     base = validate(config)
     full = trial_train_config(config, base, {"variant": "full", "seed": 0})
     assert full.env.residual == "setpoint" and full.env.history == 8 and full.env.gating
     jt = trial_train_config(config, base, {"variant": "joint_torque", "seed": 0})
-    assert jt.env.residual == "joint_torque" and jt.env.action_penalty == 50.0
+    assert jt.env.residual == "joint_torque" and jt.env.action_penalty == 708.0
     assert trial_train_config(config, base, {"variant": "no_history", "seed": 0}).env.history == 0
     assert not trial_train_config(config, base, {"variant": "no_gating", "seed": 0}).env.gating
     raw = trial_train_config(config, base, {"variant": "raw_reward", "seed": 0})

@@ -4,7 +4,7 @@
 # the agent: its numbers mean nothing.
 name: smoke
 description: "Machinery check: 2 seeds x 2 training mismatches, seconds per trial, 1 held-out episode"
-train: residual_ppo
+train: residual_mfid_ppo_fallback
 overrides:
   total_timesteps: 96
   time_limit_s: 10.0

@@ -1,6 +1,8 @@
-# residual_fid_ppo_fallback over cascade_pi_mfid: the same learner, fallback and selection, on the base
-# that also compensates the identified link-mass error (configs/controllers/cascade_mfid.yaml), so that
-# heavy-link plants reach the wall before the residual acts. docs/residual_rl.md, "Link-mass compensation".
+# The recommended residual agent (agents/trained/residual_mfid_ppo_fallback): PPO on the two gated wall
+# set-point channels over cascade_pi_mfid (the cascade with integral set-point adaptation, online
+# joint-friction identification and link-mass compensation), squared counterfactual tracking reward,
+# L1 action penalty 70, do-no-harm selection on 8 validation episodes per plant, fallback to the base
+# beyond 6 training standard deviations of the observation; 20 min. docs/residual_rl.md.
 name: residual_mfid_ppo_fallback
 description: "Residual PPO over cascade_pi_mfid, squared reward, fallback to the base beyond 6 sigma of the training observations, 8-episode do-no-harm selection, 20 min"
 algorithm: PPO
