@@ -312,6 +312,13 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return cmd_sweep(args)
 
 
+def _cmd_experiment(args: argparse.Namespace) -> int:
+    """``experiment``: one of the experiments the documentation cites (coop_envs.agents.experiments)."""
+    from coop_envs.agents.experiments import run_experiment
+
+    return run_experiment(args.name, args.args)
+
+
 def _cmd_study(args: argparse.Namespace) -> int:
     """``study allocator``: the report's null-space vs allocator study."""
     from coop_envs.baselines.allocator_study import run_study_command
@@ -384,7 +391,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="cascade (default), or residual: a trained agent (--model) against the cascade")
     p.add_argument("--model", default=None, metavar="NAME_OR_PATH",
                    help="residual: a shipped agent's name (residual_mfid_ppo_fallback: the recommended residual "
-                        "agent; scratch_ppo: the from-scratch baseline; both trained on Philips arms) or a model.zip of coop-envs train, whose run's config.yaml "
+                        "agent; scratch_ppo: the from-scratch baseline; both trained on Philips arms) or a "
+                        "model.zip of coop-envs train, whose run's config.yaml "
                         "sets the env; or 'zero' (default): "
                         "the zero residual on the default residual env, for any --arm-model")
     p.add_argument("--mismatch", nargs="+", default=["randomized_heldout"], metavar="NAME",
@@ -481,13 +489,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, metavar="DIR", help="output directory (default out/sweep/NAME)")
     p.add_argument("--resume", action="store_true", help="continue the interrupted sweep in --out")
     p.set_defaults(func=_cmd_sweep)
+
+    p = sub.add_parser(
+        "experiment",
+        help="run one of the experiments the documentation cites",
+        description=(
+            "Run an experiment the documentation cites: it varies one suspected cause and prints a Markdown "
+            "table. Without NAME: list them, grouped by what they isolate. Arguments after NAME go to the "
+            "experiment (`coop-envs experiment NAME --help`)."
+        ),
+    )
+    p.add_argument("name", nargs="?", default=None, metavar="NAME", help="the experiment (omit to list them)")
+    p.add_argument("args", nargs=argparse.REMAINDER, metavar="ARGS", help="the experiment's own arguments")
+    p.set_defaults(func=_cmd_experiment)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``coop-envs``; returns the exit status."""
     args = build_parser().parse_args(argv)
-    if args.command != "scenarios":  # every other command runs the compiled controller
+    if args.command != "scenarios" and not (args.command == "experiment" and args.name is None):
+        # every other command runs the compiled controller
         from coop_envs.jit import announce_compilation
 
         announce_compilation()

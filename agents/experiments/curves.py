@@ -4,7 +4,7 @@ Per run: decisions trained, the last admissible evaluation (the selected model i
 admissible one), the best admissible validation score, and the nominal ``wall_all_loops`` and
 ``free_motion_internal`` RMS errors of the last evaluation against the base's (the first row).
 
-Run: ``python scripts/curve_table.py RUN_DIR [RUN_DIR ...]`` (a ``coop-envs train --out`` directory,
+Run: ``coop-envs experiment curves RUN_DIR [RUN_DIR ...]`` (a ``coop-envs train --out`` directory,
 or a sweep's ``tune/trial_ID/run``); ``--label DIR=NAME`` names a row.
 """
 
@@ -40,10 +40,10 @@ def summary(run: Path) -> dict[str, Any]:
     }
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="coop-envs experiment curves", description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", help="run directories, optionally DIR=LABEL")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     print("| run | decisions | selected at | best admissible score | last admissible at | "
           "nominal wall CF / IW, base -> last | nominal free-motion IW, base -> last |")
     print("|---|---|---|---|---|---|---|")

@@ -2,7 +2,7 @@
 
 Each cell is one episode (seed 0) of ``coop-envs evaluate --scenario S --arm-model A`` (the scenario's
 own controller config on that pair, nominal models); the peak torque is also given as the largest
-|tau_j| / limit_j over the episode. Run: ``python scripts/robots_table.py [--scenarios S ...]``.
+|tau_j| / limit_j over the episode. Run: ``coop-envs experiment robots-table [--scenarios S ...]``.
 """
 
 from __future__ import annotations
@@ -32,11 +32,11 @@ KEYS = (
 )
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     """Run and print."""
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = argparse.ArgumentParser(prog="coop-envs experiment robots-table", description=__doc__)
     parser.add_argument("--scenarios", nargs="+", default=["free_motion_internal", "wall_all_loops"])
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     for scenario in args.scenarios:
         cols: dict[str, dict[str, float]] = {}
         for arm in ARMS:

@@ -1,9 +1,9 @@
-"""Training throughput of residual_fid_ppo's setting (the env design of the shipped set-point agents):
+"""Training throughput of the recommended agent's setting (residual_mfid_ppo_fallback's env design):
 decisions/s and gradient steps/s, PPO and SAC, one worker (DummyVecEnv) and two (SubprocVecEnv).
 
-Usage: ``python scripts/train_throughput.py --out DIR [--seconds 120]``. Each variant is
-configs/train/residual_fid_ppo.yaml (set-point wall channels over cascade_pi_fid, counterfactual reward,
-two scenarios) with ``time_limit_s`` = ``--seconds`` and no do-no-harm validation or checkpoints during
+Usage: ``coop-envs experiment train-throughput --out DIR [--seconds 120]``. Each variant is
+configs/train/residual_mfid_ppo_fallback.yaml (set-point wall channels over cascade_pi_mfid, counterfactual
+reward, two scenarios) with ``time_limit_s`` = ``--seconds`` and no do-no-harm validation or checkpoints during
 the run (``eval_every``, ``checkpoint_every`` 1e8): ``ppo_1`` (n_envs 1, dummy), ``ppo_2`` (n_envs 2,
 subproc), ``sac_1`` and ``sac_2`` (SAC with learning rate 3e-4, batch 256, buffer 2e5, 2,000 decisions
 before learning, one gradient step per decision: ``gradient_steps`` = n_envs; no VecNormalize). The
@@ -25,15 +25,16 @@ from pathlib import Path
 import yaml
 from coop_envs.agents.train import TrainConfig, load_train_config
 
-from coop_envs.config import CONFIG_ROOT, to_dict
+from coop_envs.config import to_dict
 
 
 def variants(seconds: float) -> dict[str, TrainConfig]:
     """The four timed configs (see the module docstring)."""
-    base = load_train_config(CONFIG_ROOT / "train" / "residual_fid_ppo.yaml")
+    base = load_train_config("residual_mfid_ppo_fallback")
     common = {"time_limit_s": seconds, "eval_every": 100_000_000, "checkpoint_every": 100_000_000}
     ppo_only = {f: TrainConfig.__dataclass_fields__[f].default for f in ("n_steps", "n_epochs")}  # back to defaults
-    sac = {"algorithm": "SAC", "normalize": False, "learning_rate": 3e-4, "batch_size": 256, "buffer_size": 200_000,
+    sac = {"algorithm": "SAC", "normalize": False, "fallback_sigma": None, "learning_rate": 3e-4, "batch_size": 256,
+           "buffer_size": 200_000,
            "learning_starts": 2_000, **ppo_only}
     return {
         "ppo_1": dataclasses.replace(base, name="ppo_1", n_envs=1, vec_env="dummy", **common),
@@ -44,12 +45,13 @@ def variants(seconds: float) -> dict[str, TrainConfig]:
     }
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     """Run the variants and print the table (markdown)."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="coop-envs experiment train-throughput",
+                                     description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, required=True, help="directory for the configs and runs")
     parser.add_argument("--seconds", type=float, default=120.0, help="wall time of each run [s]")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     print("| algorithm | workers | vec env | decisions | decisions/s | gradient steps/s |")
     print("|---|---|---|---|---|---|")

@@ -2,7 +2,7 @@
 
 Pinocchio (the controller's model) against MuJoCo (the plant) at 20 random states per arm: max
 relative error of M, C qd + g, EE position, Jacobian and J_dot qd; and the wall's static stiffness
-(N/m) and damping (N s/m). Run: ``python scripts/model_crosscheck.py [--arm-model panda|ur5]``; for a URDF
+(N/m) and damping (N s/m). Run: ``coop-envs experiment model-crosscheck [--arm-model panda|ur5]``; for a URDF
 arm also MuJoCo's own compile of the URDF against Pinocchio (M, bias; arm block, fingers at rest).
 """
 
@@ -45,11 +45,11 @@ def urdf_import_errors(arm_model: str, rng: np.random.Generator) -> dict[str, fl
     return err
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     """Measure and print."""
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = argparse.ArgumentParser(prog="coop-envs experiment model-crosscheck", description=__doc__)
     parser.add_argument("--arm-model", default="philips", choices=("philips", "panda", "ur5"))
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     env = CoopImpedanceEnv(arm_model=args.arm_model)
     env.reset(seed=0)
     ph, sc = env.physics, env.scene

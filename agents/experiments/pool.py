@@ -1,7 +1,7 @@
 """Pool the episodes of several ``coop-envs evaluate --policy residual`` runs (e.g. two seed sets) per
 mismatch and print the agent against every baseline, with 95% bootstrap CIs over the pooled episodes.
 
-Run: ``python scripts/pool_evaluations.py OUT_A/evaluation.json OUT_B/evaluation.json [...]
+Run: ``coop-envs experiment pool OUT_A/evaluation.json OUT_B/evaluation.json [...]
 [--exclude-seeds S ...]``. The runs must evaluate the same model and scenario on disjoint seeds;
 ``--exclude-seeds`` leaves those episodes out (to see how much single episodes carry a mean).
 """
@@ -34,11 +34,11 @@ def pooled(paths: list[Path], exclude: frozenset[int] = frozenset()) -> dict[str
     return out
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="coop-envs experiment pool", description=__doc__.splitlines()[0])
     parser.add_argument("evaluations", nargs="+", type=Path)
     parser.add_argument("--exclude-seeds", nargs="+", type=int, default=[], help="episodes (reset seeds) to leave out")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     for name, doc in pooled(args.evaluations, frozenset(args.exclude_seeds)).items():
         print_summary(f"{name} / {doc['scenario']}: {doc['episodes']} episodes", doc["summary"])
 
