@@ -19,11 +19,9 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from coop_envs.params import ArmParams, LinkParams, SceneParams
+from coop_envs.params import EE_FRAME, ArmParams, LinkParams, SceneParams
 
 Array = NDArray[np.float64]
-
-EE_FRAME = "ee"
 
 
 def _inertia(link: LinkParams) -> pin.Inertia:

@@ -112,11 +112,12 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
     from coop_envs.params import load_scene
     from coop_envs.reference_demand import reference_demand
     from coop_envs.robots import layout_overrides
+    from coop_envs.scene import action_scale
 
     scene = load_scene()
     if args.arm_model is not None:
         scene = replace_nested(scene, layout_overrides(args.arm_model, scene.n_arms), "--arm-model")
-    limits = scene.action_scale()
+    limits = action_scale(scene)
     head = f"{'peak torque [N m]':>17}  {'min manipulability':>18}  {'peak / limit':>12}"
     print(f"{'scenario':<{width}}  {head}  description")
     for name, description in scenarios.items():

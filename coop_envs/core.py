@@ -33,6 +33,7 @@ from numba import njit
 
 from coop_envs import mjcall
 from coop_envs.mjcall import call_mj_step
+from coop_envs.mjwarnings import DIVERGENCE_WARNINGS
 
 if TYPE_CHECKING:
     from coop_envs.params import WallParams
@@ -474,8 +475,6 @@ def step_info(ii: np.ndarray, pp: np.ndarray, views: tuple, table: np.ndarray, r
 
 def pack_ints(physics: CoopPhysics, obs_slices: Mapping[str, slice]) -> np.ndarray:
     """The int64 array ``ii`` of a :class:`coop_envs.physics.CoopPhysics` and an observation layout."""
-    from coop_envs.physics import DIVERGENCE_WARNINGS
-
     ph = physics
     m = ph.model
     n = ph.n_arms

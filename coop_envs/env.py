@@ -1,6 +1,6 @@
 """CoopImpedance-v0: the Gymnasium environment (physics + scenario task + observation/reward).
 
-Action: normalised actuator commands in [-1, 1]^(6N), scaled by ``SceneParams.action_scale()``
+Action: normalised actuator commands in [-1, 1]^(6N), scaled by ``coop_envs.scene.action_scale(scene)``
 (the joint torque limits of each Philips arm, or the force/moment limits of an ideal EE); values
 outside [-1, 1] are clipped (the count is ``info["action_clipped"]``); NaN/inf or a wrong shape
 raise ``ValueError`` and leave the simulation untouched.
@@ -45,6 +45,7 @@ from coop_envs.params import URDF_ARMS, SceneParams, load_scene
 from coop_envs.physics import CoopPhysics
 from coop_envs.robots import joint_count, layout_overrides
 from coop_envs.scenarios import References, ScenarioConfig, ScenarioReference, load_scenario
+from coop_envs.scene import action_scale
 from coop_envs.task import (
     REWARD_TERMS,
     RewardWeights,
@@ -200,7 +201,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.physics = CoopPhysics(self.scene, p0, rotvec_to_matrix(np.array(self.scenario.initial_pose.rotvec)))
         self._ik_arms = self._make_ik_arms(self.scene)
         self.obs_layout = observation_layout(n, self.scene.arm_model)
-        self.action_scale = self.scene.action_scale()
+        self.action_scale = action_scale(self.scene)
         self.action_space = spaces.Box(-1.0, 1.0, self.action_scale.shape, np.float32)
         # Bounds: the whole finite float32 range (Gymnasium's checker rejects infinite bounds).
         big = float(np.finfo(np.float32).max)
@@ -273,7 +274,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.scene = scene
         self.sensor_noise = _as_config(SensorNoise, sensor_noise, "sensor_noise")
         self._delay_buffer = np.zeros((self.sensor_noise.delay_steps, self._measured.size))
-        self.action_scale = scene.action_scale()
+        self.action_scale = action_scale(scene)
         self._grasp_o = scene.grasp_points_object()
         self._build_core()
         self._needs_reset = True

@@ -11,6 +11,15 @@ from __future__ import annotations
 
 import mujoco
 
+DIVERGENCE_WARNING_TYPES = (
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQACC,
+)
+"""The MuJoCo warnings that mark a diverged step (``CoopPhysics.step`` restores the state on them)."""
+DIVERGENCE_WARNINGS = tuple(int(w) for w in DIVERGENCE_WARNING_TYPES)
+"""Their indices into ``MjData.warning`` (the compiled core checks these)."""
+
 _messages: list[str] = []
 
 

@@ -38,6 +38,7 @@ Vec3 = tuple[float, float, float]
 
 # Arms of example-robot-data's URDFs (coop_envs.robots; the [robots] extra).
 URDF_ARMS = ("panda", "ur5")
+EE_FRAME = "ee"  # the end-effector frame every arm model (Pinocchio and chain) names at the grasp point
 ARM_MODELS = ("philips", "ideal", *URDF_ARMS)
 
 
@@ -226,19 +227,6 @@ class SceneParams:
                 f"weld.solref: expected a time constant >= 2 timestep = {2 * self.timestep} s, "
                 f"got {self.weld.solref[0]}"
             )
-
-    def action_scale(self) -> np.ndarray:
-        """Physical value of action 1.0 per actuator: joint torque limits (N m) of every arm, or for
-        ideal EEs the force (N) and moment (N m) limits; shape (nj n_arms,), nj = 6 for ideal EEs."""
-        if self.arm_model == "philips":
-            per_arm = np.asarray(self.arm.torque_limit, dtype=float)
-        elif self.arm_model in URDF_ARMS:
-            from coop_envs.robots import torque_limits
-
-            per_arm = torque_limits(self.arm_model)
-        else:
-            per_arm = np.array([self.ideal_force_limit] * 3 + [self.ideal_moment_limit] * 3)
-        return np.tile(per_arm, self.n_arms)
 
     def base_rotvec(self, i: int) -> Vec3:
         """Rotation vector (rad) of arm i's base; zero when ``base_rotations`` is empty."""

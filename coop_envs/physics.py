@@ -16,18 +16,12 @@ from numpy.typing import NDArray
 
 from coop_envs import core
 from coop_envs.geometry import orientation_error
+from coop_envs.mjwarnings import DIVERGENCE_WARNING_TYPES
 from coop_envs.params import SceneParams, WallParams
 from coop_envs.scene import arm_joint_names, build_mjcf
 
 Array = NDArray[np.float64]
 
-_DIVERGENCE_WARNINGS = (
-    mujoco.mjtWarning.mjWARN_BADQPOS,
-    mujoco.mjtWarning.mjWARN_BADQVEL,
-    mujoco.mjtWarning.mjWARN_BADQACC,
-)
-DIVERGENCE_WARNINGS = tuple(int(w) for w in _DIVERGENCE_WARNINGS)
-"""Indices (into MjData.warning) of the warnings that mark a diverged step."""
 
 
 _STRUCTURE = ("nq", "nv", "nu", "nbody", "njnt", "ngeom", "nsite", "neq", "nsensor", "nsensordata", "nnames")
@@ -88,7 +82,7 @@ class CoopPhysics:
         self.weld_ids = np.array([m.equality(f"grasp{i}").id for i in range(n)])
         self._qpos_backup = np.zeros(m.nq)
         self._qvel_backup = np.zeros(m.nv)
-        self._warn_backup = np.zeros(len(_DIVERGENCE_WARNINGS), dtype=np.int64)
+        self._warn_backup = np.zeros(len(DIVERGENCE_WARNING_TYPES), dtype=np.int64)
         self._wall_force = 0.0
         self._wrenches = np.zeros((n, 6))
         self._rot9 = np.zeros(9)
@@ -184,10 +178,10 @@ class CoopPhysics:
             d.ctrl[:] = command
         self._qpos_backup[:] = d.qpos
         self._qvel_backup[:] = d.qvel
-        before = [d.warning[w].number for w in _DIVERGENCE_WARNINGS]
+        before = [d.warning[w].number for w in DIVERGENCE_WARNING_TYPES]
         t = d.time
         mujoco.mj_step(m, d)
-        after = [d.warning[w].number for w in _DIVERGENCE_WARNINGS]
+        after = [d.warning[w].number for w in DIVERGENCE_WARNING_TYPES]
         if after != before or not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
             self.restore(t)
             return True

@@ -31,10 +31,9 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from coop_envs.arm_model import EE_FRAME
 from coop_envs.errors import ConfigError, CoopEnvsError
 from coop_envs.geometry import matrix_to_quat, matrix_to_rotvec, rotvec_to_matrix
-from coop_envs.params import URDF_ARMS
+from coop_envs.params import EE_FRAME, URDF_ARMS
 
 Array = NDArray[np.float64]
 

@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from coop_envs.geometry import matrix_to_quat
-from coop_envs.params import ArmParams, LinkParams, SceneParams
+from coop_envs.params import URDF_ARMS, ArmParams, LinkParams, SceneParams
 
 Array = NDArray[np.float64]
 
@@ -29,6 +29,20 @@ def arm_joint_names(arm_model: str) -> tuple[str, ...]:
 
     return joint_names(arm_model)
 _JOINT_AXES = ("0 0 1", "0 1 0", "0 1 0", "0 0 1", "0 1 0", "1 0 0")
+
+
+def action_scale(scene: SceneParams) -> Array:
+    """Physical value of action 1.0 per actuator: joint torque limits (N m) of every arm, or for
+    ideal EEs the force (N) and moment (N m) limits; shape (nj n_arms,), nj = 6 for ideal EEs."""
+    if scene.arm_model == "philips":
+        per_arm = np.asarray(scene.arm.torque_limit, dtype=float)
+    elif scene.arm_model in URDF_ARMS:
+        from coop_envs.robots import torque_limits
+
+        per_arm = torque_limits(scene.arm_model)
+    else:
+        per_arm = np.array([scene.ideal_force_limit] * 3 + [scene.ideal_moment_limit] * 3)
+    return np.tile(per_arm, scene.n_arms)
 
 
 def _fmt(v: Array | tuple[float, ...]) -> str:

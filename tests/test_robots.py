@@ -18,7 +18,7 @@ from coop_envs.arm_model import ArmModel, scene_arm_models
 from coop_envs.env import CoopImpedanceEnv
 from coop_envs.errors import ConfigError
 from coop_envs.params import ArmParams, SceneParams
-from coop_envs.scene import build_mjcf
+from coop_envs.scene import action_scale, build_mjcf
 
 ROBOTS = ("panda", "ur5")
 P0 = np.array([-0.4, 0.0, 0.2])
@@ -105,7 +105,7 @@ def test_scene_structure(arm_model: str) -> None:
     m = mujoco.MjModel.from_xml_string(build_mjcf(scene, P0, np.eye(3)))
     expected = {"panda": [87.0] * 4 + [12.0] * 3, "ur5": [150.0] * 3 + [28.0] * 3}[arm_model]
     np.testing.assert_array_equal(m.actuator_ctrlrange[:, 1], expected * 2)
-    np.testing.assert_array_equal(scene.action_scale(), expected * 2)
+    np.testing.assert_array_equal(action_scale(scene), expected * 2)
     assert m.nu == m.nv - 6 == 2 * len(expected)  # no finger joints: only the arms and the object's free joint
     for i in range(2):
         ft = m.body(f"arm{i}_ft")
