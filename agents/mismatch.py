@@ -132,7 +132,7 @@ class PlantMismatch:
 @dataclass(frozen=True)
 class SensorRanges:
     """F/T sensor draws: white-noise levels [N], [N m] uniformly in [low, high]; bias per component
-    uniformly in [-force_bias, force_bias] [N], [-torque_bias, torque_bias] [N m] (world axes, the
+    uniformly in [-force_bias, force_bias] (N), [-torque_bias, torque_bias] (N m) (world axes, the
     same on every arm's sensor)."""
 
     force_std: Range = (0.0, 0.1)  # [N]

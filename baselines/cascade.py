@@ -253,7 +253,7 @@ class CascadeController:
     ) -> None:
         """Set-point/gain/torque modulation, held until changed (INTERFACES.md); None = neutral.
 
-        d_pose (6,): x_oc <- (p_c + d_pose[:3] [m], exp(d_pose[3:]) R_c) (world axes); d_h_int (n, 6) or
+        d_pose (6,): x_oc <- (p_c + d_pose[:3] (m), exp(d_pose[3:]) R_c) (world axes); d_h_int (n, 6) or
         (6n,): added to the desired internal wrench [N; N m] (the caller keeps it in Ker G);
         gain_factors (4,): factors on [S_env (wall model), S_o, B_o, S_i] (1 = nominal);
         tau_res (n nj,): added to the joint torques [N m]; friction (2,): [b (N m s/rad), c (N m)] added
