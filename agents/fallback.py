@@ -2,7 +2,7 @@
 
 A residual policy is a network fitted on the observations training produced; on a plant beyond the
 training ranges it extrapolates, and there the learned correction can hurt where the base controller
-alone would not (docs/residual_rl.md, "What the wall channels can buy, and where the learner hurts").
+alone would not (docs/residual_rl.md, "Why the learned part adds little").
 The envelope is the training run's own observation statistics, the running mean and variance
 VecNormalize kept (:class:`stable_baselines3.common.running_mean_std.RunningMeanStd`): a decision is
 *inside* when every observation entry lies within ``sigma`` standard deviations of its training mean

@@ -54,7 +54,7 @@ class InternalLoopConfig:
     s0: Vec6 = (100.0,) * 6
     b0: Vec6 = (1.0,) * 6
     scale: float = 1.0  # thesis fig. 4.7: D_i, B_i, S_i all x10
-    # Axes in which D_i, S_i, B_i are held constant (README "internal impedance in the hand's frame"):
+    # Axes in which D_i, S_i, B_i are held constant (docs/thesis_outcomes.md, "Internal impedance in the hand's frame"):
     # "hand": X_i = T X_i0 T^T with T = blkdiag(R_i R_i0^T, R_i R_i0^T) (R_i the EE rotation of the
     # controller's model now, R_i0 at the first step), so the impedance turns with the hand like its
     # task-space inertia Lambda_i(q) does; "world": frozen in world axes at q_i0 (thesis-literal);

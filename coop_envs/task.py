@@ -27,7 +27,7 @@ class RewardWeights:
     effort: per unit of the mean squared normalised action. With ``squared`` the three tracking errors
     enter squared (-weight * error^2, per N^2 or m^2): their mean over an episode is then the square of
     the RMS error the evaluation reports, so a policy cannot buy a lower mean error with rare large
-    ones that the RMS counts (docs/residual_rl.md, "Reward what is measured").
+    ones that the RMS counts (docs/residual_rl.md, "Squared reward: reward what is measured").
     """
 
     internal_wrench: float = 1.0

@@ -4,7 +4,7 @@
 # the unmodelled joint torque tau - RNEA_model - J^T h with regressors RNEA_model (link-mass error),
 # qd (viscous) and tanh(qd / 0.01 rad/s) (Coulomb), frozen while contact is commanded; the estimates
 # minus a dead zone of 0.02 N m s/rad and 0.002 N m are compensated. Why and what it does:
-# docs/residual_rl.md ("What stops the damage"), scripts/residual_experiments.py compensation.
+# docs/controllers.md ("Adaptive baselines"), `coop-envs experiment compensation`.
 # Evaluated beside the cascade by `coop-envs evaluate --policy residual`; usable as the residual's
 # base (base: cascade_fid, or cascade_pi_fid with the set-point adaptation as well).
 name: cascade_fid

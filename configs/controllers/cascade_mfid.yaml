@@ -5,7 +5,7 @@
 # m = the link-mass estimate minus a dead zone of 0.01, clipped to +-0.5. The dead zone is 10x the
 # estimate's largest error on the training distribution's draws (randomized, links x1-1.1: |error|
 # <= 0.001), so a plant whose links are nominal gets exactly cascade_fid's torques. Why and what it
-# does: docs/residual_rl.md ("Link-mass compensation"), scripts/residual_experiments.py mass_compensation.
+# does: docs/controllers.md ("Adaptive baselines"), `coop-envs experiment mass-compensation`.
 # Usable as the residual's base (base: cascade_mfid, or cascade_pi_mfid with the set-point adaptation).
 name: cascade_mfid
 description: "cascade_fid + compensation of the identified link-mass error (dead zone 0.01, bound 0.5)"

@@ -2,7 +2,7 @@
 # set-point channels over cascade_pi_mfid, history + features, counterfactual squared reward, L1 70,
 # fallback sigma 6) and one variant per design choice, one factor changed each, the same budget and the
 # same held-out evaluation. Each action space carries its own L1 penalty, the harm on nominal per unit
-# |a| of a constant action of magnitude 0.1 on that env (`python scripts/residual_experiments.py
+# |a| of a constant action of magnitude 0.1 on that env (`coop-envs experiment
 # calibrate`: wall channels 76, all 22 set-point channels 663, joint torques 708). The raw-reward
 # variant drops the counterfactual normalisation and the L1 penalty (back to reward.effort * mean(a^2)).
 name: residual_mfid_ablations
