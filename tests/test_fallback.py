@@ -89,17 +89,13 @@ def test_infinite_sigma_is_the_policy_without_fallback() -> None:
     assert not np.array_equal(a.torque, zero.torque)  # the agent does act here
 
 
-def test_envelope_is_inert_on_the_nominal_plant_and_sees_a_wall_beyond_training() -> None:
-    """At sigma 8 the committed agent never falls back on the nominal plant, but does on a 3e4 N/m wall
-    (training walls: 5e3-1.5e4 N/m)."""
+def test_envelope_is_inert_on_the_nominal_plant() -> None:
+    """At sigma 8 the shipped agent never falls back on the nominal plant (a wall beyond training at its
+    own sigma: test_committed_agent_deploys_with_its_fallback)."""
     config, act, fb = agent_policy(resolve_model(AGENT), 8.0)
     assert fb is not None
     episode(_env(config.env), act, 95002)
     assert fb.decisions > 0 and fb.fallbacks == 0
-    fb.reset_counts()
-    stiff = MismatchConfig(name="wall_3e4", plant=PlantMismatch(wall_stiffness=3e4))
-    episode(_env(config.env, stiff), act, 95002)
-    assert fb.fraction > 0.05
 
 
 def test_committed_agent_deploys_with_its_fallback() -> None:
