@@ -235,14 +235,14 @@ def test_evaluate_cli_accepts_a_yaml_path_and_keys_by_name(tmp_path: Path) -> No
                  "--episodes", "1", "--scenario", "wall_all_loops", "--controller", "all_loops", "--out", str(out)])
     assert code == 0
     doc = json.loads((out / "evaluation.json").read_text())
-    assert list(doc) == ["my/wall"] and doc["my/wall"]["controller"] == "all_loops"
+    assert list(doc) == ["my/wall"] and doc["my/wall"]["controller"] == "all_loops+pi_mfid"
     assert (out / "figure_my_wall.png").exists()
 
 
 def test_evaluate_honours_scenario_and_controller() -> None:
     """--scenario / --controller replace the agent's env scenario and base controller (not ignored)."""
     doc, first = evaluate_agent(TRAINED, "nominal", 1, 0, scenario="free_motion_internal")
-    assert doc["scenario"] == "free_motion_internal" and doc["controller"] == "motion_internal"
+    assert doc["scenario"] == "free_motion_internal" and doc["controller"] == "motion_internal+pi_mfid"
     assert not np.any(first["cascade"].contact_force)
     doc, _ = evaluate_agent(TRAINED, "nominal", 1, 0, controller="motion_object")
-    assert doc["scenario"] == "wall_all_loops" and doc["controller"] == "motion_object"
+    assert doc["scenario"] == "wall_all_loops" and doc["controller"] == "motion_object+pi_mfid"
