@@ -33,15 +33,21 @@ Metrics per episode (N, m, rad; RMS over the whole episode, which starts in stat
 ``rotation_error_rms`` of the object; the same two wrench RMS over the contact phase only
 (``*_rms_contact``: from the contact command's start, scenarios with contact) and over the phase
 before it (``*_rms_free``); ``episode_return`` (the env's reward); ``duration`` (s, simulated time
-until the episode ended); ``terminated``. A phase the episode never reached is NaN and left out of its mean.
+until the episode ended); ``terminated`` (1: ended early); ``contact_force_settled`` (1: the
+contact force settled, see :func:`settled`). A phase the episode never reached is NaN and left out.
 These RMS cover the steps an episode ran, so an episode that ends early (e.g. "damage" before the
 contact phase) scores no contact-force error for the contact it never made. The ``*_rms_horizon``
-pair scores every episode over the scenario's whole duration instead: after an early end the
-contact-force error is the commanded force (none delivered) and the internal-wrench error holds
-its last value (equal to the run RMS for an episode that ran to the end).
-Reported: mean and 95% bootstrap CI over episodes per policy, and the relative improvement of the
-agent over each baseline, 1 - mean(agent) / mean(baseline) (for the return: (R_agent - R_base) /
-|R_base|), with a paired bootstrap CI; ``improvement`` is the one over ``cascade``.
+pair (:data:`PRIMARY_METRICS`, the fair read) scores every episode over the scenario's whole
+duration instead: after an early end the contact-force error is the commanded force (none
+delivered) and the internal-wrench error holds its last value (equal to the run RMS for an episode
+that ran to the end).
+Reported per metric (:func:`summarize`, :mod:`coop_envs.agents.stats`, docs/statistics.md): per
+policy the interquartile mean (IQM) and the mean, each with a 95% bootstrap CI over episodes; the
+agent against each baseline on the paired episodes (same seeds, same plants): the relative
+improvement of the IQM and of the mean, 1 - agent / baseline (for the return: (R_agent - R_base) /
+|R_base|), and the probability of improvement, each with a paired bootstrap CI; ``improvement`` is
+the mean's over ``cascade``. For the rates (``terminated``, ``contact_force_settled``) the fraction
+of episodes with its CI.
 """
 
 from __future__ import annotations
@@ -66,6 +72,7 @@ from coop_envs.agents.residual_env import (
     residual_observation_layout,
     with_adaptation,
 )
+from coop_envs.agents.stats import as_rate, compare_all, location, paired_comparison, strata_indices
 from coop_envs.agents.train import (
     HELD_OUT_SEED_BASE,
     VALIDATION_SEED_BASE,
@@ -100,9 +107,13 @@ METRICS = (
     "episode_return",
     "duration",
     "terminated",
+    "contact_force_settled",
 )
+PRIMARY_METRICS = ("contact_force_error_rms_horizon", "internal_wrench_error_rms_horizon")  # whole episode
+RATE_METRICS = ("terminated", "contact_force_settled")  # 0/1 per episode: reported as fractions
+SETTLE_WINDOW = 0.2  # [s]: the contact force must be within SETTLE_TOLERANCE over the scenario's last 0.2 s
+SETTLE_TOLERANCE = 0.05  # [-] of the commanded contact force
 MOMENT_WEIGHT = 10.0  # [N / (N m)], as RewardWeights.moment_scale
-BOOTSTRAP_SAMPLES = 10_000
 VALIDATION_METRICS = ("contact_force_error_rms", "internal_wrench_error_rms")
 ZERO_RESIDUAL = "zero"  # --model zero: the zero residual (no trained agent)
 # The baselines evaluated beside the agent on the same episodes.
@@ -175,8 +186,11 @@ def tracking_metrics(
         wrench_h = np.concatenate([wrench_err, np.full(rest, wrench_err[-1])])
         out["contact_force_error_rms_horizon"] = float(np.sqrt(np.mean(force_h**2)))
         out["internal_wrench_error_rms_horizon"] = float(np.sqrt(np.mean(wrench_h**2)))
+        dt = float(r.time[1] - r.time[0]) if len(r.time) > 1 else float(r.time[0])
+        out["contact_force_settled"] = settled(force_h, horizon_force, max(round(SETTLE_WINDOW / dt), 1))
     else:
         out["contact_force_error_rms_horizon"] = out["internal_wrench_error_rms_horizon"] = float("nan")
+        out["contact_force_settled"] = float("nan")
     return out | {
         "episode_return": float(r.reward.sum()),
         "duration": float(r.time[-1]),
@@ -184,50 +198,49 @@ def tracking_metrics(
     }
 
 
-def bootstrap_ci(
-    values: NDArray[np.float64], stat: Callable[[NDArray[np.float64]], float], seed: int = 0
-) -> tuple[float, float]:
-    """95% percentile-bootstrap interval of ``stat`` over the first axis of ``values``."""
-    rng = np.random.default_rng(seed)
-    n = len(values)
-    draws = np.array([stat(values[rng.integers(0, n, n)]) for _ in range(BOOTSTRAP_SAMPLES)])
-    lo, hi = np.nanpercentile(draws, [2.5, 97.5]) if np.isfinite(draws).any() else (np.nan, np.nan)
-    return float(lo), float(hi)
+def settled(force_error: NDArray[np.float64], commanded: NDArray[np.float64], window: int) -> float:
+    """1.0 when the contact force settled within SETTLE_TOLERANCE of its command: ||f - f_c|| <=
+    0.05 ||f_c|| at every physics step of the scenario's last ``window`` steps (SETTLE_WINDOW), else 0.0;
+    NaN when contact is not commanded (||f_c|| = 0) somewhere in that window. ``force_error`` and
+    ``commanded`` cover the whole scenario (the ``*_horizon`` series: after an early end the error
+    is the command itself, so an episode that ended early has not settled)."""
+    err, cmd = force_error[-window:], commanded[-window:]
+    if len(cmd) < window or not np.all(cmd > 0):
+        return float("nan")
+    return float(np.all(err <= SETTLE_TOLERANCE * cmd))
 
 
-def _improvement(pair: NDArray[np.float64], metric: str) -> float:
-    """Relative improvement of column 0 (agent) over column 1 (a baseline), see the module docstring."""
-    agent, base = np.nanmean(pair[:, 0]), np.nanmean(pair[:, 1])
-    if metric == "episode_return":
-        return float((agent - base) / abs(base)) if base != 0 else float("nan")
-    return float(1.0 - agent / base) if base != 0 else float("nan")
+def summarize(
+    runs: dict[str, list[dict[str, float]]], strata: list[object] | None = None, progress: bool = True
+) -> dict[str, dict[str, Any]]:
+    """Per metric (:data:`METRICS`, the whole-episode :data:`PRIMARY_METRICS` first): of every policy
+    (``agent`` first, then the baselines) the IQM and mean with their 95% CIs (rates: the fraction),
+    and the agent against each baseline on paired episodes (``improvement_over``: relative
+    improvement of the IQM and of the mean, probability of improvement; ``improvement`` /
+    ``improvement_ci95``: the mean's over ``cascade``). ``strata``: a label per episode (e.g. its
+    mismatch config) whose groups are resampled separately (None: one stratum); see
+    :mod:`coop_envs.agents.stats`. ``progress``: a tqdm bar over the metrics."""
+    from tqdm import tqdm
 
-
-def _mean_ci(values: NDArray[np.float64]) -> dict[str, Any]:
-    ok = values[np.isfinite(values)]
-    if not ok.size:
-        return {"mean": float("nan"), "ci95": (float("nan"), float("nan")), "n": 0}
-    return {"mean": float(ok.mean()), "ci95": bootstrap_ci(ok, np.mean), "n": int(ok.size)}
-
-
-def summarize(runs: dict[str, list[dict[str, float]]]) -> dict[str, dict[str, Any]]:
-    """Per metric: mean and CI of every policy (``agent`` first, then the baselines), and the agent's
-    relative improvement over each baseline with its paired CI (``improvement``: over ``cascade``)."""
-    out: dict[str, dict[str, Any]] = {}
     names = list(runs)
-    for m in METRICS:
-        cols = np.array([[ep[m] for ep in runs[n]] for n in names]).T  # (episodes, policies)
+    n = len(runs[names[0]])
+    groups = strata_indices(strata if strata is not None else [0] * n)
+    out: dict[str, dict[str, Any]] = {}
+    order = PRIMARY_METRICS + tuple(m for m in METRICS if m not in PRIMARY_METRICS)
+    for m in tqdm(order, desc="summary", unit="metric", disable=not progress, leave=False):
+        cols = np.array([[ep[m] for ep in runs[name]] for name in names], dtype=float)  # (policies, episodes)
         if not np.isfinite(cols).any():
             continue
-        out[m] = {n: _mean_ci(cols[:, k]) for k, n in enumerate(names)}
-        if m in ("terminated", "duration"):
+        compared, higher = m not in (*RATE_METRICS, "duration"), m == "episode_return"
+        if np.isfinite(cols).all():  # every statistic of the metric from the same resamples, one call
+            per, over = compare_all(cols, names, groups, higher, compared)
+        else:  # each policy over its finite episodes, each pair over the finite pairs
+            per = {name: location(cols[k], groups) for k, name in enumerate(names)}
+            over = {name: c for k, name in enumerate(names[1:], start=1)
+                    if compared and (c := paired_comparison(cols[0], cols[k], groups, higher)) is not None}
+        out[m] = {name: as_rate(c) for name, c in per.items()} if m in RATE_METRICS else dict(per)
+        if not compared:
             continue
-        over: dict[str, dict[str, Any]] = {}
-        for k, n in enumerate(names[1:], start=1):
-            pair = cols[:, [0, k]]
-            pair = pair[np.isfinite(pair).all(axis=1)]
-            if len(pair):
-                over[n] = {"mean": _improvement(pair, m), "ci95": bootstrap_ci(pair, lambda p, m=m: _improvement(p, m))}
         out[m]["improvement_over"] = over
         if "cascade" in over:
             out[m]["improvement"] = over["cascade"]["mean"]
@@ -448,6 +461,54 @@ def agent_env_config(model_path: str | Path, arm_model: str | None = None) -> Re
     )
 
 
+def held_out_seeds(seed: int, episodes: int) -> list[int]:
+    """The reset seeds of ``episodes`` held-out episodes from ``seed``: HELD_OUT_SEED_BASE + seed + k."""
+    return [HELD_OUT_SEED_BASE + seed + k for k in range(episodes)]
+
+
+def evaluation_env_config(
+    model_path: str | Path, scenario: str | None = None, controller: str | None = None, arm_model: str | None = None
+) -> ResidualEnvConfig:
+    """The env config an evaluation of ``model_path`` runs (:func:`agent_env_config`), its scenario /
+    base controller replaced by ``scenario`` / ``controller`` (None: the run's), for evaluation
+    (:func:`evaluation_config`)."""
+    env_config = agent_env_config(model_path, arm_model)
+    if scenario is not None:
+        env_config = dataclasses.replace(env_config, scenario=scenario, controller=controller)
+    elif controller is not None:
+        env_config = dataclasses.replace(env_config, controller=controller)
+    return evaluation_config(env_config)
+
+
+def baseline_envs(
+    env_config: ResidualEnvConfig, mismatch: MismatchConfig, baselines: tuple[str, ...] = DEFAULT_BASELINES
+) -> dict[str, CoopImpedanceResidualEnv]:
+    """Recording envs of the classical baselines (:func:`baseline_controller`) on ``env_config``'s
+    scenario and arms and on ``mismatch``'s plants; each run with the zero residual is its controller alone."""
+    base_config = dataclasses.replace(env_config, base="cascade", residual="joint_torque")
+    out = {}
+    for name in baselines:
+        probe = CoopImpedanceResidualEnv(base_config, mismatch=mismatch)
+        ctrl = baseline_controller(name, probe.controller_config)
+        out[name] = CoopImpedanceResidualEnv(base_config, mismatch=mismatch, record=True, controller=ctrl)
+    return out
+
+
+def run_episodes(env: CoopImpedanceResidualEnv, act: Act, seeds: list[int], label: str) -> list[Rollout]:
+    """:func:`episode` of ``act`` on ``env`` for each reset seed, with a tqdm progress bar named ``label``."""
+    from tqdm import tqdm
+
+    return [episode(env, act, s) for s in tqdm(seeds, desc=label, unit="ep")]
+
+
+def episode_scorer(env: CoopImpedanceResidualEnv) -> Callable[[Rollout], dict[str, float]]:
+    """:func:`tracking_metrics` with the contact start and commanded-force profile of ``env``'s scenario."""
+    contact = env.scenario.contact
+    start = contact.ramp.start if contact is not None else None
+    horizon = commanded_force_profile(env)
+    return lambda r: tracking_metrics(r, start, horizon)
+
+
 def evaluate_agent(
     model_path: str | Path,
     mismatch: str | Path | MismatchConfig,
@@ -471,32 +532,17 @@ def evaluate_agent(
     if episodes < 1:
         raise ConfigError(f"episodes: expected >= 1, got {episodes}")
     mm = mismatch if isinstance(mismatch, MismatchConfig) else load_mismatch(mismatch)
-    env_config = agent_env_config(model_path, arm_model)
+    env_config = evaluation_env_config(model_path, scenario, controller, arm_model)
     act, fallback = (None, None) if str(model_path) == ZERO_RESIDUAL else agent_policy(model_path, fallback_sigma)[1:]
-    if scenario is not None:
-        env_config = dataclasses.replace(env_config, scenario=scenario, controller=controller)
-    elif controller is not None:
-        env_config = dataclasses.replace(env_config, controller=controller)
-    env_config = evaluation_config(env_config)
     agent_env = CoopImpedanceResidualEnv(env_config, mismatch=mm, record=True)
     if act is None:
         act = zero_policy(agent_env.action_space.shape)
-    seeds = [HELD_OUT_SEED_BASE + seed + k for k in range(episodes)]
-    from tqdm import tqdm
-
-    label = mm.name
-    rollouts = {"agent": [episode(agent_env, act, s) for s in tqdm(seeds, desc=f"{label} / agent", unit="ep")]}
-    base_config = dataclasses.replace(env_config, base="cascade", residual="joint_torque")
-    for name in baselines:
-        probe = CoopImpedanceResidualEnv(base_config, mismatch=mm)
-        ctrl = baseline_controller(name, probe.controller_config)
-        env = CoopImpedanceResidualEnv(base_config, mismatch=mm, record=True, controller=ctrl)
-        zero = zero_policy(env.action_space.shape)
-        rollouts[name] = [episode(env, zero, s) for s in tqdm(seeds, desc=f"{label} / {name}", unit="ep")]
-    contact = agent_env.scenario.contact
-    start = contact.ramp.start if contact is not None else None
-    horizon = commanded_force_profile(agent_env)
-    per_ep = {k: [tracking_metrics(r, start, horizon) for r in v] for k, v in rollouts.items()}
+    seeds = held_out_seeds(seed, episodes)
+    rollouts = {"agent": run_episodes(agent_env, act, seeds, f"{mm.name} / agent")}
+    for name, env in baseline_envs(env_config, mm, baselines).items():
+        rollouts[name] = run_episodes(env, zero_policy(env.action_space.shape), seeds, f"{mm.name} / {name}")
+    score = episode_scorer(agent_env)
+    per_ep = {k: [score(r) for r in v] for k, v in rollouts.items()}
     doc = {
         "model": str(model_path),
         "name": mm.name,
@@ -513,24 +559,51 @@ def evaluate_agent(
     return doc, {k: v[0] for k, v in rollouts.items()}
 
 
-def _cell(s: dict[str, Any]) -> str:
-    return f"{s['mean']:.4g} [{s['ci95'][0]:.4g}, {s['ci95'][1]:.4g}]"
+def stratified_summary(docs: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """:func:`summarize` over the episodes of several evaluation documents (mismatch name -> document,
+    the same policies), each document a stratum of the bootstrap (rliable's tasks)."""
+    names = list(docs)
+    policies = list(docs[names[0]]["per_episode"])
+    runs = {p: [ep for n in names for ep in docs[n]["per_episode"][p]] for p in policies}
+    return summarize(runs, strata=[n for n in names for _ in docs[n]["per_episode"][policies[0]]])
+
+
+COMPARISON_KEYS = ("improvement", "improvement_ci95", "improvement_over")
+
+
+def _ci(value: float, ci: tuple[float, float], scale: float = 1.0, fmt: str = ".4g") -> str:
+    return f"{scale * value:{fmt}} [{scale * ci[0]:{fmt}}, {scale * ci[1]:{fmt}}]"
 
 
 def print_summary(title: str, summary: dict[str, dict[str, Any]]) -> None:
-    """Every policy side by side, with the agent's relative improvement over each baseline (%)."""
+    """Per metric (whole-episode ones first) every policy's IQM and mean with 95% CIs, and the agent
+    against each baseline: IQM and mean gain (%) and the probability of improvement; then the rates
+    (ended early, contact force settled) per policy."""
     print(f"\n== {title} ==")
-    names = [k for k in next(iter(summary.values())) if k not in ("improvement", "improvement_ci95",
-                                                                    "improvement_over")]
-    head = f"{'metric':<32}" + "".join(f"{n + ' (mean [95% CI])':>34}" for n in names)
-    bases = names[1:]
-    print(head + "".join(f"{'vs ' + b + ' %':>26}" for b in bases))
+    names = [k for k in next(iter(summary.values())) if k not in COMPARISON_KEYS]
+    head = (f"  {'policy':<18}{'IQM [95% CI]':>32}{'mean [95% CI]':>32}{'agent IQM gain % [CI]':>26}"
+            f"{'agent mean gain % [CI]':>26}{'P(agent better) [CI]':>24}")
     for m, s in summary.items():
-        row = f"{m:<32}" + "".join(f"{_cell(s[n]):>34}" for n in names)
-        for b in bases:
-            imp = s.get("improvement_over", {}).get(b)
-            row += f"{100 * imp['mean']:>10.1f} [{100 * imp['ci95'][0]:.1f}, {100 * imp['ci95'][1]:.1f}]" if imp else ""
-        print(row)
+        if m in RATE_METRICS:
+            continue
+        print(f"{m}" + (" (whole episode: the primary read)" if m in PRIMARY_METRICS else ""))
+        print(head)
+        for name in names:
+            cell = s[name]
+            row = f"  {name:<18}{_ci(cell['iqm'], cell['iqm_ci95']):>32}{_ci(cell['mean'], cell['ci95']):>32}"
+            c = s.get("improvement_over", {}).get(name)
+            if c is not None:
+                row += (f"{_ci(c['iqm'], c['iqm_ci95'], 100, '+.1f'):>26}{_ci(c['mean'], c['ci95'], 100, '+.1f'):>26}"
+                        f"{_ci(c['probability'], c['probability_ci95'], 1, '.2f'):>24}")
+            print(row)
+    rates = [m for m in RATE_METRICS if m in summary]
+    if rates:
+        print("rates, % of episodes [95% CI]: terminated = ended early; contact_force_settled = within "
+              f"{100 * SETTLE_TOLERANCE:g}% of the command over the last {1000 * SETTLE_WINDOW:g} ms")
+        print(f"  {'policy':<18}" + "".join(f"{m:>32}" for m in rates))
+        for name in names:
+            print(f"  {name:<18}" + "".join(f"{_ci(summary[m][name]['mean'], summary[m][name]['ci95'], 100, '.0f'):>32}"
+                                          for m in rates))
 
 
 def safe_name(name: str) -> str:
@@ -541,7 +614,8 @@ def safe_name(name: str) -> str:
 def cmd_evaluate_agent(args: Any) -> int:
     """The ``--policy residual`` branch of ``coop-envs evaluate``: tables, evaluation.json, figures.
 
-    evaluation.json maps each mismatch config's ``name`` to its document; figure_NAME.png per config.
+    evaluation.json maps each mismatch config's ``name`` to its document; figure_NAME.png per config;
+    with several configs also overall.json, their episodes pooled (:func:`stratified_summary`).
     """
     import torch
 
@@ -563,4 +637,10 @@ def cmd_evaluate_agent(args: Any) -> int:
         docs[mm.name] = doc
     (out / "evaluation.json").write_text(json.dumps(docs, indent=2, allow_nan=True))
     print(f"wrote {out / 'evaluation.json'} and {len(docs)} figure(s) in {out}")
+    if len(docs) > 1:
+        overall = stratified_summary(docs)
+        print_summary(f"all {len(docs)} mismatch configs (stratified bootstrap, one stratum per config)", overall)
+        (out / "overall.json").write_text(json.dumps({"mismatches": list(docs), "summary": overall}, indent=2,
+                                                     allow_nan=True))
+        print(f"wrote {out / 'overall.json'}")
     return 0

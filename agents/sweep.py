@@ -523,7 +523,7 @@ def configuration_key(params: dict[str, Any]) -> str:
 def aggregate(trials: list[dict[str, Any]], config: SweepConfig) -> list[dict[str, Any]]:
     """Per configuration and evaluation mismatch, over the finished trials (seeds): mean and 95%
     bootstrap CI of each improvement, and the configuration's mean score."""
-    from coop_envs.agents.evaluate import bootstrap_ci
+    from coop_envs.agents.stats import mean_interval
 
     groups: dict[str, list[dict[str, Any]]] = {}
     for t in trials:
@@ -537,7 +537,7 @@ def aggregate(trials: list[dict[str, Any]], config: SweepConfig) -> list[dict[st
             cells = {}
             for short in IMPROVEMENTS:
                 values = np.array([t["metrics"][f"{name}/{short}_improvement"] for t in members])
-                lo, hi = bootstrap_ci(values, np.mean)
+                lo, hi = mean_interval(values)
                 cells[short] = {"mean": float(np.mean(values)), "ci95": [lo, hi], "n": len(values)}
             per_mismatch[name] = cells
         rows.append({

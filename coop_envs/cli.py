@@ -276,6 +276,26 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return cmd_evaluate(args)
 
 
+def _cmd_oracle(args: argparse.Namespace) -> int:
+    """``oracle``: the best constant residual per held-out draw (coop_envs.agents.oracle)."""
+    if args.scenario is not None:
+        _check_scenario(args.scenario)
+    try:
+        import cma  # noqa: F401 - the oracle's CMA-ES
+    except ImportError as exc:
+        raise CoopEnvsError("the oracle needs the cma package: pip install 'coop-envs[oracle]'") from exc
+    from coop_envs.agents.evaluate import ZERO_RESIDUAL, agent_env_config, check_mismatches, resolve_model
+
+    if args.model != ZERO_RESIDUAL:
+        args.model = str(resolve_model(args.model))
+    agent_env_config(args.model)
+    check_mismatches(args.mismatch)
+    args.out = output_dir(args.out)
+    from coop_envs.agents.oracle import cmd_oracle
+
+    return cmd_oracle(args)
+
+
 def _cmd_compare(args: argparse.Namespace) -> int:
     """``compare``: overlay controller configs on one scenario."""
     _check_scenario(args.scenario)
@@ -395,7 +415,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", default=None,
                    help="controller config name or YAML path (default: the scenario's; residual: the agent's base)")
     p.add_argument("--episodes", type=positive_int, default=1, help="episodes (per mismatch; default %(default)s)")
-    _add_seed(p, "first episode's reset seed; episode k uses seed + k")
+    _add_seed(p, "cascade: the episode's reset seed; residual: episode k uses the held-out reset seed "
+                 "100000 + seed + k (training never uses seeds that high)")
     p.add_argument("--out", default="out/evaluate", metavar="DIR", help="output directory (default %(default)s)")
     p.add_argument("--arm-model", choices=ARM_MODELS_WITH_JOINTS, default=None,
                    help="the arms (default: the scene's, Philips); panda and ur5 need the [robots] extra")
@@ -403,6 +424,37 @@ def build_parser() -> argparse.ArgumentParser:
                    help="residual: the base alone at decisions whose observation leaves SIGMA standard deviations "
                         "of the training statistics (default: the run's fallback_sigma; off: never)")
     p.set_defaults(func=_cmd_evaluate)
+
+    p = sub.add_parser(
+        "oracle",
+        help="upper bound of a residual action space: the best constant residual per held-out draw",
+        description=(
+            "For each held-out draw of each --mismatch (the plants of `coop-envs evaluate --policy residual` "
+            "with the same --seed), search the residual action space of --model for the constant action with "
+            "the lowest whole-episode contact-force + internal-wrench error (CMA-ES, --budget episodes per draw, "
+            "the zero residual first); beside it the per-draw best classical baseline. Prints a table per "
+            "mismatch type and writes oracle.json (coop_envs.agents.oracle). Needs the [oracle] extra."
+        ),
+    )
+    p.add_argument("--model", default="residual_mfid_ppo_fallback", metavar="NAME_OR_PATH",
+                   help="the agent whose action space (its run's env config) is searched: a shipped agent's name, "
+                        "a model.zip, or 'zero' (the default residual env) (default %(default)s)")
+    p.add_argument("--mismatch", nargs="+", default=["randomized_heldout"], metavar="NAME",
+                   help="mismatch config name(s) or YAML path(s) (default %(default)s)")
+    p.add_argument("--episodes", type=positive_int, default=6, help="draws per mismatch (default %(default)s)")
+    _add_seed(p, "draw k is the plant of held-out reset seed 100000 + seed + k, as in evaluate")
+    p.add_argument("--budget", type=positive_int, default=24,
+                   help="episodes per draw, the zero residual included (default %(default)s)")
+    p.add_argument("--sigma0", type=positive_float, default=0.3,
+                   help="CMA-ES initial step (actions in [-1, 1]; default %(default)s)")
+    p.add_argument("--scenario", default=None, help="scenario name or YAML path (default: the agent's)")
+    p.add_argument("--setpoint-channels", nargs="+", default=None, metavar="CHANNEL",
+                   choices=("pose", "internal", "gains", "wall", "friction"),
+                   help="widen / change the action space: these setpoint channels (default: the agent's)")
+    p.add_argument("--no-gating", action="store_true",
+                   help="the wall channels act from the first decision (default: the agent's gating)")
+    p.add_argument("--out", default="out/oracle", metavar="DIR", help="output directory (default %(default)s)")
+    p.set_defaults(func=_cmd_oracle)
 
     p = sub.add_parser("compare", help="overlay controller configs on one scenario",
                        description="Run several controller configs on one scenario; compare.json and compare.png.")

@@ -1,5 +1,8 @@
 """Pool the episodes of several ``coop-envs evaluate --policy residual`` runs (e.g. two seed sets) per
-mismatch and print the agent against every baseline, with 95% bootstrap CIs over the pooled episodes.
+mismatch and print the agent against every baseline with evaluate's statistics (IQM and mean with
+95% bootstrap CIs, probability of improvement on paired episodes, early-end and settling rates:
+:func:`coop_envs.agents.evaluate.summarize`) over the pooled episodes; with several mismatch
+configs also all of them together, one bootstrap stratum per config.
 
 Run: ``python scripts/pool_evaluations.py OUT_A/evaluation.json OUT_B/evaluation.json [...]
 [--exclude-seeds S ...]``. The runs must evaluate the same model and scenario on disjoint seeds;
@@ -13,12 +16,12 @@ import json
 from pathlib import Path
 from typing import Any
 
-from coop_envs.agents.evaluate import print_summary, summarize
+from coop_envs.agents.evaluate import print_summary, stratified_summary, summarize
 
 
 def pooled(paths: list[Path], exclude: frozenset[int] = frozenset()) -> dict[str, dict[str, Any]]:
-    """Mismatch name -> the summary of all runs' episodes of it but those with a seed in ``exclude``
-    (checked: same model and scenario, no seed twice)."""
+    """Mismatch name -> all runs' episodes of it but those with a seed in ``exclude`` (``per_episode``)
+    and their summary (checked: same model and scenario, no seed twice)."""
     docs = [json.loads(p.read_text()) for p in paths]
     out: dict[str, dict[str, Any]] = {}
     for name in docs[0]:
@@ -30,7 +33,8 @@ def pooled(paths: list[Path], exclude: frozenset[int] = frozenset()) -> dict[str
         kept = [s not in exclude for s in seeds]
         episodes = {policy: [ep for r in runs for ep in r["per_episode"][policy]] for policy in runs[0]["per_episode"]}
         episodes = {policy: [ep for ep, k in zip(eps, kept, strict=True) if k] for policy, eps in episodes.items()}
-        out[name] = {"scenario": runs[0]["scenario"], "episodes": sum(kept), "summary": summarize(episodes)}
+        out[name] = {"scenario": runs[0]["scenario"], "episodes": sum(kept), "per_episode": episodes,
+                     "summary": summarize(episodes)}
     return out
 
 
@@ -39,8 +43,11 @@ def main() -> None:
     parser.add_argument("evaluations", nargs="+", type=Path)
     parser.add_argument("--exclude-seeds", nargs="+", type=int, default=[], help="episodes (reset seeds) to leave out")
     args = parser.parse_args()
-    for name, doc in pooled(args.evaluations, frozenset(args.exclude_seeds)).items():
+    docs = pooled(args.evaluations, frozenset(args.exclude_seeds))
+    for name, doc in docs.items():
         print_summary(f"{name} / {doc['scenario']}: {doc['episodes']} episodes", doc["summary"])
+    if len(docs) > 1:
+        print_summary(f"all {len(docs)} mismatch configs (one bootstrap stratum per config)", stratified_summary(docs))
 
 
 if __name__ == "__main__":
