@@ -617,9 +617,10 @@ def cmd_evaluate_agent(args: Any) -> int:
     evaluation.json maps each mismatch config's ``name`` to its document; figure_NAME.png per config;
     with several configs also overall.json, their episodes pooled (:func:`stratified_summary`).
     """
-    import torch
+    if args.model != ZERO_RESIDUAL:  # a network to run: torch (seconds to import), one thread
+        import torch
 
-    torch.set_num_threads(1)
+        torch.set_num_threads(1)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     docs: dict[str, Any] = {}
