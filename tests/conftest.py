@@ -43,3 +43,16 @@ def _assert_same_steps(a: Steps, b: Steps) -> None:
 def assert_same_steps() -> Callable[[Steps, Steps], None]:
     """The comparison of two paths' step results (see :func:`_assert_same_steps`)."""
     return _assert_same_steps
+
+
+@pytest.fixture(scope="session")
+def short_wall_scenario(tmp_path_factory: pytest.TempPathFactory) -> str:
+    """A scenario YAML path: wall_all_loops cut to 0.7 s (contact commanded from 0.5 s: 0.2 s of
+    contact, the settling window of evaluate), for short evaluate / oracle episodes."""
+    from coop_envs.config import CONFIG_ROOT
+
+    text = (CONFIG_ROOT / "scenarios" / "wall_all_loops.yaml").read_text()
+    text = text.replace("name: wall_all_loops", "name: wall_short").replace("duration: 1.5", "duration: 0.7")
+    path = tmp_path_factory.mktemp("scenario") / "wall_short.yaml"
+    path.write_text(text)
+    return str(path)

@@ -7,23 +7,11 @@ import numpy as np
 import pytest
 from coop_envs.agents.evaluate import evaluate_agent
 
-from coop_envs.config import CONFIG_ROOT
 
-
-@pytest.fixture(scope="module")
-def short_scenario(tmp_path_factory: pytest.TempPathFactory) -> str:
-    """wall_all_loops cut to 0.7 s (0.2 s of contact: the settling window fits)."""
-    text = (CONFIG_ROOT / "scenarios" / "wall_all_loops.yaml").read_text()
-    text = text.replace("name: wall_all_loops", "name: wall_short").replace("duration: 1.5", "duration: 0.7")
-    path = tmp_path_factory.mktemp("scenario") / "wall_short.yaml"
-    path.write_text(text)
-    return str(path)
-
-
-def test_zero_residual_ties_with_its_base(short_scenario: str) -> None:
+def test_zero_residual_ties_with_its_base(short_wall_scenario: str) -> None:
     """The zero residual over the plain cascade against the cascade baseline, 3 held-out draws:
     the same episodes, so probability of improvement 1/2 (all ties), improvements 0 with a point CI."""
-    doc, _ = evaluate_agent("zero", "randomized_heldout", 3, 0, scenario=short_scenario, baselines=("cascade",))
+    doc, _ = evaluate_agent("zero", "randomized_heldout", 3, 0, scenario=short_wall_scenario, baselines=("cascade",))
     s = doc["summary"]
     assert list(s)[:2] == ["contact_force_error_rms_horizon", "internal_wrench_error_rms_horizon"]
     for m in ("contact_force_error_rms_horizon", "internal_wrench_error_rms_horizon", "episode_return"):

@@ -12,28 +12,17 @@ from coop_envs.agents.mismatch import load_mismatch
 from coop_envs.agents.oracle import OracleSearch, objective, plant_groups, run_oracle
 
 from coop_envs.cli import main
-from coop_envs.config import CONFIG_ROOT
 
 AGENT = "residual_mfid_ppo_fallback"  # its action space: the two gated wall channels over cascade_pi_mfid
 
 
-@pytest.fixture(scope="module")
-def short_scenario(tmp_path_factory: pytest.TempPathFactory) -> str:
-    """wall_all_loops cut to 0.7 s (0.2 s of contact)."""
-    text = (CONFIG_ROOT / "scenarios" / "wall_all_loops.yaml").read_text()
-    text = text.replace("name: wall_all_loops", "name: wall_short").replace("duration: 1.5", "duration: 0.7")
-    path = tmp_path_factory.mktemp("scenario") / "wall_short.yaml"
-    path.write_text(text)
-    return str(path)
-
-
-def test_oracle_never_worse_than_the_zero_residual_and_deterministic(short_scenario: str) -> None:
+def test_oracle_never_worse_than_the_zero_residual_and_deterministic(short_wall_scenario: str) -> None:
     """On one heavy-links draw with a budget of 5 episodes: the oracle's cost is at most the zero
     residual's (1, it is a candidate); the same seed gives the same search; the zero residual is the
     base alone, bit-identical to the cascade_pi_mfid baseline on the same seed."""
     model = str(resolve_model(AGENT))
     search = OracleSearch(budget=5, sigma0=0.5)
-    runs = [run_oracle(model, load_mismatch("heavy_links"), 1, 0, search, scenario=short_scenario,
+    runs = [run_oracle(model, load_mismatch("heavy_links"), 1, 0, search, scenario=short_wall_scenario,
                        baselines=("cascade_pi_mfid",)) for _ in range(2)]
     d = runs[0]["draws"][0]
     assert d["episodes"] == 5 and runs[0]["action_size"] == 2 and len(d["action"]) == 2
@@ -47,12 +36,12 @@ def test_oracle_never_worse_than_the_zero_residual_and_deterministic(short_scena
     assert d["groups"] == ["link_mass_factor"] == list(plant_groups(load_mismatch("heavy_links").plant))
 
 
-def test_oracle_cli(short_scenario: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_oracle_cli(short_wall_scenario: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """`coop-envs oracle` with a budget of 1 (the zero residual alone) writes oracle.json and the table:
     oracle gain exactly 0; bad input is one line, exit 2."""
     out = tmp_path / "o"
-    assert main(["oracle", "--mismatch", "nominal", "--episodes", "1", "--budget", "1", "--scenario", short_scenario,
-                 "--out", str(out)]) == 0
+    assert main(["oracle", "--mismatch", "nominal", "--episodes", "1", "--budget", "1",
+                 "--scenario", short_wall_scenario, "--out", str(out)]) == 0
     doc = json.loads((out / "oracle.json").read_text())["mismatches"]["nominal"]
     assert doc["table"][0]["oracle_gain_contact_force"] == doc["table"][0]["oracle_gain_internal_wrench"] == 0.0
     assert set(doc["draws"][0]["classical"]) == {"cascade", "cascade_pi", "cascade_fid", "cascade_pi_fid",
