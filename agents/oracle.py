@@ -47,6 +47,7 @@ from coop_envs.agents.evaluate import (
 from coop_envs.agents.fallback import Act
 from coop_envs.agents.mismatch import GROUPS, MismatchConfig, PlantMismatch
 from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
+from coop_envs.agents.stats import iqm
 from numpy.typing import NDArray
 
 from coop_envs.errors import ConfigError
@@ -138,6 +139,13 @@ def _gain(values: list[float], base: list[float]) -> float:
     return 1.0 - float(np.sum(values)) / total if total > 0 else float("nan")
 
 
+def _iqm_gain(values: list[float], base: list[float]) -> float:
+    """The IQM over draws of the per-draw gain 1 - value / base (draws without base error left out)."""
+    v, b = np.asarray(values, float), np.asarray(base, float)
+    ok = b > 0
+    return float(iqm(1.0 - v[ok] / b[ok])) if ok.any() else float("nan")
+
+
 def table_rows(name: str, draws: list[dict[str, Any]], randomized: bool) -> list[dict[str, Any]]:
     """The table of one mismatch config: a row over all draws and, when ``randomized``, one per
     mismatch group active in some draw and one of the draws with none active ("nominal draw")."""
@@ -155,9 +163,12 @@ def table_rows(name: str, draws: list[dict[str, Any]], randomized: bool) -> list
         row: dict[str, Any] = {"type": label, "draws": len(ds)}
         for short, m in (("contact_force", FORCE), ("internal_wrench", WRENCH)):
             base = [d["base"][m] for d in ds]
+            oracle, classical = [d["oracle"][m] for d in ds], [d["classical"][d["best_classical"]][m] for d in ds]
             row[f"base_{short}"] = float(np.mean(base))
-            row[f"oracle_gain_{short}"] = _gain([d["oracle"][m] for d in ds], base)
-            row[f"classical_gain_{short}"] = _gain([d["classical"][d["best_classical"]][m] for d in ds], base)
+            row[f"oracle_gain_{short}"] = _gain(oracle, base)
+            row[f"classical_gain_{short}"] = _gain(classical, base)
+            row[f"oracle_iqm_gain_{short}"] = _iqm_gain(oracle, base)
+            row[f"classical_iqm_gain_{short}"] = _iqm_gain(classical, base)
         row["ended_early"] = {k: int(sum(d[k]["terminated"] for d in ds)) for k in ("base", "oracle")} | {
             "best_classical": int(sum(d["classical"][d["best_classical"]]["terminated"] for d in ds))}
         rows.append(row)
@@ -209,16 +220,16 @@ def print_table(doc: dict[str, Any]) -> None:
     print(f"\n== oracle: {doc['name']} / {doc['scenario']}, base {doc['base']}, {doc['residual']} "
           f"{doc['setpoint_channels']} (gating {'on' if doc['gating'] else 'off'}), {doc['action_size']} "
           f"constant actions, budget {doc['budget']} episodes per draw ==")
-    print("whole-episode RMS errors; gain = 1 - sum(error) / sum(base error); "
-          "early ends: base / oracle / best classical")
-    print(f"{'mismatch type':<30}{'draws':>6}{'base CF [N]':>12}{'base IW [N]':>12}{'oracle CF %':>13}"
-          f"{'oracle IW %':>13}{'classical CF %':>16}{'classical IW %':>16}{'early ends':>12}")
+    print("whole-episode RMS errors (CF contact force, IW internal wrench); gain % = 1 - sum(error) / sum(base "
+          "error), in () the IQM over draws of the per-draw gain; early ends: base / oracle / best classical")
+    print(f"{'mismatch type':<30}{'draws':>6}{'base CF [N]':>12}{'base IW [N]':>12}{'oracle CF %':>16}"
+          f"{'oracle IW %':>16}{'classical CF %':>16}{'classical IW %':>16}{'early ends':>12}")
     for r in doc["table"]:
         e = r["ended_early"]
+        cells = "".join(f"{100 * r[f'{who}_gain_{m}']:>+7.1f} ({100 * r[f'{who}_iqm_gain_{m}']:+5.1f})"
+                        for who in ("oracle", "classical") for m in ("contact_force", "internal_wrench"))
         print(f"{r['type']:<30}{r['draws']:>6}{r['base_contact_force']:>12.4g}{r['base_internal_wrench']:>12.4g}"
-              f"{100 * r['oracle_gain_contact_force']:>+13.1f}{100 * r['oracle_gain_internal_wrench']:>+13.1f}"
-              f"{100 * r['classical_gain_contact_force']:>+16.1f}{100 * r['classical_gain_internal_wrench']:>+16.1f}"
-              f"{e['base']:>5} /{e['oracle']:>2} /{e['best_classical']:>2}")
+              f"{cells}{e['base']:>5} /{e['oracle']:>2} /{e['best_classical']:>2}")
 
 
 def cmd_oracle(args: Any) -> int:
