@@ -393,8 +393,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="run the cascade baseline (or a trained agent) on a scenario, print and save metrics",
         description=(
             "Evaluate the cascade on a scenario (metrics table, metrics.json, timeseries.npz, figure.png), "
-            "or with --policy residual a trained agent against the cascade alone on held-out episodes of "
-            "each --mismatch (evaluation.json, one figure per mismatch)."
+            "or with --policy residual a trained agent against the classical baselines on the same held-out "
+            "episodes of each --mismatch: per metric the interquartile mean and the mean with 95% bootstrap "
+            "CIs, the probability of improvement on paired episodes, early-end and settling rates "
+            "(evaluation.json, one figure per mismatch; docs/statistics.md)."
         ),
     )
     p.add_argument("--scenario", default=None,
