@@ -41,12 +41,6 @@ Indices = NDArray[np.intp]
 IndexStatistic = Callable[[list[Indices]], NDArray[np.float64]]
 
 
-def stack(statistics: dict[Any, IndexStatistic]) -> tuple[IndexStatistic, list[Any]]:
-    """Named scalar statistics as one vector statistic and its names (for :func:`stratified_intervals`)."""
-    names = list(statistics)
-    return (lambda parts: np.stack([np.asarray(statistics[n](parts), dtype=float) for n in names])), names
-
-
 def iqm(x: NDArray[np.float64], axis: int = -1) -> NDArray[np.float64]:
     """The interquartile mean along ``axis``: the mean of the values between the 25th and 75th
     percentiles (``scipy.stats.trim_mean(x, 0.25)``)."""
@@ -72,8 +66,7 @@ def stratified_intervals(
     statistics per resample, shape (len(names), ...). Returns name -> (value, (low, high)); a
     statistic that is NaN on the data gets the interval (nan, nan).
     """
-    stacked = statistic
-    point = stacked(strata)
+    point = statistic(strata)
     free = [k for k, s in enumerate(strata) if len(s) >= 2]
     if not free:
         lo = hi = point
@@ -84,7 +77,7 @@ def stratified_intervals(
             full = [np.broadcast_to(s, (*batch, len(s))) for s in strata]
             for k, p in zip(free, parts, strict=True):
                 full[k] = p
-            return stacked(full)
+            return statistic(full)
 
         # NaN statistics (a ratio over a zero base) give NaN intervals; scipy then warns about "BCa" even
         # for the percentile method: that case is handled below (a NaN value, a NaN interval).
@@ -101,30 +94,6 @@ def stratified_intervals(
         ci = (float(lo[k]), float(hi[k])) if ok else (float("nan"), float("nan"))
         out[n] = (float(point[k]), ci)
     return out
-
-
-def _pooled(values: NDArray[np.float64], parts: list[Indices]) -> NDArray[np.float64]:
-    """``values`` at the resampled indices of every stratum, concatenated: (..., n)."""
-    return np.concatenate([values[p] for p in parts], axis=-1)
-
-
-def location_statistics(values: NDArray[np.float64]) -> dict[str, IndexStatistic]:
-    """The mean and the IQM of ``values`` as statistics of resampled episode indices."""
-    return {"mean": lambda parts: _pooled(values, parts).mean(axis=-1),
-            "iqm": lambda parts: iqm(_pooled(values, parts))}
-
-
-def comparison_statistics(
-    a: NDArray[np.float64], b: NDArray[np.float64], higher_is_better: bool
-) -> dict[str, IndexStatistic]:
-    """A against B on paired episodes: the relative improvement of the mean and of the IQM and the
-    probability of improvement (equal weight per stratum), as statistics of resampled episode indices."""
-    score = better_score(a, b, higher_is_better)
-    return {
-        "mean": lambda parts: relative_change(_pooled(a, parts).mean(-1), _pooled(b, parts).mean(-1), higher_is_better),
-        "iqm": lambda parts: relative_change(iqm(_pooled(a, parts)), iqm(_pooled(b, parts)), higher_is_better),
-        "probability": lambda parts: np.mean([score[p].mean(axis=-1) for p in parts], axis=0),
-    }
 
 
 def _cells(results: dict[str, tuple[float, tuple[float, float]]], n: int) -> dict[str, object]:
@@ -149,7 +118,7 @@ def location(values: NDArray[np.float64], strata: list[Indices], seed: int = 0) 
     if not strata:
         nan2 = (float("nan"), float("nan"))
         return {"mean": float("nan"), "ci95": nan2, "iqm": float("nan"), "iqm_ci95": nan2, "n": 0}
-    return _cells(stratified_intervals(strata, *stack(location_statistics(values)), seed), sum(map(len, strata)))
+    return compare_all(values[None], ["x"], strata, higher_is_better=False, comparisons=False, seed=seed)[0]["x"]
 
 
 def relative_change(a: NDArray[np.float64], b: NDArray[np.float64], higher_is_better: bool) -> NDArray[np.float64]:
@@ -176,18 +145,18 @@ def paired_comparison(
     strata = _finite(strata, np.isfinite(a) & np.isfinite(b))
     if not strata:
         return None
-    results = stratified_intervals(strata, *stack(comparison_statistics(a, b, higher_is_better)), seed)
-    return _cells(results, sum(map(len, strata)))
+    return compare_all(np.stack([a, b]), ["a", "b"], strata, higher_is_better, comparisons=True, seed=seed)[1]["b"]
 
 
 def compare_all(
     cols: NDArray[np.float64], names: list[str], strata: list[Indices], higher_is_better: bool, comparisons: bool,
     seed: int = 0,
 ) -> tuple[dict[str, dict[str, object]], dict[str, dict[str, object]]]:
-    """One metric of several policies (``cols``: (policies, episodes), every value finite): the
-    :func:`location` of each policy and, with ``comparisons``, policy 0's :func:`paired_comparison`
-    over each other one, all from the same resamples in one bootstrap call, each policy's mean and
-    IQM computed once per resample (equal to the separate calls: same seed, same episodes)."""
+    """One metric of several policies (``cols``: (policies, episodes), finite on the episodes of
+    ``strata``): the :func:`location` of each policy and, with ``comparisons``, policy 0's
+    :func:`paired_comparison` over each other one, all from the same resamples in one bootstrap call,
+    each policy's mean and IQM computed once per resample (the same values as separate calls: same
+    seed, same episodes)."""
     scores = better_score(cols[:1], cols[1:], higher_is_better)  # (policies - 1, episodes)
 
     def statistic(parts: list[Indices]) -> NDArray[np.float64]:
@@ -219,4 +188,4 @@ def as_rate(cell: dict[str, object]) -> dict[str, object]:
 def mean_interval(values: NDArray[np.float64], seed: int = 0) -> tuple[float, float]:
     """The 95% bootstrap interval of the mean of ``values`` (one stratum; finite values expected)."""
     values = np.asarray(values, dtype=float)
-    return stratified_intervals([np.arange(values.size)], *stack(location_statistics(values)), seed)["mean"][1]
+    return location(values, [np.arange(values.size)], seed)["ci95"]  # type: ignore[return-value]
