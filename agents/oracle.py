@@ -5,12 +5,13 @@
 ``coop-envs evaluate --seed S --episodes N`` runs (reset seeds ``HELD_OUT_SEED_BASE + S + k``), and
 for each draw searches the agent's residual action space (its run's ``ResidualEnvConfig``: base
 controller, ``residual`` and ``setpoint_channels``, gating) for the **constant** action (held over
-the whole episode) that minimises the whole-episode error :func:`objective` on that very plant:
+the whole episode; with ``--segments S`` a piecewise-constant schedule, one action per S equal
+time segments) that minimises the whole-episode error :func:`objective` on that very plant:
 CMA-ES (the ``cma`` package, bounds [-1, 1], started at the zero residual with step ``sigma0``)
 with ``K`` episodes per draw, the first of them the zero residual (the base alone), so that the
 oracle is never worse than the base. It sees the plant only through the episodes it scores (an
-upper bound, not a controller); a learner sees less, and may vary its action over time, which the
-bound does not. ``--setpoint-channels`` / ``--no-gating`` widen the action space (which channels,
+upper bound, not a controller); a learner sees less, and may vary its action with the state,
+which the bound does not. ``--setpoint-channels`` / ``--no-gating`` widen the action space (which channels,
 from the first decision) to ask how much a wider authority could add.
 
 Beside it, on the same seeds: every classical baseline of ``coop-envs evaluate``
@@ -78,25 +79,38 @@ def plant_groups(plant: PlantMismatch) -> tuple[str, ...]:
     return tuple(g for g in GROUPS if active[g])
 
 
-def constant_policy(action: NDArray[np.float64]) -> Act:
-    """The action function holding ``action`` (float32) at every decision."""
-    a = np.asarray(action, np.float32)
-    return lambda obs: a
+def schedule_policy(actions: NDArray[np.float64], decisions: int) -> Act:
+    """The action function of a piecewise-constant schedule for one episode of ``decisions``
+    decisions: ``actions`` (segments, n) held in turn over equal shares of the decisions (one
+    segment: a constant action). Counts its calls, so a fresh one is needed per episode."""
+    table = np.asarray(actions, np.float32)
+    calls = [0]
+
+    def act(obs: NDArray[np.float32]) -> NDArray[np.float32]:
+        k = min(calls[0] * len(table) // decisions, len(table) - 1)
+        calls[0] += 1
+        return table[k]
+
+    return act
 
 
 @dataclass(frozen=True)
 class OracleSearch:
-    """CMA-ES over the constant actions of a residual env (see the module docstring): ``budget``
-    episodes per draw (the zero residual first), initial step ``sigma0`` (actions in [-1, 1])."""
+    """CMA-ES over the piecewise-constant residual schedules of a residual env (see the module
+    docstring): ``budget`` episodes per draw (the zero residual first), initial step ``sigma0``
+    (actions in [-1, 1]), ``segments`` equal time segments with one action each (1: a constant)."""
 
     budget: int = 24
     sigma0: float = 0.3
+    segments: int = 1
 
     def __post_init__(self) -> None:
         if self.budget < 1:
             raise ConfigError(f"budget: expected >= 1 episode per draw, got {self.budget}")
         if not 0 < self.sigma0 <= 1:
             raise ConfigError(f"sigma0: expected a step in (0, 1], got {self.sigma0}")
+        if self.segments < 1:
+            raise ConfigError(f"segments: expected >= 1, got {self.segments}")
 
     def run(self, env: CoopImpedanceResidualEnv, seed: int) -> dict[str, Any]:
         """The best constant action on the draw of reset seed ``seed``: its action, metrics and cost,
@@ -105,8 +119,13 @@ class OracleSearch:
         import cma
 
         score = episode_scorer(env)
-        zero = np.zeros(env.action_space.shape)
-        base = score(episode(env, constant_policy(zero), seed))
+        shape = (self.segments, env.action_space.shape[0])
+
+        def run(x: NDArray[np.float64]) -> dict[str, float]:
+            return score(episode(env, schedule_policy(x.reshape(shape), env.decisions_per_episode), seed))
+
+        zero = np.zeros(shape[0] * shape[1])
+        base = run(zero)
         groups = plant_groups(env.plant)
         best = {"action": zero, "metrics": base, "cost": objective(base, base)}
         used = 1
@@ -120,17 +139,18 @@ class OracleSearch:
                 xs = es.ask()[: self.budget - used]
                 costs = []
                 for x in xs:
-                    m = score(episode(env, constant_policy(np.clip(x, -1.0, 1.0)), seed))
+                    x = np.clip(x, -1.0, 1.0)
+                    m = run(x)
                     cost = objective(m, base)
                     costs.append(cost)
                     if cost < best["cost"]:
-                        best = {"action": np.clip(x, -1.0, 1.0), "metrics": m, "cost": cost}
+                        best = {"action": x, "metrics": m, "cost": cost}
                 used += len(xs)
                 if len(xs) < es.popsize:
                     break
                 es.tell(xs, costs)
         return {"seed": seed, "groups": list(groups), "base": base, "episodes": used,
-                "action": [float(v) for v in best["action"]], "oracle": best["metrics"], "cost": best["cost"]}
+                "action": best["action"].reshape(shape).tolist(), "oracle": best["metrics"], "cost": best["cost"]}
 
 
 def _gain(values: list[float], base: list[float]) -> float:
@@ -200,6 +220,7 @@ def run_oracle(
         "name": mismatch.name, "scenario": env.scenario.name, "base": config.base, "residual": config.residual,
         "setpoint_channels": list(config.setpoint_channels), "gating": config.gating,
         "action_size": int(env.action_space.shape[0]), "budget": search.budget, "sigma0": search.sigma0,
+        "segments": search.segments,
         "table": table_rows(mismatch.name, draws, mismatch.randomized), "draws": draws,
     }
 
@@ -219,7 +240,7 @@ def print_table(doc: dict[str, Any]) -> None:
     """The per-mismatch-type table of one oracle document (gains in %, > 0 = lower error than the base)."""
     print(f"\n== oracle: {doc['name']} / {doc['scenario']}, base {doc['base']}, {doc['residual']} "
           f"{doc['setpoint_channels']} (gating {'on' if doc['gating'] else 'off'}), {doc['action_size']} "
-          f"constant actions, budget {doc['budget']} episodes per draw ==")
+          f"actions x {doc['segments']} constant segment(s), budget {doc['budget']} episodes per draw ==")
     print("whole-episode RMS errors (CF contact force, IW internal wrench); gain % = 1 - sum(error) / sum(base "
           "error), in () the IQM over draws of the per-draw gain; early ends: base / oracle / best classical")
     print(f"{'mismatch type':<30}{'draws':>6}{'base CF [N]':>12}{'base IW [N]':>12}{'oracle CF %':>16}"
@@ -234,7 +255,7 @@ def print_table(doc: dict[str, Any]) -> None:
 
 def cmd_oracle(args: Any) -> int:
     """``coop-envs oracle``: oracle.json in ``args.out`` and the table per mismatch config."""
-    search = OracleSearch(budget=args.budget, sigma0=args.sigma0)
+    search = OracleSearch(budget=args.budget, sigma0=args.sigma0, segments=args.segments)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     channels = tuple(args.setpoint_channels) if args.setpoint_channels is not None else None

@@ -433,7 +433,8 @@ def build_parser() -> argparse.ArgumentParser:
         description=(
             "For each held-out draw of each --mismatch (the plants of `coop-envs evaluate --policy residual` "
             "with the same --seed), search the residual action space of --model for the constant action with "
-            "the lowest whole-episode contact-force + internal-wrench error (CMA-ES, --budget episodes per draw, "
+            "the lowest whole-episode contact-force + internal-wrench error (or --segments piecewise-constant "
+            "schedule; CMA-ES, --budget episodes per draw, "
             "the zero residual first); beside it the per-draw best classical baseline. Prints a table per "
             "mismatch type and writes oracle.json (coop_envs.agents.oracle). Needs the [oracle] extra."
         ),
@@ -449,6 +450,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="episodes per draw, the zero residual included (default %(default)s)")
     p.add_argument("--sigma0", type=positive_float, default=0.3,
                    help="CMA-ES initial step (actions in [-1, 1]; default %(default)s)")
+    p.add_argument("--segments", type=positive_int, default=1,
+                   help="a piecewise-constant schedule: this many equal time segments, one action each "
+                        "(default %(default)s: a constant action)")
     p.add_argument("--scenario", default=None, help="scenario name or YAML path (default: the agent's)")
     p.add_argument("--setpoint-channels", nargs="+", default=None, metavar="CHANNEL",
                    choices=("pose", "internal", "gains", "wall", "friction"),

@@ -6,10 +6,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from coop_envs.agents.evaluate import resolve_model
 from coop_envs.agents.mismatch import load_mismatch
-from coop_envs.agents.oracle import OracleSearch, objective, plant_groups, run_oracle
+from coop_envs.agents.oracle import OracleSearch, objective, plant_groups, run_oracle, schedule_policy
 
 from coop_envs.cli import main
 
@@ -25,7 +26,7 @@ def test_oracle_never_worse_than_the_zero_residual_and_deterministic(short_wall_
     runs = [run_oracle(model, load_mismatch("heavy_links"), 1, 0, search, scenario=short_wall_scenario,
                        baselines=("cascade_pi_mfid",)) for _ in range(2)]
     d = runs[0]["draws"][0]
-    assert d["episodes"] == 5 and runs[0]["action_size"] == 2 and len(d["action"]) == 2
+    assert d["episodes"] == 5 and runs[0]["action_size"] == 2 and len(d["action"]) == 1 and len(d["action"][0]) == 2
     assert d["cost"] <= objective(d["base"], d["base"]) == 1.0
     assert d["cost"] == objective(d["oracle"], d["base"])
     assert runs[0]["draws"] == runs[1]["draws"]
@@ -34,6 +35,23 @@ def test_oracle_never_worse_than_the_zero_residual_and_deterministic(short_wall_
     assert row["classical_gain_contact_force"] == row["classical_gain_internal_wrench"] == 0.0
     assert 0.5 * (row["oracle_gain_contact_force"] + row["oracle_gain_internal_wrench"]) >= 0.0
     assert d["groups"] == ["link_mass_factor"] == list(plant_groups(load_mismatch("heavy_links").plant))
+
+
+def test_schedule_policy_holds_each_segment_in_turn() -> None:
+    """3 segments over 10 decisions: actions 0, 1, 2 over decisions 0-3, 4-6, 7-9; one segment is a constant."""
+    act = schedule_policy(np.arange(3.0)[:, None], 10)
+    assert [float(act(None)[0]) for _ in range(10)] == [0, 0, 0, 0, 1, 1, 1, 2, 2, 2]
+    const = schedule_policy(np.array([[0.5, -0.5]]), 10)
+    assert all(np.array_equal(const(None), np.float32([0.5, -0.5])) for _ in range(12))
+
+
+def test_oracle_schedule_never_worse_than_the_zero_residual(short_wall_scenario: str) -> None:
+    """A two-segment schedule (4 numbers) with a budget of 4 on a grasp-offset draw: cost <= 1, shape (2, 2)."""
+    doc = run_oracle(str(resolve_model(AGENT)), load_mismatch("grasp_offset"), 1, 0,
+                     OracleSearch(budget=4, segments=2), scenario=short_wall_scenario, baselines=("cascade",))
+    d = doc["draws"][0]
+    assert doc["segments"] == 2 and np.shape(d["action"]) == (2, 2) and d["episodes"] == 4
+    assert d["cost"] <= 1.0 and d["cost"] == objective(d["oracle"], d["base"])
 
 
 def test_oracle_cli(short_wall_scenario: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
