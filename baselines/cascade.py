@@ -50,11 +50,15 @@ from coop_envs.baselines.kernel import (
     FP_FRIC_B,
     FP_FRIC_C,
     FP_FRIC_EPS,
+    FP_JD,
+    FP_JK,
     FP_KC,
     FP_KI_FORCE,
     FP_KI_INT,
     FP_LAM2,
     FP_RADIUS,
+    FP_RB_R,
+    FP_RB_T,
     FP_S_ENV,
     FP_SCALE,
     FP_SING_DET,
@@ -76,6 +80,7 @@ from coop_envs.baselines.kernel import (
     IP_FORM,
     IP_FRAME,
     IP_INTERNAL_ON,
+    IP_LOG,
     IP_N,
     IP_NJ,
     IP_OBJ_POS,
@@ -198,6 +203,7 @@ class CascadeController:
         ip[IP_FORM] = _FORMS[cfg.object.form]
         ip[IP_INTERNAL_ON] = cfg.internal.enabled
         ip[IP_FRAME] = _FRAMES[cfg.internal.frame]
+        ip[IP_LOG] = cfg.orientation_error == "log"
         return ip
 
     def _float_params(self) -> Array:
@@ -221,6 +227,8 @@ class CascadeController:
         if fid.max_mass_compensation > 0.0:  # forgetting in (0, 1) then (FrictionIdentificationConfig)
             fp[FP_FID_MINFO] = fid.mass_excitation**2 / (1.0 - fid.forgetting)
         fp[FP_FID_MJOINTS] = fid.mass_min_joints
+        fp[FP_JK], fp[FP_JD] = cfg.motion.joint_stiffness, cfg.motion.joint_damping
+        fp[FP_RB_T], fp[FP_RB_R] = cfg.internal.reference_bound
         return fp
 
     def _gain_rows(self) -> Array:

@@ -7,6 +7,7 @@ Defaults are the thesis's values (spec controllers.md). Gains are diagonals of 6
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -36,10 +37,20 @@ class MotionLoopConfig:
 
     kp: Vec6 = (100.0,) * 6
     kv: Vec6 = (12.0,) * 6
+    # Joint-space floor (not in the thesis; 0 = off): tau += joint_stiffness dq + joint_damping (dqd_r - qd)
+    # with dq = J^-1 [p_ir - p; xi] and dqd_r = J^-1 [v_ir; w_ir], so that every joint has at least this
+    # physical stiffness [N m/rad] and damping [N m s/rad] whatever its model inertia (K_p, K_v act through
+    # M: K_p M_jj is 0.014 N m/rad at the Philips wrist). See ROBUST and docs/controllers.md.
+    joint_stiffness: float = 0.0
+    joint_damping: float = 0.0
 
     def __post_init__(self) -> None:
         _pd("motion.kp", self.kp)
         _pd("motion.kv", self.kv)
+        for name in ("joint_stiffness", "joint_damping"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ConfigError(f"motion.{name}: expected a finite number >= 0, got {v}")
 
 
 @dataclass(frozen=True)
@@ -64,8 +75,15 @@ class InternalLoopConfig:
     # needed with frame "hand" or "retune"; with "world" the loop leaves the discrete stability region
     # once Lambda_i(q) turns away from D_i (period-2 oscillation), which a filter masks.
     filter_hz: float = 0.0
+    # Anti-windup (not in the thesis): the reference x_ir stays within [m, rad] of the desired x_id
+    # (position distance, rotation angle); beyond, it is projected back and its outward velocity
+    # removed. 0 = unbounded (the thesis's loop).
+    reference_bound: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
+        if len(self.reference_bound) != 2 or not all(math.isfinite(v) and v >= 0.0 for v in self.reference_bound):
+            raise ConfigError(
+                f"internal.reference_bound: expected [m, rad], 2 finite numbers >= 0, got {list(self.reference_bound)}")
         _pd("internal.s0", self.s0)
         _pd("internal.b0", self.b0)
         positive("internal.scale", self.scale)
@@ -236,8 +254,14 @@ class CascadeConfig:
     # (arm.joint_damping, arm.joint_frictionloss) plus the friction modulation; [rad/s].
     friction_velocity_scale: float = 0.01
     friction_identification: FrictionIdentificationConfig = field(default_factory=FrictionIdentificationConfig)
+    # Orientation error of every loop: "thesis" = 1/2 vee(R_b R_a^T - R_a R_b^T) = sin(theta) axis with
+    # its L of T3.16 (valid below pi/2; the thesis-literal form), "log" = theta axis (the log map, valid
+    # over [0, pi]) with L = J_r^-1(e), the same form d/dt e = L^T w_b - L w_a (docs/controllers.md).
+    orientation_error: Literal["thesis", "log"] = "thesis"
 
     def __post_init__(self) -> None:
+        if self.orientation_error not in ("thesis", "log"):
+            raise ConfigError(f"orientation_error: expected 'thesis' or 'log', got {self.orientation_error!r}")
         if self.arm_model not in ARM_MODELS or self.arm_model == "ideal":
             names = [a for a in ARM_MODELS if a != "ideal"]
             raise ConfigError(f"arm_model: expected one of {names}, got {self.arm_model!r}")

@@ -60,8 +60,8 @@ IP_N, IP_NJ = 0, 1
 IP_Q, IP_QD, IP_WRENCH, IP_OBJ_POS, IP_OBJ_QUAT, IP_CONTACT = 2, 3, 4, 5, 6, 7
 IP_REF_POS, IP_REF_ROT, IP_REF_VEL, IP_REF_ANGVEL, IP_REF_ACC, IP_REF_ANGACC = 8, 9, 10, 11, 12, 13
 IP_REF_HINT, IP_REF_CONTACT = 14, 15
-IP_OBJECT_ON, IP_FORM, IP_INTERNAL_ON, IP_FRAME = 16, 17, 18, 19
-IP_SIZE = 20
+IP_OBJECT_ON, IP_FORM, IP_INTERNAL_ON, IP_FRAME, IP_LOG = 16, 17, 18, 19, 20  # IP_LOG: log-map orientation error
+IP_SIZE = 21
 FORM_MODEL, FORM_MEASURED, FORM_CORRECTED = 0, 1, 2
 FRAME_HAND, FRAME_WORLD, FRAME_RETUNE = 0, 1, 2
 
@@ -75,7 +75,10 @@ FP_FRIC_B, FP_FRIC_C, FP_FRIC_EPS = 14, 15, 16  # model joint friction b [N m s/
 # [(N m)^2] and how many joints must take part.
 FP_FID_LAM, FP_FID_P0, FP_FID_DB, FP_FID_DC, FP_FID_BMAX, FP_FID_CMAX = 17, 18, 19, 20, 21, 22
 FP_FID_DM, FP_FID_MMAX, FP_FID_MINFO, FP_FID_MJOINTS = 23, 24, 25, 26
-FP_SIZE = 27
+# Joint-space stiffness/damping floor [N m/rad, N m s/rad] of the motion loop and the internal loop's
+# reference bound [m, rad] (0 = unbounded) (MotionLoopConfig.joint_floor, InternalLoopConfig.reference_bound).
+FP_JK, FP_JD, FP_RB_T, FP_RB_R = 27, 28, 29, 30
+FP_SIZE = 31
 
 # --- Rows of KernelParams.g6 (diagonals of 6x6 gains). ---
 G_KP, G_KV, G_SEL, G_SO, G_BO, G_DOINV, G_S0, G_B0 = 0, 1, 2, 3, 4, 5, 6, 7
@@ -422,6 +425,97 @@ def error_jacobian_dot3(r_a: tuple, r_b: tuple, w_a: tuple, w_b: tuple) -> tuple
 
 
 @njit(cache=True)
+def log_error3(r_a: tuple, r_b: tuple) -> tuple:
+    """e = theta * axis of R_b R_a^T (world axes; the rotation vector, log map), valid for every angle
+    theta in [0, pi]. From the unit quaternion of R_b R_a^T (Shepperd's method, scalar part >= 0)."""
+    m = mmt3(r_b, r_a)
+    tr = m[0] + m[4] + m[8]
+    if tr >= m[0] and tr >= m[4] and tr >= m[8]:
+        w = 0.5 * math.sqrt(max(1.0 + tr, 0.0))
+        f = 0.25 / w
+        x, y, z = f * (m[7] - m[5]), f * (m[2] - m[6]), f * (m[3] - m[1])
+    elif m[0] >= m[4] and m[0] >= m[8]:
+        x = 0.5 * math.sqrt(max(1.0 + 2.0 * m[0] - tr, 0.0))
+        f = 0.25 / x
+        w, y, z = f * (m[7] - m[5]), f * (m[1] + m[3]), f * (m[2] + m[6])
+    elif m[4] >= m[8]:
+        y = 0.5 * math.sqrt(max(1.0 + 2.0 * m[4] - tr, 0.0))
+        f = 0.25 / y
+        w, x, z = f * (m[2] - m[6]), f * (m[1] + m[3]), f * (m[5] + m[7])
+    else:
+        z = 0.5 * math.sqrt(max(1.0 + 2.0 * m[8] - tr, 0.0))
+        f = 0.25 / z
+        w, x, y = f * (m[3] - m[1]), f * (m[2] + m[6]), f * (m[5] + m[7])
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    sv = math.sqrt(x * x + y * y + z * z)
+    # theta = 2 atan2(|v|, w); e = theta v / |v| (-> 2 v / w for small |v|).
+    k = 2.0 * math.atan2(sv, w) / sv if sv > 1e-12 else 2.0 / w
+    return (k * x, k * y, k * z)
+
+
+@njit(cache=True, inline="always")
+def _log_c(th: float) -> tuple:
+    """(c, dc/dtheta) of J_r^-1(e) = I + S(e) / 2 + c S(e)^2, c = 1/theta^2 - cot(theta / 2) / (2 theta)."""
+    if th < 0.05:  # series: c = 1/12 + theta^2/720 + theta^4/30240 + O(theta^6)
+        t2 = th * th
+        return 1.0 / 12.0 + t2 / 720.0 + t2 * t2 / 30240.0, th / 360.0 + t2 * th / 7560.0
+    h = 0.5 * th
+    cot = math.cos(h) / math.sin(h)
+    csc2 = 1.0 + cot * cot
+    return 1.0 / (th * th) - cot / (2.0 * th), -2.0 / (th * th * th) + cot / (2.0 * th * th) + csc2 / (4.0 * th)
+
+
+@njit(cache=True, inline="always")
+def _skew3(v: tuple) -> tuple:
+    return (0.0, -v[2], v[1], v[2], 0.0, -v[0], -v[1], v[0], 0.0)
+
+
+@njit(cache=True)
+def log_jacobian3(e: tuple) -> tuple:
+    """L = J_r^-1(e) for the log-map error e: d/dt e = L^T w_b - L w_a (L^T = J_l^-1(e)), the same form
+    as the thesis's L of T3.16, so that every loop's equations keep their structure."""
+    th = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+    c = _log_c(th)[0]
+    s = _skew3(e)
+    s2 = mm3(s, s)
+    return (1.0 + 0.5 * s[0] + c * s2[0], 0.5 * s[1] + c * s2[1], 0.5 * s[2] + c * s2[2],
+            0.5 * s[3] + c * s2[3], 1.0 + 0.5 * s[4] + c * s2[4], 0.5 * s[5] + c * s2[5],
+            0.5 * s[6] + c * s2[6], 0.5 * s[7] + c * s2[7], 1.0 + 0.5 * s[8] + c * s2[8])
+
+
+@njit(cache=True)
+def log_jacobian_dot3(e: tuple, ed: tuple) -> tuple:
+    """d/dt J_r^-1(e) along d/dt e = ed: S(ed) / 2 + c' theta_dot S(e)^2 + c (S(ed) S(e) + S(e) S(ed))."""
+    th = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+    c, dc = _log_c(th)
+    thd = (e[0] * ed[0] + e[1] * ed[1] + e[2] * ed[2]) / th if th > 1e-12 else 0.0
+    s, sd = _skew3(e), _skew3(ed)
+    s2, a, b = mm3(s, s), mm3(sd, s), mm3(s, sd)
+    k = dc * thd
+    return (0.5 * sd[0] + k * s2[0] + c * (a[0] + b[0]), 0.5 * sd[1] + k * s2[1] + c * (a[1] + b[1]),
+            0.5 * sd[2] + k * s2[2] + c * (a[2] + b[2]), 0.5 * sd[3] + k * s2[3] + c * (a[3] + b[3]),
+            0.5 * sd[4] + k * s2[4] + c * (a[4] + b[4]), 0.5 * sd[5] + k * s2[5] + c * (a[5] + b[5]),
+            0.5 * sd[6] + k * s2[6] + c * (a[6] + b[6]), 0.5 * sd[7] + k * s2[7] + c * (a[7] + b[7]),
+            0.5 * sd[8] + k * s2[8] + c * (a[8] + b[8]))
+
+
+@njit(cache=True, inline="always")
+def orientation_terms(log: bool, r_a: tuple, r_b: tuple, w_a: tuple, w_b: tuple) -> tuple:
+    """(e, L, L_dot, e_dot) of the orientation error from R_a to R_b with d/dt e = L^T w_b - L w_a:
+    the log map (``log``, valid over [0, pi]) or the thesis's sin(theta) axis form (T3.13/T3.16,
+    valid below pi/2)."""
+    if log:
+        e = log_error3(r_a, r_b)
+        lm = log_jacobian3(e)
+        ed = sub3(mtv3(lm, w_b), mv3(lm, w_a))
+        return e, lm, log_jacobian_dot3(e, ed), ed
+    lm = error_jacobian3(r_a, r_b)
+    return (orientation_error3(r_a, r_b), lm, error_jacobian_dot3(r_a, r_b, w_a, w_b),
+            sub3(mtv3(lm, w_b), mv3(lm, w_a)))
+
+
+@njit(cache=True)
 def solve3(m: tuple, b: tuple) -> tuple:
     """x with m x = b (Cramer's rule)."""
     c0 = m[4] * m[8] - m[5] * m[7]
@@ -484,6 +578,33 @@ def _copy_slot(st: KernelState, dst: int, src: int) -> None:
         st.ta[dst, k], st.tdw[dst, k] = st.ta[src, k], st.tdw[src, k]
         for m in range(3):
             st.tr[dst, k, m] = st.tr[src, k, m]
+
+
+@njit(cache=True)
+def _bound_reference(st: KernelState, sd: int, sr: int, bound_t: float, bound_r: float) -> None:
+    """Anti-windup of the internal loop's reference x_ir (slot sr) about the desired x_id (slot sd): a
+    deviation beyond bound_t [m] (position) or bound_r [rad] (rotation angle of R_ir R_id^T) is projected
+    back onto the bound, and the relative velocity's outward component removed (0 = unbounded)."""
+    if bound_t > 0.0:
+        d = sub3(_row(st.tp, sr), _row(st.tp, sd))
+        nd = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        if nd > bound_t:
+            u = scale3(1.0 / nd, d)
+            _put(st.tp, sr, add3(_row(st.tp, sd), scale3(bound_t, u)))
+            rv = sub3(_row(st.tv, sr), _row(st.tv, sd))
+            out = rv[0] * u[0] + rv[1] * u[1] + rv[2] * u[2]
+            if out > 0.0:
+                _put(st.tv, sr, sub3(_row(st.tv, sr), scale3(out, u)))
+    if bound_r > 0.0:
+        e = log_error3(_mat(st.tr[sd]), _mat(st.tr[sr]))
+        th = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+        if th > bound_r:
+            u = scale3(1.0 / th, e)
+            _put_mat(st.tr[sr], mm3(rodrigues3(scale3(bound_r, u)), _mat(st.tr[sd])))
+            rw = sub3(_row(st.tw, sr), _row(st.tw, sd))
+            out = rw[0] * u[0] + rw[1] * u[1] + rw[2] * u[2]
+            if out > 0.0:
+                _put(st.tw, sr, sub3(_row(st.tw, sr), scale3(out, u)))
 
 
 @njit(cache=True)
@@ -698,14 +819,12 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
     f_c = s_env * pen_c + b_env * vc[2] if pen_c > 0.0 else 0.0
     f_meas = ob[ip[IP_CONTACT] + 2]
     form = ip[IP_FORM]
+    log = ip[IP_LOG] != 0
     if ip[IP_OBJECT_ON] != 0:
         od_p, od_r, od_v, od_w = _row(st.tp, SLOT_OD), _mat(st.tr[SLOT_OD]), _row(st.tv, SLOT_OD), _row(st.tw, SLOT_OD)
-        lm = error_jacobian3(od_r, rc)
-        ld = error_jacobian_dot3(od_r, rc, od_w, wc)
+        dxr, lm, ld, dvr = orientation_terms(log, od_r, rc, od_w, wc)
         dxp = sub3(pc, od_p)
-        dxr = orientation_error3(od_r, rc)
         dvp = sub3(vc, od_v)
-        dvr = sub3(mtv3(lm, wc), mv3(lm, od_w))
         if form == FORM_MEASURED:
             f_d = f_meas
         else:  # wall model at x_od (T5.12), plus the bounded correction c for "corrected"
@@ -759,11 +878,11 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
         sd, sr = slot_id(i), 2 + n + i
         d_p, d_r, d_v, d_w = _row(st.tp, sd), _mat(st.tr[sd]), _row(st.tv, sd), _row(st.tw, sd)
         if ip[IP_INTERNAL_ON] != 0:
+            if fp[FP_RB_T] > 0.0 or fp[FP_RB_R] > 0.0:
+                _bound_reference(st, sd, sr, fp[FP_RB_T], fp[FP_RB_R])
             er_p, er_r, er_v, er_w = _row(st.tp, sr), _mat(st.tr[sr]), _row(st.tv, sr), _row(st.tw, sr)
-            lm = error_jacobian3(d_r, er_r)
-            ld = error_jacobian_dot3(d_r, er_r, d_w, er_w)
-            ep, er = sub3(er_p, d_p), orientation_error3(d_r, er_r)
-            edp, edr = sub3(er_v, d_v), sub3(mtv3(lm, er_w), mv3(lm, d_w))
+            er, lm, ld, edr = orientation_terms(log, d_r, er_r, d_w, er_w)
+            ep, edp = sub3(er_p, d_p), sub3(er_v, d_v)
             dh = st.sv[6]
             tr_ = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
             for k in range(6):
@@ -805,10 +924,7 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
             tw6[r] = acc
         w = (tw6[3], tw6[4], tw6[5])
         rr, er_r, er_w = _mat(st.r[i]), _mat(st.tr[sr]), _row(st.tw, sr)
-        lm = error_jacobian3(rr, er_r)
-        ld = error_jacobian_dot3(rr, er_r, w, er_w)
-        xi = orientation_error3(rr, er_r)
-        xid = sub3(mtv3(lm, er_w), mv3(lm, w))
+        xi, lm, ld, xid = orientation_terms(log, rr, er_r, w, er_w)
         rhs6 = st.sv[8]
         for k in range(3):
             rhs6[k] = (st.ta[sr, k] + kv[k] * (st.tv[sr, k] - tw6[k]) + kp[k] * (st.tp[sr, k] - st.p[i, k])
@@ -820,26 +936,41 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
         for k in range(3):
             rhs6[3 + k] = ua[k] - st.jdq[i, 3 + k]
         qdd = st.qdd[i]
+        lu = st.sm[0]
         if nj == 6:
-            lu = st.sm[0]
             for r in range(6):
                 for c in range(6):
                     lu[r, c] = jac[r, c]
             det = lu_factor(lu, st.piv, 6)
-            if abs(det) >= fp[FP_SING_DET]:
+            sing_i = abs(det) < fp[FP_SING_DET]
+            if not sing_i:
                 lu_solve(lu, st.piv, rhs6, qdd, 6)
             else:
-                singular = 1
                 _damped(jac, rhs6, qdd, fp[FP_LAM2], st, nj)
         else:
             # Redundant arm: dynamically consistent inverse plus the null-space posture PD (Khatib,
             # docs/nullspace.md): qdd = qdd_0 + M^-1 J^T (J M^-1 J^T)^-1 (rhs - J qdd_0).
-            singular |= nullspace_qdd(jac, st.mm[i], rhs6, ob[oq + i * nj : oq + (i + 1) * nj], qd, st.qpost[i],
-                                      prm.nskp, prm.nskd, fp[FP_SING_DET], fp[FP_LAM2], st.ns, qdd)
+            sing_i = nullspace_qdd(jac, st.mm[i], rhs6, ob[oq + i * nj : oq + (i + 1) * nj], qd, st.qpost[i],
+                                   prm.nskp, prm.nskd, fp[FP_SING_DET], fp[FP_LAM2], st.ns, qdd) != 0
+        singular |= sing_i
         # RNEA and the measured-wrench feedforward J^T h; then the torque residual and the friction model.
         ch, wk = _chain(prm, i), _work(st, i)
         tq = tau[i * nj : (i + 1) * nj]
         chain_rnea(ch, wk, qd, qdd, tq)
+        # Joint-space floor k dq + d (dqd_r - qd): dq = J^-1 [dp; xi], dqd_r = J^-1 [v_ir; w_ir].
+        floor = fp[FP_JK] > 0.0 or fp[FP_JD] > 0.0
+        err, vel, dq, dqd = st.sv[2], st.sv[3], st.sv[4], st.sv[5]
+        if floor:
+            for k in range(3):
+                err[k], err[3 + k] = st.tp[sr, k] - st.p[i, k], xi[k]
+                vel[k], vel[3 + k] = st.tv[sr, k], er_w[k]
+            if nj == 6 and not sing_i:
+                lu_solve(lu, st.piv, err, dq, 6)
+                lu_solve(lu, st.piv, vel, dqd, 6)
+            else:
+                lam2 = fp[FP_LAM2] if sing_i else 0.0
+                _damped(jac, err, dq, lam2, st, nj)
+                _damped(jac, vel, dqd, lam2, st, nj)
         for a in range(nj):
             acc = 0.0
             for r in range(6):
@@ -849,6 +980,8 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
             tq[a] += acc + mod[m_tau + i * nj + a]
             if fric:
                 tq[a] += fric_b * qd[a] + fric_c * math.tanh(qd[a] / fp[FP_FRIC_EPS])
+            if floor:
+                tq[a] += fp[FP_JK] * dq[a] + fp[FP_JD] * (dqd[a] - qd[a])
             if identify:  # the identification's previous step
                 st.fid_qd[i, a] = qd[a]
                 st.fid_tau[i, a] = tq[a]
@@ -922,7 +1055,8 @@ def _identify_friction(prm: KernelParams, st: KernelState, i: int, nj: int, qd: 
 @njit(cache=True)
 def _mass_compensation(fp: Array, fid_m: Array, nj: int) -> float:
     """The compensated link-mass error m: the error (factor - 1) every excited joint agrees on,
-    soft-thresholded by the dead zone FP_FID_DM and clipped to FP_FID_MMAX. Joint a takes part when its
+    0 while its magnitude is within the dead zone FP_FID_DM (a threshold, not a shrinkage: above it the
+    estimate itself), clipped to FP_FID_MMAX. Joint a takes part when its
     information 1 / P_a reached FP_FID_MINFO (that of a regressor RNEA_model of RMS mass_excitation over
     the RLS memory, summed over the arms); with at least FP_FID_MJOINTS of them and one sign among their
     estimates, the agreed error is the estimate of least magnitude, else 0. A link-mass error scales every
@@ -937,7 +1071,9 @@ def _mass_compensation(fp: Array, fid_m: Array, nj: int) -> float:
             least = min(least, abs(v))
     if count < fp[FP_FID_MJOINTS] or (pos > 0 and neg > 0):
         return 0.0
-    m = min(max(least - fp[FP_FID_DM], 0.0), fp[FP_FID_MMAX])
+    if least <= fp[FP_FID_DM]:  # a threshold: below it 0, above it the estimate itself (no shrinkage)
+        return 0.0
+    m = min(least, fp[FP_FID_MMAX])
     return m if pos > 0 else -m
 
 
