@@ -77,7 +77,7 @@ import numpy as np
 from coop_envs.agents.mismatch import MismatchConfig, PlantMismatch, load_mismatch
 from coop_envs.agents.obs_kernel import OBS_CLIP, ObservationKernel, decode_setpoint_into, gain_factors_into
 from coop_envs.baselines.cascade import CascadePolicy
-from coop_envs.baselines.config import CascadeConfig, load_controller_config
+from coop_envs.baselines.config import CascadeConfig, controller_variant, load_controller_config
 from coop_envs.baselines.fused import RESIDUAL_TERMS, FusedLoop, reward_weight_vector
 from gymnasium import spaces
 from gymnasium.error import ResetNeeded
@@ -359,6 +359,7 @@ class ResidualEnvConfig:
     scenario: str = DEFAULT_SCENARIO
     arm_model: str = "philips"  # philips | panda | ur5 (the last two: the [robots] extra)
     controller: str | None = None  # controller config name or YAML (default: the scenario's)
+    variant: Literal["robust", "thesis"] = "robust"  # the base controller's variant (controller_variant)
     mismatch: str = "nominal"  # configs/mismatch/NAME.yaml or a path
     initial_offset_std: tuple[float, float] = (0.002, 0.01)  # [m], [rad]
     decision_hz: float = 50.0
@@ -483,9 +484,10 @@ def with_adaptation(base: CascadeConfig, name: str) -> CascadeConfig:
 
 
 def base_controller_config(config: ResidualEnvConfig, scenario: ScenarioConfig) -> CascadeConfig:
-    """The base controller: ``config.controller`` or the scenario's, with the adaptive parts of
-    ``config.base`` (:func:`with_adaptation`)."""
-    cfg = load_controller_config(config.controller or scenario.controller)
+    """The base controller: ``config.controller`` or the scenario's, as ``config.variant`` (robust by default,
+    :func:`coop_envs.baselines.config.controller_variant`), with the adaptive parts of ``config.base``
+    (:func:`with_adaptation`)."""
+    cfg = controller_variant(load_controller_config(config.controller or scenario.controller), config.variant)
     return with_adaptation(cfg, config.base) if config.base in ADAPTIVE_BASES else cfg
 
 
@@ -500,6 +502,8 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         controller: overrides the base controller config (``config.controller``, else the scenario's);
             either way the controller models this env's arms (``CascadeConfig.for_scene``).
         arm_model: overrides ``config.arm_model`` (``gym.make(..., arm_model="panda")``).
+        variant: overrides ``config.variant``, the base controller's variant (``CoopImpedanceResidual-v0``
+            registers ``"thesis"``, the thesis-literal cascade; ``-v1`` the default, ``"robust"``).
         render_mode: None, ``"rgb_array"`` or ``"human"``: the plant env's, one frame per decision.
     """
 
@@ -515,6 +519,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         controller: CascadeConfig | None = None,
         render_mode: str | None = None,
         arm_model: str | None = None,
+        variant: Literal["robust", "thesis"] | None = None,
     ) -> None:
         if render_mode not in (None, *self.metadata["render_modes"]):
             modes = self.metadata["render_modes"]
@@ -523,6 +528,8 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         self.config = as_env_config(config)
         if arm_model is not None:
             self.config = dataclasses.replace(self.config, arm_model=arm_model)
+        if variant is not None:
+            self.config = dataclasses.replace(self.config, variant=variant)
         cfg = self.config
         source = cfg.mismatch if mismatch is None else mismatch
         self.mismatch: MismatchConfig = source if isinstance(source, MismatchConfig) else load_mismatch(source)

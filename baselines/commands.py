@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 from coop_envs.baselines.cascade import CascadePolicy
-from coop_envs.baselines.config import CascadeConfig, load_controller_config
+from coop_envs.baselines.config import CascadeConfig, controller_variant, load_controller_config
 from coop_envs.baselines.evaluate import Policy, Rollout, mean_metrics, metrics, plot_rollouts, rollout
 from coop_envs.baselines.ideal import IdealImpedanceConfig, IdealImpedancePolicy, load_ideal_config
 
@@ -29,13 +29,13 @@ def load_any_controller(name_or_path: str) -> CascadeConfig | IdealImpedanceConf
     return load_ideal_config(name_or_path) if _is_ideal(name_or_path) else load_controller_config(name_or_path)
 
 
-def make_policy(name_or_path: str, scene: SceneParams) -> Policy:
-    """The baseline policy of a controller config for ``scene``'s arms: the cascade (modelling those arms,
-    nominally), or the ideal-arm impedance controller."""
+def make_policy(name_or_path: str, scene: SceneParams, variant: str = "robust") -> Policy:
+    """The baseline policy of a controller config for ``scene``'s arms: the cascade as ``variant``
+    (:func:`controller_variant`; modelling those arms, nominally), or the ideal-arm impedance controller."""
     config = load_any_controller(name_or_path)
     if isinstance(config, IdealImpedanceConfig):
         return IdealImpedancePolicy(config, scene.n_arms)
-    return CascadePolicy(config.for_scene(scene), scene.n_arms)
+    return CascadePolicy(controller_variant(config, variant).for_scene(scene), scene.n_arms)
 
 
 def _contact_start(cfg: ScenarioConfig) -> float | None:
@@ -43,11 +43,12 @@ def _contact_start(cfg: ScenarioConfig) -> float | None:
 
 
 def _run(
-    scenario: str, controller: str | None, episodes: int, seed: int, arm_model: str | None = None
+    scenario: str, controller: str | None, episodes: int, seed: int, arm_model: str | None = None,
+    variant: str = "robust",
 ) -> tuple[ScenarioConfig, str, list[Rollout]]:
-    """Episodes of the baseline ``controller`` (default: the scenario's own) on ``scenario``; ``ideal_*``
-    controllers run on ideal end-effectors (the report's scenarios), the others on the default scene's
-    arms or on ``arm_model``'s (the controller then models those arms, nominally)."""
+    """Episodes of the baseline ``controller`` (default: the scenario's own; the cascade as ``variant``) on
+    ``scenario``; ``ideal_*`` controllers run on ideal end-effectors (the report's scenarios), the others on the
+    default scene's arms or on ``arm_model``'s (the controller then models those arms, nominally)."""
     from tqdm import tqdm
 
     own = load_scenario(scenario).controller
@@ -60,7 +61,7 @@ def _run(
     if _is_ideal(name) and arm_model not in (None, "ideal"):
         raise ConfigError(f"--arm-model: scenario {scenario!r} runs on ideal end-effectors, got {arm_model!r}")
     env = CoopImpedanceEnv(scenario=scenario, arm_model="ideal" if _is_ideal(name) else arm_model)
-    policy = make_policy(name, env.scene)
+    policy = make_policy(name, env.scene, variant)
     runs = [rollout(env, policy, seed + k) for k in tqdm(range(episodes), desc=f"{scenario} / {name}", unit="ep")]
     env.close()
     return env.scenario, name, runs
@@ -77,14 +78,15 @@ def _print_table(rows: dict[str, dict[str, float]]) -> None:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Evaluate the cascade on a scenario: metrics table, metrics.json, timeseries.npz, figure.png."""
-    cfg, name, runs = _run(args.scenario or DEFAULT_SCENARIO, args.controller, args.episodes, args.seed, args.arm_model)
+    cfg, name, runs = _run(args.scenario or DEFAULT_SCENARIO, args.controller, args.episodes, args.seed, args.arm_model,
+                           args.variant)
     per_ep = [metrics(r, _contact_start(cfg)) for r in runs]
     summary = mean_metrics(per_ep)
     _print_table({f"{cfg.name} / {name}": summary})
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    doc = {"scenario": cfg.name, "controller": name, "episodes": args.episodes, "seed": args.seed,
-           "metrics": summary, "per_episode": per_ep}
+    doc = {"scenario": cfg.name, "controller": name, "variant": args.variant, "episodes": args.episodes,
+           "seed": args.seed, "metrics": summary, "per_episode": per_ep}
     (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=True))
     np.savez(out / "timeseries.npz", **runs[0].arrays())
     fig = f"thesis fig. {cfg.thesis_figure}: " if cfg.thesis_figure else ""
@@ -99,7 +101,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     table: dict[str, dict[str, float]] = {}
     cfg: ScenarioConfig | None = None
     for c in args.configs:
-        cfg, name, rs = _run(args.scenario, c, 1, args.seed, args.arm_model)
+        cfg, name, rs = _run(args.scenario, c, 1, args.seed, args.arm_model, args.variant)
         runs[name] = rs[0]
         table[name] = {k: float(v) for k, v in metrics(rs[0], _contact_start(cfg)).items()}
     assert cfg is not None

@@ -305,6 +305,39 @@ class CascadeConfig:
         return torque_limits(self.arm_model)
 
 
+# The robust variant of any cascade config (docs/controllers.md "Thesis-literal and robust"): what
+# ``coop-envs evaluate`` and CoopImpedanceResidual-v1 use by default; ``variant="thesis"`` keeps a
+# config as the thesis wrote it (its dataclass defaults). Values and how they were chosen:
+# - orientation error: the log map (valid over [0, pi]) in every loop;
+# - joint-space floor k = 10 N m/rad: 0.5 N m of unmodelled torque deflects a joint by at most 0.05 rad
+#   (the thesis's K_p M_jj is 0.014 N m/rad at the Philips wrist pitch); d = 0.05 N m s/rad: the
+#   lightest joint (Philips wrist pitch, M_55 = 1.39e-4 kg m^2 at q0) at damping ratio 0.69, its 1 kHz
+#   closed loop's spectral radius 0.79 / 0.74 / 0.97 with 0 / 1 / 2 steps of feedback delay
+#   (coop_envs.baselines.robustness.discrete_joint_radius; tests/test_robustness_floor.py);
+# - internal reference bound 0.1 m / 0.5 rad: 8.5x / 7.5x the largest deviation of x_ir from x_id in the
+#   nominal and 12 training-mix episodes of wall_all_loops (11.8 mm, 0.067 rad; seeds 95000-95011,
+#   docs/controllers.md), the rotation well below the thesis form's pi/2 validity limit.
+ROBUST_JOINT_FLOOR = (10.0, 0.05)  # [N m/rad], [N m s/rad]
+ROBUST_REFERENCE_BOUND = (0.1, 0.5)  # [m], [rad]
+VARIANTS = ("robust", "thesis")
+
+
+def controller_variant(config: CascadeConfig, variant: str) -> CascadeConfig:
+    """``config`` as ``variant``: ``"thesis"`` = unchanged (the thesis-literal loops), ``"robust"`` = with the
+    log-map orientation error, the joint-space floor and the internal-reference bound (ROBUST_*)."""
+    if variant == "thesis":
+        return config
+    if variant != "robust":
+        raise ConfigError(f"variant: expected one of {list(VARIANTS)}, got {variant!r}")
+    k, d = ROBUST_JOINT_FLOOR
+    return dataclasses.replace(
+        config,
+        orientation_error="log",
+        motion=dataclasses.replace(config.motion, joint_stiffness=k, joint_damping=d),
+        internal=dataclasses.replace(config.internal, reference_bound=ROBUST_REFERENCE_BOUND),
+    )
+
+
 def list_controller_configs() -> dict[str, str]:
     """Names of the cascade configs configs/controllers/*.yaml with their descriptions.
 

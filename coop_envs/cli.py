@@ -244,6 +244,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if args.controller is not None:
         _check_controller(args.controller)
     if args.policy == "residual":
+        if args.variant is not None:
+            raise CoopEnvsError("--variant: only used with --policy cascade (an agent's base is its run's config)")
         from coop_envs.agents.evaluate import (
             ZERO_RESIDUAL,
             agent_env_config,
@@ -272,6 +274,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         raise CoopEnvsError("--fallback-sigma: only used with --policy residual")
     from coop_envs.baselines.commands import cmd_evaluate
 
+    args.variant = args.variant or "robust"
     args.out = output_dir(args.out)
     return cmd_evaluate(args)
 
@@ -283,8 +286,20 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         _check_controller(c)
     from coop_envs.baselines.commands import cmd_compare
 
+    args.variant = args.variant or "robust"
     args.out = output_dir(args.out)
     return cmd_compare(args)
+
+
+def _cmd_robustness(args: argparse.Namespace) -> int:
+    """``robustness``: torque margins and friction dose of the cascade variants."""
+    _check_scenario(args.scenario)
+    if args.controller is not None:
+        _check_controller(args.controller)
+    from coop_envs.baselines.robustness import cmd_robustness
+
+    args.out = output_dir(args.out)
+    return cmd_robustness(args)
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -321,6 +336,13 @@ def _cmd_study(args: argparse.Namespace) -> int:
 
 
 # --- the parser -------------------------------------------------------------------------------------
+def _add_variant(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--variant", choices=("robust", "thesis"), default=None,
+                   help="the cascade's variant: robust (default; log-map orientation error, joint-space floor, "
+                        "bounded internal reference) or thesis (the thesis-literal loops); not with --policy residual "
+                        "(an agent's base is its run's)")
+
+
 def _add_seed(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument("--seed", type=non_negative_int, default=0, help=f"{what} (default %(default)s)")
 
@@ -402,6 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fallback-sigma", type=sigma_or_off, default=None, metavar="SIGMA|off",
                    help="residual: the base alone at decisions whose observation leaves SIGMA standard deviations "
                         "of the training statistics (default: the run's fallback_sigma; off: never)")
+    _add_variant(p)
     p.set_defaults(func=_cmd_evaluate)
 
     p = sub.add_parser("compare", help="overlay controller configs on one scenario",
@@ -414,7 +437,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/compare", metavar="DIR", help="output directory (default %(default)s)")
     p.add_argument("--arm-model", choices=ARM_MODELS_WITH_JOINTS, default=None,
                    help="the arms (default: the scene's, Philips); panda and ur5 need the [robots] extra")
+    _add_variant(p)
     p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser(
+        "robustness",
+        help="the cascade's margins against unmodelled joint torques and friction (thesis vs robust)",
+        description=(
+            "Per joint of every arm, the largest constant unmodelled torque (both signs) the cascade survives "
+            "on a scenario, and the plant joint friction at which it breaks, by bisection; for the "
+            "thesis-literal and the robust variant (coop_envs.baselines.robustness). Writes robustness.json."
+        ),
+    )
+    p.add_argument("--scenario", default="wall_all_loops", help="scenario name or YAML path (default %(default)s)")
+    p.add_argument("--controller", default=None, help="controller config (default: the scenario's)")
+    p.add_argument("--variant", nargs="+", choices=("thesis", "robust"), default=["thesis", "robust"],
+                   help="controller variants (default: both)")
+    p.add_argument("--max-torque", type=positive_float, default=5.0, metavar="NM",
+                   help="largest torque tried [N m] (default %(default)s)")
+    p.add_argument("--max-damping", type=positive_float, default=2.0, metavar="B",
+                   help="largest joint friction tried [N m s/rad] (default %(default)s)")
+    p.add_argument("--tol", type=positive_float, default=0.01, help="bisection tolerance (default %(default)s)")
+    _add_seed(p, "reset seed")
+    p.add_argument("--arm-model", choices=ARM_MODELS_WITH_JOINTS, default=None,
+                   help="the arms (default: the scene's, Philips); panda and ur5 need the [robots] extra")
+    p.add_argument("--out", default="out/robustness", metavar="DIR", help="output directory (default %(default)s)")
+    p.set_defaults(func=_cmd_robustness)
 
     p = sub.add_parser(
         "bench",
