@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from coop_envs.baselines.cascade import CascadePolicy
-from coop_envs.baselines.config import CascadeConfig
+from coop_envs.baselines.config import CascadeConfig, controller_variant, load_controller_config
 from coop_envs.baselines.kernel import log_error3
 
 from coop_envs.env import CoopImpedanceEnv
@@ -144,6 +144,24 @@ def discrete_joint_radius(inertia: float, config: CascadeConfig, delay: int, dt:
     return float(max(abs(np.linalg.eigvals(a))))
 
 
+# The robust variant with one of its three options returned to the thesis's (the ablations of
+# ``coop-envs robustness --variant``): isolates what each option contributes.
+ABLATIONS = ("robust-no-log", "robust-no-floor", "robust-no-bound")
+VARIANT_CHOICES = ("thesis", "robust", *ABLATIONS)
+
+
+def variant_config(base: CascadeConfig, name: str) -> CascadeConfig:
+    """``base`` as a :data:`VARIANT_CHOICES` entry: ``thesis``, ``robust`` or an ablation of ``robust``."""
+    rob = controller_variant(base, "robust")
+    if name not in ABLATIONS:
+        return controller_variant(base, name)
+    if name == "robust-no-log":
+        return dataclasses.replace(rob, orientation_error=base.orientation_error)
+    if name == "robust-no-floor":
+        return dataclasses.replace(rob, motion=base.motion)
+    return dataclasses.replace(rob, internal=base.internal)
+
+
 def robustness_table(variants: dict[str, CascadeConfig], scenario: str, arm_model: str | None, max_torque: float,
                      max_damping: float, tol: float, seed: int) -> dict[str, dict[str, object]]:
     """Per variant: the torque margin of every joint of every arm, the friction dose, and the nominal
@@ -173,24 +191,24 @@ def cmd_robustness(args) -> int:
     import json
     from pathlib import Path
 
-    from coop_envs.baselines.config import controller_variant, load_controller_config
-
     from coop_envs.scenarios import load_scenario
 
     base = load_controller_config(args.controller or load_scenario(args.scenario).controller)
-    variants = {v: controller_variant(base, v) for v in args.variant}
+    variants = {v: variant_config(base, v) for v in args.variant}
     table = robustness_table(variants, args.scenario, args.arm_model, args.max_torque, args.max_damping, args.tol,
                              args.seed)
     names = list(table)
     nj = len(table[names[0]]["torque_margin"][0])  # type: ignore[index]
     print(f"largest constant unmodelled torque survived [N m] on {args.scenario} (both signs, to {args.tol}; "
           f"capped at {args.max_torque}):")
-    print(f"{'arm':>4} {'joint':>5}  " + "  ".join(f"{v:>10}" for v in names))
+    print(f"{'':>26}  " + "  ".join(f"{v:>15}" for v in names))
     for i in range(len(table[names[0]]["torque_margin"])):  # type: ignore[arg-type]
         for j in range(nj):
-            print(f"{i:>4} {j + 1:>5}  " + "  ".join(f"{table[v]['torque_margin'][i][j]:>10.3g}" for v in names))  # type: ignore[index]
-    print(f"{'friction dose [N m s/rad]':>11}  " + "  ".join(f"{table[v]['friction_dose']:>10.3g}" for v in names))
-    print(f"{'nominal windup [rad]':>11}  " + "  ".join(f"{table[v]['nominal_windup_rad']:>10.3g}" for v in names))
+            cells = "  ".join(f"{table[v]['torque_margin'][i][j]:>15.3g}" for v in names)  # type: ignore[index]
+            print(f"{f'arm {i} joint {j + 1}':>26}  {cells}")
+    for key, label in (("friction_dose", "friction dose [N m s/rad]"), ("nominal_windup_rad", "nominal windup [rad]"),
+                       ("nominal_windup_m", "nominal windup [m]")):
+        print(f"{label:>26}  " + "  ".join(f"{table[v][key]:>15.3g}" for v in names))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     doc = {"scenario": args.scenario, "arm_model": args.arm_model or "philips", "max_torque": args.max_torque,

@@ -1,0 +1,128 @@
+"""The robust variant of the cascade (controller_variant "robust"): physical margins against unmodelled
+joint torques, the discrete-loop method behind its joint-space floor, the internal-reference bound, and
+the link-mass dead zone as a threshold."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
+from coop_envs.baselines import kernel
+from coop_envs.baselines.cascade import CascadePolicy
+from coop_envs.baselines.config import (
+    ROBUST_JOINT_FLOOR,
+    ROBUST_REFERENCE_BOUND,
+    CascadeConfig,
+    controller_variant,
+    load_controller_config,
+)
+from coop_envs.baselines.robustness import _episode, discrete_joint_radius
+
+from coop_envs.env import CoopImpedanceEnv
+from coop_envs.errors import ConfigError
+
+SCENARIO = "wall_all_loops"
+WRIST_PITCH = 4  # joint 5 (index 4): the Philips arm's lightest joint
+
+
+@pytest.fixture(scope="module")
+def env() -> CoopImpedanceEnv:
+    return CoopImpedanceEnv(scenario=SCENARIO)
+
+
+def _variant(name: str) -> CascadeConfig:
+    return controller_variant(load_controller_config("all_loops"), name)
+
+
+def test_variants_thesis_is_the_config_and_robust_sets_the_three_options() -> None:
+    base = load_controller_config("all_loops")
+    assert controller_variant(base, "thesis") is base
+    rob = controller_variant(base, "robust")
+    assert rob.orientation_error == "log"
+    assert (rob.motion.joint_stiffness, rob.motion.joint_damping) == ROBUST_JOINT_FLOOR
+    assert rob.internal.reference_bound == ROBUST_REFERENCE_BOUND
+    assert dataclasses.replace(rob, orientation_error="thesis", motion=base.motion, internal=base.internal) == base
+    with pytest.raises(ConfigError, match="variant: expected one of"):
+        controller_variant(base, "fast")
+
+
+@pytest.mark.parametrize("torque", [0.5, -0.5])
+def test_half_a_newton_metre_on_the_wrist_ends_the_thesis_cascade_not_the_robust_one(
+    env: CoopImpedanceEnv, torque: float
+) -> None:
+    """A constant unmodelled 0.5 N m on arm 0's wrist pitch: the thesis-literal cascade's episode ends in
+    its first 0.1 s; the robust one runs to the time limit with its reference windup under 0.1 rad."""
+    dof = int(env.physics.arm_dof[0, WRIST_PITCH])
+    thesis = _episode(env, _variant("thesis"), dof, torque, 0)
+    robust = _episode(env, _variant("robust"), dof, torque, 0)
+    assert thesis.ended and thesis.steps < 100, thesis
+    assert not robust.ended and robust.steps == 1500 and robust.windup < 0.1, robust
+
+
+def test_reference_bound_holds_the_windup(env: CoopImpedanceEnv) -> None:
+    """Under 2 N m on the wrist pitch the internal reference's rotation deviation exceeds 0.1 rad without the
+    bound and stays within a 0.05 rad bound with it (to one step's motion)."""
+    dof = int(env.physics.arm_dof[0, WRIST_PITCH])
+    rob = _variant("robust")
+    free = dataclasses.replace(rob, internal=dataclasses.replace(rob.internal, reference_bound=(0.0, 0.0)))
+    tight = dataclasses.replace(rob, internal=dataclasses.replace(rob.internal, reference_bound=(0.1, 0.05)))
+    assert _episode(env, free, dof, 2.0, 0).windup > 0.1
+    held = _episode(env, tight, dof, 2.0, 0)
+    assert not held.ended and held.windup < 0.05 + 1e-3, held
+
+
+def test_discrete_joint_radius_is_the_decay_of_the_simulated_recursion() -> None:
+    """discrete_joint_radius against the scalar recursion it describes, simulated: |q_k| decays as rho^k."""
+    cfg = _variant("robust")
+    m, dt = 1.39e-4, 1e-3
+    for delay in (0, 1, 2):
+        rho = discrete_joint_radius(m, cfg, delay, dt)
+        w2 = max(cfg.motion.kp) + cfg.motion.joint_stiffness / m
+        c = max(cfg.motion.kv) + cfg.motion.joint_damping / m
+        q, v = [1.0] * (delay + 1), [0.0] * (delay + 1)
+        for _ in range(400):
+            a = -(w2 * q[-1 - delay] + c * v[-1 - delay])
+            v.append(v[-1] + dt * a)
+            q.append(q[-1] + dt * v[-1])
+        amp = max(abs(x) for x in q[-20:])
+        assert abs(amp ** (1 / (len(q) - 20)) - rho) < 0.02, (delay, rho, amp)
+
+
+@pytest.mark.parametrize("arm_model", ["philips", "panda", "ur5"])
+def test_robust_floor_keeps_every_joint_stable_at_q0(arm_model: str) -> None:
+    """The stated method: every joint's discrete closed loop (diagonal of the model's M(q0), the floor, 1 kHz)
+    has spectral radius below 1 with up to one step of feedback delay."""
+    if arm_model != "philips":
+        pytest.importorskip("example_robot_data")
+    env = CoopImpedanceEnv(scenario=SCENARIO, arm_model=None if arm_model == "philips" else arm_model)
+    cfg = _variant("robust").for_scene(env.scene)
+    pol = CascadePolicy(cfg, env.n_arms)
+    obs, _ = env.reset(seed=0)
+    pol.act(obs)
+    for m in np.diag(pol.controller.views["mm"][0]):
+        for delay in (0, 1):
+            assert discrete_joint_radius(float(m), cfg, delay, cfg.timestep) < 0.99, (arm_model, m, delay)
+
+
+def test_mass_dead_zone_is_a_threshold_not_a_shrinkage() -> None:
+    """Three agreeing per-joint estimates: within the dead zone m = 0; above it m is the least estimate
+    itself (the earlier soft threshold gave least - dead zone); disagreeing signs give 0."""
+    fp = np.zeros(kernel.FP_SIZE)
+    fp[kernel.FP_FID_DM], fp[kernel.FP_FID_MMAX], fp[kernel.FP_FID_MINFO], fp[kernel.FP_FID_MJOINTS] = 0.01, 0.5, 1.0, 3
+    fid = np.zeros((2, 6))
+    fid[1] = 0.5  # information 1 / P = 2 >= 1 on every joint
+    fid[0] = [0.2, 0.25, 0.198, 0.3, 0.22, 0.21]
+    assert kernel._mass_compensation(fp, fid, 6) == pytest.approx(0.198)
+    fid[0] = [0.005, 0.2, 0.3, 0.3, 0.3, 0.3]
+    assert kernel._mass_compensation(fp, fid, 6) == 0.0
+    fid[0] = [-0.2, 0.2, 0.3, 0.3, 0.3, 0.3]
+    assert kernel._mass_compensation(fp, fid, 6) == 0.0
+
+
+def test_residual_env_defaults_to_the_robust_base_and_v0_variant_is_thesis() -> None:
+    env = CoopImpedanceResidualEnv()
+    assert env.controller_config.orientation_error == "log"
+    assert CoopImpedanceResidualEnv(variant="thesis").controller_config.orientation_error == "thesis"
+    assert ResidualEnvConfig().variant == "robust"
