@@ -309,15 +309,15 @@ class CascadeConfig:
 # ``coop-envs evaluate`` and CoopImpedanceResidual-v1 use by default; ``variant="thesis"`` keeps a
 # config as the thesis wrote it (its dataclass defaults). Values and how they were chosen:
 # - orientation error: the log map (valid over [0, pi]) in every loop;
-# - joint-space floor k = 10 N m/rad: 0.5 N m of unmodelled torque deflects a joint by at most 0.05 rad
-#   (the thesis's K_p M_jj is 0.014 N m/rad at the Philips wrist pitch); d = 0.05 N m s/rad: the
-#   lightest joint (Philips wrist pitch, M_55 = 1.39e-4 kg m^2 at q0) at damping ratio 0.69, its 1 kHz
-#   closed loop's spectral radius 0.79 / 0.74 / 0.97 with 0 / 1 / 2 steps of feedback delay
-#   (coop_envs.baselines.robustness.discrete_joint_radius; tests/test_robustness_floor.py);
+# - joint-space floor k = 5 N m/rad: 0.5 N m of unmodelled torque deflects a joint by at most 0.1 rad
+#   (the thesis's K_p M_jj is 0.014 N m/rad at the Philips wrist pitch); d = 0.05 N m s/rad: critical
+#   damping of the lightest joint (Philips wrist pitch, M_55 = 1.39e-4 kg m^2 at q0: damping ratio 0.98),
+#   its 1 kHz closed loop's spectral radius 0.87 / 0.88 / 0.91 with 0 / 1 / 2 steps of feedback delay
+#   (coop_envs.baselines.robustness.discrete_joint_radius; tests/test_robust_base.py);
 # - internal reference bound 0.1 m / 0.5 rad: 8.5x / 7.5x the largest deviation of x_ir from x_id in the
 #   nominal and 12 training-mix episodes of wall_all_loops (11.8 mm, 0.067 rad; seeds 95000-95011,
 #   docs/controllers.md), the rotation well below the thesis form's pi/2 validity limit.
-ROBUST_JOINT_FLOOR = (10.0, 0.05)  # [N m/rad], [N m s/rad]
+ROBUST_JOINT_FLOOR = (5.0, 0.05)  # [N m/rad], [N m s/rad]
 ROBUST_REFERENCE_BOUND = (0.1, 0.5)  # [m], [rad]
 VARIANTS = ("robust", "thesis")
 

@@ -12,8 +12,8 @@ from coop_envs.baselines.config import FrictionIdentificationConfig
 from coop_envs.errors import ConfigError
 
 
-def _env(base: str, mismatch: str) -> CoopImpedanceResidualEnv:
-    cfg = ResidualEnvConfig(base=base, setpoint_channels=("wall",), reward_baseline="none")
+def _env(base: str, mismatch: str, variant: str = "robust") -> CoopImpedanceResidualEnv:
+    cfg = ResidualEnvConfig(base=base, setpoint_channels=("wall",), reward_baseline="none", variant=variant)
     return CoopImpedanceResidualEnv(cfg, mismatch=mismatch, record=True)
 
 
@@ -61,11 +61,12 @@ def test_nominal_plant_rollout_is_the_cascade_bit_for_bit() -> None:
 
 
 def test_compensation_stops_the_joint_friction_damage() -> None:
-    """On two joint_friction seeds where the cascade alone ends in "damage", cascade_fid runs to the
-    time limit (docs/residual_rl.md, compensation table)."""
+    """On two joint_friction seeds where the thesis-literal cascade alone ends in "damage", its cascade_fid
+    runs to the time limit, and so does the robust cascade without any identification (docs/robust_base.md)."""
     for seed in (109001, 109002):
-        assert _run(_env("cascade", "joint_friction"), seed)[0] == "damage"
-        assert _run(_env("cascade_fid", "joint_friction"), seed)[0] == "time_limit"
+        assert _run(_env("cascade", "joint_friction", "thesis"), seed)[0] == "damage"
+        assert _run(_env("cascade_fid", "joint_friction", "thesis"), seed)[0] == "time_limit"
+        assert _run(_env("cascade", "joint_friction"), seed)[0] == "time_limit"
 
 
 def _contact_phase(base: str, mismatch: str, seed: int) -> tuple[float, float]:
