@@ -309,15 +309,16 @@ class CascadeConfig:
 # ``coop-envs evaluate`` and CoopImpedanceResidual-v1 use by default; ``variant="thesis"`` keeps a
 # config as the thesis wrote it (its dataclass defaults). Values and how they were chosen:
 # - orientation error: the log map (valid over [0, pi]) in every loop;
-# - joint-space floor k = 5 N m/rad: 0.5 N m of unmodelled torque deflects a joint by at most 0.1 rad
-#   (the thesis's K_p M_jj is 0.014 N m/rad at the Philips wrist pitch); d = 0.05 N m s/rad: critical
-#   damping of the lightest joint (Philips wrist pitch, M_55 = 1.39e-4 kg m^2 at q0: damping ratio 0.98),
-#   its 1 kHz closed loop's spectral radius 0.87 / 0.88 / 0.91 with 0 / 1 / 2 steps of feedback delay
-#   (coop_envs.baselines.robustness.discrete_joint_radius; tests/test_robust_base.py);
+# - joint-space floor k = 1 N m/rad, d = 0.03 N m s/rad (the thesis's K_p M_jj, K_v M_jj are 0.014 N m/rad and
+#   0.0017 N m s/rad at the Philips wrist pitch): the largest pair of a grid (k in 0.5-10, d in 0-0.1) with
+#   which the nominal wall_all_loops episode survives 0.5 N m of unmodelled torque on each wrist joint,
+#   2 and 3 extra steps of sensor delay and a 0.6 kg object (2x the training mix's largest); larger k or d
+#   lose the delay margin first (docs/robust_base.md). Every joint's 1 kHz loop stays below spectral
+#   radius 0.99 with up to 2 steps of delay (coop_envs.baselines.robustness.discrete_joint_radius);
 # - internal reference bound 0.1 m / 0.5 rad: 8.5x / 7.5x the largest deviation of x_ir from x_id in the
 #   nominal and 12 training-mix episodes of wall_all_loops (11.8 mm, 0.067 rad; seeds 95000-95011,
 #   docs/controllers.md), the rotation well below the thesis form's pi/2 validity limit.
-ROBUST_JOINT_FLOOR = (5.0, 0.05)  # [N m/rad], [N m s/rad]
+ROBUST_JOINT_FLOOR = (1.0, 0.03)  # [N m/rad], [N m s/rad]
 ROBUST_REFERENCE_BOUND = (0.1, 0.5)  # [m], [rad]
 VARIANTS = ("robust", "thesis")
 
