@@ -40,7 +40,7 @@ class MotionLoopConfig:
     # Joint-space floor (not in the thesis; 0 = off): tau += joint_stiffness dq + joint_damping (dqd_r - qd)
     # with dq = J^-1 [p_ir - p; xi] and dqd_r = J^-1 [v_ir; w_ir], so that every joint has at least this
     # physical stiffness [N m/rad] and damping [N m s/rad] whatever its model inertia (K_p, K_v act through
-    # M: K_p M_jj is 0.014 N m/rad at the Philips wrist). See ROBUST and docs/controllers.md.
+    # M: K_p M_jj is 0.014 N m/rad at the Philips wrist). See ROBUST_JOINT_FLOOR and docs/robust_base.md.
     joint_stiffness: float = 0.0
     joint_damping: float = 0.0
 
@@ -256,7 +256,7 @@ class CascadeConfig:
     friction_identification: FrictionIdentificationConfig = field(default_factory=FrictionIdentificationConfig)
     # Orientation error of every loop: "thesis" = 1/2 vee(R_b R_a^T - R_a R_b^T) = sin(theta) axis with
     # its L of T3.16 (valid below pi/2; the thesis-literal form), "log" = theta axis (the log map, valid
-    # over [0, pi]) with L = J_r^-1(e), the same form d/dt e = L^T w_b - L w_a (docs/controllers.md).
+    # over [0, pi]) with L = J_r^-1(e), the same form d/dt e = L^T w_b - L w_a (docs/robust_base.md).
     orientation_error: Literal["thesis", "log"] = "thesis"
 
     def __post_init__(self) -> None:
@@ -305,19 +305,19 @@ class CascadeConfig:
         return torque_limits(self.arm_model)
 
 
-# The robust variant of any cascade config (docs/controllers.md "Thesis-literal and robust"): what
+# The robust variant of any cascade config (docs/robust_base.md): what
 # ``coop-envs evaluate`` and CoopImpedanceResidual-v1 use by default; ``variant="thesis"`` keeps a
 # config as the thesis wrote it (its dataclass defaults). Values and how they were chosen:
 # - orientation error: the log map (valid over [0, pi]) in every loop;
 # - joint-space floor k = 1 N m/rad, d = 0.03 N m s/rad (the thesis's K_p M_jj, K_v M_jj are 0.014 N m/rad and
-#   0.0017 N m s/rad at the Philips wrist pitch): the largest pair of a grid (k in 0.5-10, d in 0-0.1) with
-#   which the nominal wall_all_loops episode survives 0.5 N m of unmodelled torque on each wrist joint,
-#   2 and 3 extra steps of sensor delay and a 0.6 kg object (2x the training mix's largest); larger k or d
-#   lose the delay margin first (docs/robust_base.md). Every joint's 1 kHz loop stays below spectral
-#   radius 0.99 with up to 2 steps of delay (coop_envs.baselines.robustness.discrete_joint_radius);
+#   0.0017 N m s/rad at the Philips wrist pitch): the pair kept from the candidates of docs/robust_base.md,
+#   the only one whose nominal wall_all_loops episode survives 0.5 N m of unmodelled torque on each wrist
+#   joint, 2 and 3 extra steps of sensor delay and a 0.6 kg object; stiffer or more damped floors lose the
+#   delay margin first. Every joint's 1 kHz loop stays below spectral radius 1 with up to 2 steps of delay
+#   (coop_envs.baselines.robustness.discrete_joint_radius, tests/test_robust_base.py);
 # - internal reference bound 0.1 m / 0.5 rad: 8.5x / 7.5x the largest deviation of x_ir from x_id in the
 #   nominal and 12 training-mix episodes of wall_all_loops (11.8 mm, 0.067 rad; seeds 95000-95011,
-#   docs/controllers.md), the rotation well below the thesis form's pi/2 validity limit.
+#   docs/robust_base.md); it keeps the reference away from theta = pi, where the log map changes branch.
 ROBUST_JOINT_FLOOR = (1.0, 0.03)  # [N m/rad], [N m s/rad]
 ROBUST_REFERENCE_BOUND = (0.1, 0.5)  # [m], [rad]
 VARIANTS = ("robust", "thesis")

@@ -6,9 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
-
 from coop_envs.baselines import kernel
+from scipy.spatial.transform import Rotation
 
 
 def _t(m: np.ndarray) -> tuple:
@@ -50,10 +49,11 @@ def test_log_rates_match_finite_differences(angle: float) -> None:
         ra, rb = _pair(rng, angle)
         wa, wb = rng.normal(size=3), rng.normal(size=3)
 
-        def at(t: float) -> tuple[np.ndarray, np.ndarray]:
+        def at(t: float, ra: np.ndarray = ra, rb: np.ndarray = rb, wa: np.ndarray = wa,
+               wb: np.ndarray = wb) -> tuple[np.ndarray, np.ndarray]:
             return (Rotation.from_rotvec(t * wa).as_matrix() @ ra, Rotation.from_rotvec(t * wb).as_matrix() @ rb)
 
-        e, lm, ld, ed = (_arr(x) for x in kernel.orientation_terms(True, _t(ra), _t(rb), _t(wa), _t(wb)))
+        _, lm, ld, ed = (_arr(x) for x in kernel.orientation_terms(True, _t(ra), _t(rb), _t(wa), _t(wb)))
         (ra_p, rb_p), (ra_m, rb_m) = at(h), at(-h)
         ed_fd = (_log(ra_p, rb_p) - _log(ra_m, rb_m)) / (2 * h)
         np.testing.assert_allclose(ed, ed_fd, atol=2e-6)
