@@ -7,6 +7,7 @@ Defaults are the thesis's values (spec controllers.md). Gains are diagonals of 6
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -36,10 +37,20 @@ class MotionLoopConfig:
 
     kp: Vec6 = (100.0,) * 6
     kv: Vec6 = (12.0,) * 6
+    # Joint-space floor (not in the thesis; 0 = off): tau += joint_stiffness dq + joint_damping (dqd_r - qd)
+    # with dq = J^-1 [p_ir - p; xi] and dqd_r = J^-1 [v_ir; w_ir], so that every joint has at least this
+    # physical stiffness [N m/rad] and damping [N m s/rad] whatever its model inertia (K_p, K_v act through
+    # M: K_p M_jj is 0.014 N m/rad at the Philips wrist). See ROBUST_JOINT_FLOOR and docs/robust_base.md.
+    joint_stiffness: float = 0.0
+    joint_damping: float = 0.0
 
     def __post_init__(self) -> None:
         _pd("motion.kp", self.kp)
         _pd("motion.kv", self.kv)
+        for name in ("joint_stiffness", "joint_damping"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ConfigError(f"motion.{name}: expected a finite number >= 0, got {v}")
 
 
 @dataclass(frozen=True)
@@ -64,8 +75,15 @@ class InternalLoopConfig:
     # needed with frame "hand" or "retune"; with "world" the loop leaves the discrete stability region
     # once Lambda_i(q) turns away from D_i (period-2 oscillation), which a filter masks.
     filter_hz: float = 0.0
+    # Anti-windup (not in the thesis): the reference x_ir stays within [m, rad] of the desired x_id
+    # (position distance, rotation angle); beyond, it is projected back and its outward velocity
+    # removed. 0 = unbounded (the thesis's loop).
+    reference_bound: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
+        if len(self.reference_bound) != 2 or not all(math.isfinite(v) and v >= 0.0 for v in self.reference_bound):
+            raise ConfigError(
+                f"internal.reference_bound: expected [m, rad], 2 finite numbers >= 0, got {list(self.reference_bound)}")
         _pd("internal.s0", self.s0)
         _pd("internal.b0", self.b0)
         positive("internal.scale", self.scale)
@@ -236,8 +254,14 @@ class CascadeConfig:
     # (arm.joint_damping, arm.joint_frictionloss) plus the friction modulation; [rad/s].
     friction_velocity_scale: float = 0.01
     friction_identification: FrictionIdentificationConfig = field(default_factory=FrictionIdentificationConfig)
+    # Orientation error of every loop: "thesis" = 1/2 vee(R_b R_a^T - R_a R_b^T) = sin(theta) axis with
+    # its L of T3.16 (valid below pi/2; the thesis-literal form), "log" = theta axis (the log map, valid
+    # over [0, pi]) with L = J_r^-1(e), the same form d/dt e = L^T w_b - L w_a (docs/robust_base.md).
+    orientation_error: Literal["thesis", "log"] = "thesis"
 
     def __post_init__(self) -> None:
+        if self.orientation_error not in ("thesis", "log"):
+            raise ConfigError(f"orientation_error: expected 'thesis' or 'log', got {self.orientation_error!r}")
         if self.arm_model not in ARM_MODELS or self.arm_model == "ideal":
             names = [a for a in ARM_MODELS if a != "ideal"]
             raise ConfigError(f"arm_model: expected one of {names}, got {self.arm_model!r}")
@@ -279,6 +303,40 @@ class CascadeConfig:
         from coop_envs.robots import torque_limits
 
         return torque_limits(self.arm_model)
+
+
+# The robust variant of any cascade config (docs/robust_base.md): what
+# ``coop-envs evaluate`` and CoopImpedanceResidual-v1 use by default; ``variant="thesis"`` keeps a
+# config as the thesis wrote it (its dataclass defaults). Values and how they were chosen:
+# - orientation error: the log map (valid over [0, pi]) in every loop;
+# - joint-space floor k = 1 N m/rad, d = 0.03 N m s/rad (the thesis's K_p M_jj, K_v M_jj are 0.014 N m/rad and
+#   0.0017 N m s/rad at the Philips wrist pitch): the pair kept from the candidates of docs/robust_base.md,
+#   the only one whose nominal wall_all_loops episode survives 0.5 N m of unmodelled torque on each wrist
+#   joint, 2 and 3 extra steps of sensor delay and a 0.6 kg object; stiffer or more damped floors lose the
+#   delay margin first. Every joint's 1 kHz loop stays below spectral radius 1 with up to 2 steps of delay
+#   (coop_envs.baselines.robustness.discrete_joint_radius, tests/test_robust_base.py);
+# - internal reference bound 0.1 m / 0.5 rad: 8.5x / 7.5x the largest deviation of x_ir from x_id in the
+#   nominal and 12 training-mix episodes of wall_all_loops (11.8 mm, 0.067 rad; seeds 95000-95011,
+#   docs/robust_base.md); it keeps the reference away from theta = pi, where the log map changes branch.
+ROBUST_JOINT_FLOOR = (1.0, 0.03)  # [N m/rad], [N m s/rad]
+ROBUST_REFERENCE_BOUND = (0.1, 0.5)  # [m], [rad]
+VARIANTS = ("robust", "thesis")
+
+
+def controller_variant(config: CascadeConfig, variant: str) -> CascadeConfig:
+    """``config`` as ``variant``: ``"thesis"`` = unchanged (the thesis-literal loops), ``"robust"`` = with the
+    log-map orientation error, the joint-space floor and the internal-reference bound (ROBUST_*)."""
+    if variant == "thesis":
+        return config
+    if variant != "robust":
+        raise ConfigError(f"variant: expected one of {list(VARIANTS)}, got {variant!r}")
+    k, d = ROBUST_JOINT_FLOOR
+    return dataclasses.replace(
+        config,
+        orientation_error="log",
+        motion=dataclasses.replace(config.motion, joint_stiffness=k, joint_damping=d),
+        internal=dataclasses.replace(config.internal, reference_bound=ROBUST_REFERENCE_BOUND),
+    )
 
 
 def list_controller_configs() -> dict[str, str]:
