@@ -66,6 +66,7 @@ nav:
       - Thesis reproductions: thesis_outcomes.md
   - Controllers:
       - The cascade and the baselines: controllers.md
+      - The robust base: robust_base.md
       - Null-space posture control: nullspace.md
   - Residual RL:
       - Residual RL: residual_rl.md
