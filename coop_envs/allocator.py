@@ -32,10 +32,16 @@ docs/open_question.md.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from numpy.typing import NDArray
 
+from coop_envs import core
 from coop_envs.geometry import internal_wrench, orientation_error, skew
+
+if TYPE_CHECKING:
+    from coop_envs.env import CoopImpedanceEnv
 
 Array = NDArray[np.float64]
 
@@ -233,3 +239,53 @@ def open_question_residual(
         [geometric_stiffness_wrench(p[i], rotation @ r_d[i], p_d[i], r_d[i], k_t, k_r) for i in range(len(p))]
     )
     return relative_constraint_matrix(p) @ _block_diag_inverse(m_blocks) @ h_k
+
+
+# --- the env's internal wrench (CoopImpedanceEnv.true_internal_wrench / .internal_wrench_definitions) ---
+def true_internal_wrench(env: CoopImpedanceEnv, h: Array | None = None) -> Array:
+    """h_I = (I - G^+ G) h (T3.43) on the simulated (noise-free) wrenches h (default: read now)
+    and the true grasp geometry of the same instant (site and body positions, not qpos)."""
+    ph = env.physics
+    h = ph.ee_wrenches().ravel() if h is None else h
+    out = np.empty(6 * env.n_arms)
+    r = ph.grasp_points() - ph.object_position_at_sensors()  # the sensors' instant (t_k after a step)
+    core.internal_wrench_into(np.asarray(h, dtype=float), r, env._work[1], out)
+    return out
+
+
+def internal_wrench_definitions(env: CoopImpedanceEnv, command: Array) -> dict[str, Array]:
+    """The three internal-wrench definitions of controllers.md §4 on the true state, (6N,) each.
+
+    ``command``: the physical actuator command of the last step. Definitions 2 and 3 need each
+    EE's inertia M_i and the total wrench h^Sigma_i applied to it other than the grasp: for ideal
+    EEs M_i = diag(m I, j I) and h^Sigma_i = command_i + m_i g; for Philips arms the task-space
+    inertia Lambda_i = (J M^-1 J^T)^-1 of the plant and h^Sigma_i = J^-T (tau_i - C qd - g) +
+    Lambda_i J_dot qd (so that Lambda_i xdd_i = h^Sigma_i - h_i).
+    """
+    ph, n, sc = env.physics, env.n_arms, env.scene
+    p, p_o = ph.grasp_points().copy(), ph.object_position_at_sensors().copy()
+    w_o = ph.object_twist()[3:]
+    m_blocks = np.zeros((n, 6, 6))
+    h_sum = np.zeros((n, 6))
+    if ph.ideal:
+        m_blocks[:] = np.diag([sc.ideal_ee_mass] * 3 + [sc.ideal_ee_inertia] * 3)
+        h_sum[:] = command.reshape(n, 6)
+        h_sum[:, :3] += sc.ideal_ee_mass * np.asarray(sc.gravity)
+    else:
+        q, qd = ph.arm_q(), ph.arm_qd()
+        nj = q.shape[1]
+        for i, arm in enumerate(env._ik_arms):
+            arm.update(q[i], qd[i])
+            lam = np.linalg.inv(arm.J @ np.linalg.solve(arm.M, arm.J.T))
+            m_blocks[i] = lam
+            tau = command[nj * i : nj * i + nj] - arm.nle
+            # J^-T (tau - nle) for 6 joints; its dynamically consistent form Lambda J M^-1 (tau - nle)
+            # for redundant arms (equal when J is square).
+            jt_inv = np.linalg.solve(arm.J.T, tau) if nj == 6 else lam @ arm.J @ np.linalg.solve(arm.M, tau)
+            h_sum[i] = jt_inv + lam @ arm.Jdot_qdot
+    h = h_sum.ravel()
+    return {
+        "nullspace": internal_wrench(ph.ee_wrenches().ravel(), p - p_o),
+        "gauss": internal_wrench_gauss(h, p, w_o, m_blocks),
+        "reduced": internal_wrench_reduced(h, p, p_o, w_o, m_blocks),
+    }

@@ -36,6 +36,9 @@ from coop_envs.mjcall import call_mj_step
 from coop_envs.mjwarnings import DIVERGENCE_WARNINGS
 
 if TYPE_CHECKING:
+    from coop_envs.env import CoopImpedanceEnv
+
+if TYPE_CHECKING:
     from coop_envs.params import WallParams
     from coop_envs.physics import CoopPhysics
     from coop_envs.task import RewardWeights, TerminationLimits
@@ -602,3 +605,27 @@ def delay_measured(obs: np.ndarray, measured: np.ndarray, buf: np.ndarray, pos: 
 
 
 mjcall.cache_depends_on(step_once, mjcall)
+
+
+# --- an env's packed settings and buffers (CoopImpedanceEnv) ---
+def build_env_buffers(env: CoopImpedanceEnv) -> None:
+    """Pack the physics, task and noise settings for :mod:`coop_envs.core` and allocate its buffers."""
+    n, ph, noise = env.n_arms, env.physics, env.sensor_noise
+    env._views = ph.views()
+    env._backup = ph.backups()
+    env._ii = pack_ints(ph, env.obs_layout.slices)
+    std = np.tile(np.array([noise.force_std] * 3 + [noise.torque_std] * 3), n)
+    env._white_noise = bool(noise.force_std > 0 or noise.torque_std > 0)
+    env._mocap_noise = bool(noise.mocap_position_std > 0 or noise.mocap_rotation_std > 0)
+    env._pp = pack_floats(env.scene.wall, env.scene.object.radius, env.limits, env.reward_weights,
+                                env.action_scale, env._bias, std)
+    nu = env.action_scale.size
+    env._bias_slot = slice(P_ARRAYS + nu, P_ARRAYS + nu + 6 * n)
+    env._obs32 = np.zeros(env.obs_layout.size, np.float32)
+    env._act = np.zeros(nu)
+    env._h = np.zeros(6 * n)
+    env._noise = np.zeros(6 * n)
+    env._info_buf = np.zeros(K_VECTORS + 12 * n + 6 + nu)
+    env._work = (np.zeros((n, 3)), np.zeros((6, 8)))  # step_info's scratch
+    env._table = np.zeros((1, 34 + 6 * n))
+    env._row = 0

@@ -7,13 +7,17 @@ termination decisions; it holds no simulator state. Frames and units as in coop_
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from coop_envs import core
 from coop_envs.config import non_negative, positive
-from coop_envs.errors import ConfigError
+from coop_envs.errors import ConfigError, InvalidActionError
+
+if TYPE_CHECKING:
+    from coop_envs.env import CoopImpedanceEnv
 
 Array = NDArray[np.float64]
 
@@ -136,3 +140,33 @@ def damage(limits: TerminationLimits, h_int: Array) -> bool:
     """True when any arm's internal force or moment exceeds its limit."""
     return bool(core.damage_value(np.asarray(h_int, dtype=float), limits.max_internal_force,
                                   limits.max_internal_moment))
+
+
+# --- the env's termination rule and action check ---
+def termination_reason(env: CoopImpedanceEnv, diverged: bool, info: dict[str, Any]) -> str:
+    """Why the episode terminates at this step, "" if it goes on: the first limit crossed, in the
+    order of the termination rule (diverged, damage, position_error, rotation_error)."""
+    if diverged:
+        return "diverged"
+    if damage(env.limits, info["internal_wrench"]):
+        return "damage"
+    if info["position_error"] > env.limits.max_position_error:
+        return "position_error"
+    if info["rotation_error"] > env.limits.max_rotation_error:
+        return "rotation_error"
+    return ""
+
+
+def validate_action(env: CoopImpedanceEnv, action: Any) -> Array:
+    try:
+        a = np.asarray(action, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidActionError(
+            f"action: expected a numeric array of shape {env.action_space.shape}, got {type(action).__name__}"
+        ) from exc
+    if a.shape != env.action_space.shape:
+        raise InvalidActionError(f"action: expected shape {env.action_space.shape}, got {a.shape}")
+    bad = np.flatnonzero(~np.isfinite(a))
+    if bad.size:
+        raise InvalidActionError(f"action: expected finite values, got {a[bad].tolist()} at entries {bad.tolist()}")
+    return a

@@ -24,7 +24,7 @@ KNOWN_CYCLES = {
 }
 MAX_CLASS_LINES = 350
 # Classes above the limit, to be split (the residual env is left to the agents' owners this round).
-KNOWN_LARGE_CLASSES = {"coop_envs.agents.residual_env.CoopImpedanceResidualEnv", "coop_envs.env.CoopImpedanceEnv"}
+KNOWN_LARGE_CLASSES = {"coop_envs.agents.residual_env.CoopImpedanceResidualEnv"}
 
 
 def _modules() -> dict[str, Path]:

@@ -2,7 +2,7 @@
 
 A page line ``<!-- generated: NAME -->`` is replaced by the table NAME:
 
-- ``observation CoopImpedance-v0``: :func:`coop_envs.env.observation_layout` for two Philips (or UR5)
+- ``observation CoopImpedance-v0``: :func:`coop_envs.observation.observation_layout` for two Philips (or UR5)
   arms, two Pandas and four ideal arms;
 - ``observation CoopImpedanceResidual-v0``: :func:`coop_envs.agents.residual_env.residual_observation_layout`
   for the recommended agent's env (the two wall set-point channels) and the default env (all 22);
@@ -42,7 +42,7 @@ def _table(layouts: dict[str, Any]) -> str:
 
 
 def _coop_observation() -> str:
-    from coop_envs.env import observation_layout
+    from coop_envs.observation import observation_layout
 
     layouts = {"2 Philips or UR5 arms": observation_layout(2, "philips"), "2 Pandas": observation_layout(2, "panda"),
                "4 ideal arms": observation_layout(4, "ideal")}
