@@ -7,6 +7,7 @@ env:
   scenario: wall_all_loops
   arm_model: philips
   controller: null
+  variant: robust
   mismatch: randomized
   initial_offset_std:
   - 0.002
