@@ -14,6 +14,10 @@ Each experiment varies the suspected cause and prints a Markdown table; run one 
   D.3) hold.
 - ``measured-form``: the object impedance's measured-force form (positive feedback of gain
   S_env/S_o, varied through S_o - S_env) against the model and corrected forms.
+- ``decay``, ``motion-factors``, ``wall-shortfall``, ``ramp``: the experiments of
+  :mod:`coop_envs.baselines.isolation` (one factor varied per row; docs/scenarios.md).
+- ``thesis-outcomes --seeds N [--out PATH]``: which thesis statements hold, on how many of seeds
+  0..N-1 (:mod:`coop_envs.baselines.thesis_outcomes`; the page docs/thesis_outcomes.md).
 
 Conventions: SI units; the internal force is max over arms of ||f_I,i|| (N); eigenvalues are those
 of Lambda_i(q) D_i^-1 with Lambda_i = (J M^-1 J^T)^-1 (T4.14) of the nominal arm model.
@@ -31,11 +35,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from coop_envs.baselines.cascade import CascadePolicy
 from coop_envs.baselines.config import CascadeConfig, load_controller_config
 from coop_envs.baselines.evaluate import Rollout, metrics, rollout
 from coop_envs.baselines.kernel import SLOT_OD
+from coop_envs.baselines.thesis_outcomes import outcomes_markdown
 
 from coop_envs.arm_model import ArmModel
 from coop_envs.env import CoopImpedanceEnv
@@ -95,22 +101,31 @@ def build(case: Case) -> tuple[CoopImpedanceEnv, CascadeConfig]:
     return env, cfg
 
 
-def run(case: Case, seed: int = 0) -> tuple[dict[str, Any], Rollout, np.ndarray]:
-    """Metrics, rollout and the joint angles q (T, n, 6) seen by the controller at every step."""
+def run(case: Case, seed: int = 0, record_q: bool = False) -> tuple[dict[str, Any], Rollout, np.ndarray]:
+    """Metrics, rollout and (with ``record_q``) the joint angles q (T, n, 6) the controller saw at every
+    step, else an empty (0, n, 6) array.
+
+    Recording q steps through the Gym API (the fused rollout calls ``policy.act`` once, for the first
+    action only); both paths give the same series.
+    """
     env, cfg = build(case)
     policy = CascadePolicy(cfg, env.n_arms)
     qs: list[np.ndarray] = []
-    lay = env.obs_layout
+    target: Any = env
+    if record_q:
+        lay = env.obs_layout
+        inner = policy.act
 
-    def act(obs: np.ndarray) -> np.ndarray:
-        qs.append(lay.get(obs, "q").astype(float).reshape(env.n_arms, 6))
-        return inner(obs)
+        def act(obs: np.ndarray) -> np.ndarray:
+            qs.append(lay.get(obs, "q").astype(float).reshape(env.n_arms, 6))
+            return inner(obs)
 
-    inner = policy.act
-    policy.act = act  # type: ignore[method-assign]
-    r = rollout(env, policy, seed)
+        policy.act = act  # type: ignore[method-assign]
+        target = gym.Wrapper(env)  # not the bare env: rollout steps through the Gym API
+    r = rollout(target, policy, seed)
     c = env.scenario.contact
-    return metrics(r, c.ramp.start if c else None), r, np.array(qs)
+    q = np.array(qs) if qs else np.zeros((0, env.n_arms, 6))
+    return metrics(r, c.ramp.start if c else None), r, q
 
 
 def eigen_band(
@@ -214,7 +229,7 @@ def internal_frame_table() -> str:
              "|---|---|---|---|---|---|---|"]
     env = CoopImpedanceEnv()
     for label, case in cases:
-        m, r, q = run(case)
+        m, r, q = run(case, record_q=True)
         ic = dict(case.internal)
         lo, hi = eigen_band(q, ic.get("frame", "hand"), env, ic.get("scale", 1.0))
         fy = r.internal_wrench[:, 1]
@@ -232,7 +247,7 @@ def eigen_band_table(scenarios: Sequence[str] = THESIS_SCENARIOS) -> str:
     lines = ["| scenario | world-frozen D_i | hand-frame D_i (default) |", "|---|---|---|"]
     env = CoopImpedanceEnv()
     for name in scenarios:
-        _, _, q = run(Case(name))
+        _, _, q = run(Case(name), record_q=True)
         w, h = eigen_band(q, "world", env), eigen_band(q, "hand", env)
         lines.append(f"| `{name}` | {w[0]:.3g}–{w[1]:.3g} | {h[0]:.3g}–{h[1]:.3g} |")
     return "\n".join(lines)
@@ -321,19 +336,26 @@ ORDERINGS: tuple[tuple[str, Any], ...] = (
 )
 
 
-def desired_object_lag(case: Case, window: tuple[float, float] = (0.5, 0.8)) -> float:
-    """max |z_oc - z_od| [m] over ``window`` (s): how far the object impedance's x_od lags its command."""
+def desired_object_lag(case: Case, window: tuple[float, float] = (0.5, 0.8), seed: int = 0) -> float:
+    """max |z_oc(t_k) - z_od(t_k)| [m] over t_k in ``window`` (s): how far the object impedance's x_od
+    lags its command, both at the observation's instant t_k.
+
+    The controller's step at t_k ends by integrating x_od to t_k+1, so x_od(t_k) is read before the
+    step's ``act`` (from the second step on; at the first, x_od = x_oc by initialisation).
+    """
     env, cfg = build(case)
     policy = CascadePolicy(cfg, env.n_arms)
-    obs, _ = env.reset(seed=0)
-    policy.reset(0)
+    obs, _ = env.reset(seed=seed)
+    policy.reset(seed)
+    od = policy.controller.views["tp"][SLOT_OD]
     lag = 0.0
+    first = True
     while True:
-        action = policy.act(obs)
         t = float(env.physics.time)
-        if window[0] <= t <= window[1]:
-            lag = max(lag, abs(float(env.references.p[2] - policy.controller.views["tp"][SLOT_OD, 2])))
-        obs, _, terminated, truncated, _ = env.step(action)
+        if not first and window[0] <= t <= window[1]:
+            lag = max(lag, abs(float(env.references.p[2] - od[2])))
+        first = False
+        obs, _, terminated, truncated, _ = env.step(policy.act(obs))
         if terminated or truncated:
             return lag
 
@@ -408,16 +430,44 @@ def _with_duration(sc: ScenarioConfig, duration: float) -> ScenarioConfig:
 
 
 
+# Subcommands of coop_envs.baselines.isolation (name -> its table function).
+ISOLATION = {"decay": "motion_only_decay_table", "motion-factors": "motion_only_factors_table",
+             "wall-shortfall": "wall_shortfall_table", "ramp": "ramp_table"}
+
+
+def thesis_runs(seeds: int) -> list[dict[str, tuple[dict[str, Any], Rollout]]]:
+    """Every thesis scenario with its own controller on seeds 0..seeds-1: per seed, {scenario: (metrics, rollout)}."""
+    return [{name: run(Case(name), seed)[:2] for name in THESIS_SCENARIOS} for seed in range(seeds)]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Print one experiment's table."""
     p = argparse.ArgumentParser(prog="python -m coop_envs.baselines.experiments", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="name", required=True)
     sub.add_parser("results").add_argument("dir", type=Path)
-    for name in ("internal-frame", "eigen-band", "motion-only", "orderings", "measured-form"):
+    for name in ("internal-frame", "eigen-band", "motion-only", "orderings", "measured-form", *ISOLATION):
         sub.add_parser(name)
+    t = sub.add_parser("thesis-outcomes", help="which thesis statements hold, on how many seeds")
+    t.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1 (default 5)")
+    t.add_argument("--out", type=Path, default=None, help="write the Markdown page here (default: print it)")
     args = p.parse_args(argv)
-    if args.name == "results":
+    if args.name == "thesis-outcomes":
+        if args.seeds < 1:
+            p.error(f"--seeds: expected a positive integer, got {args.seeds}")
+        command = f"python -m coop_envs.baselines.experiments thesis-outcomes --seeds {args.seeds}"
+        if args.out is not None:
+            command += f" --out {args.out}"
+        page = outcomes_markdown(thesis_runs(args.seeds), command)
+        if args.out is None:
+            print(page, end="")
+        else:
+            args.out.write_text(page)
+    elif args.name in ISOLATION:
+        from coop_envs.baselines import isolation  # it builds on this module
+
+        print(getattr(isolation, ISOLATION[args.name])())
+    elif args.name == "results":
         print(results_table(args.dir))
     elif args.name == "internal-frame":
         print(internal_frame_table())

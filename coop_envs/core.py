@@ -46,7 +46,9 @@ I_WALL_ON, I_WALL_LINEAR = 10, 11
 I_ARM_QPOS, I_ARM_DOF, I_FT, I_ARM_SITES, I_OBJ_SITES, I_EE_BODIES, I_EE_DOF = 12, 13, 14, 15, 16, 17, 18
 I_OBS = 19  # 16 entries: start of each observation part (see env.observation_layout), -1 if absent
 I_NU = 35  # actuator commands (action size): nj per arm (6 wrench components for an ideal EE)
-I_HEADER = 36
+I_EE_QPOS = 36  # offset of the ideal EEs' free-joint qpos addresses
+I_SAME_INSTANT = 37  # 1: ideal EE pose and twist from qpos/qvel (the object's instant); 0: EE pose from xpos/xquat
+I_HEADER = 38
 # Observation parts, in the order of I_OBS's entries.
 OBS_PARTS = ("q", "qd", "ee_pos", "ee_quat", "ee_twist", "wrench", "object_pos", "object_quat", "object_vel",
              "object_angvel", "contact_force", "ref_pos", "ref_rot", "ref_vel", "ref_angvel", "ref_acc")
@@ -375,16 +377,26 @@ def observe(ii: np.ndarray, pp: np.ndarray, views: tuple, table: np.ndarray, row
         for i in range(n):
             b = ii[eb + i]
             dof = ii[ed + i]
-            for k in range(3):
-                obs[o[2] + 3 * i + k] = xpos[b, k]
-            for k in range(4):
-                obs[o[3] + 4 * i + k] = xquat[b, k]
-            for k in range(3):
-                obs[o[4] + 6 * i + k] = qvel[dof + k]
-            rm = xmat[b]
             w0, w1, w2 = qvel[dof + 3], qvel[dof + 4], qvel[dof + 5]
             for k in range(3):
-                obs[o[4] + 6 * i + 3 + k] = rm[3 * k] * w0 + rm[3 * k + 1] * w1 + rm[3 * k + 2] * w2
+                obs[o[4] + 6 * i + k] = qvel[dof + k]
+            if ii[I_SAME_INSTANT] != 0:  # qpos/qvel's instant, as the object's pose and twist below
+                adr = ii[ii[I_EE_QPOS] + i]
+                for k in range(3):
+                    obs[o[2] + 3 * i + k] = qpos[adr + k]
+                for k in range(4):
+                    obs[o[3] + 4 * i + k] = qpos[adr + 3 + k]
+                er = quat_to_rot(qpos[adr + 3:adr + 7])
+                for k in range(3):
+                    obs[o[4] + 6 * i + 3 + k] = er[3 * k] * w0 + er[3 * k + 1] * w1 + er[3 * k + 2] * w2
+            else:  # the v0 observation: pose of the last mj_forward (one step older than qpos after mj_step)
+                for k in range(3):
+                    obs[o[2] + 3 * i + k] = xpos[b, k]
+                for k in range(4):
+                    obs[o[3] + 4 * i + k] = xquat[b, k]
+                rm = xmat[b]
+                for k in range(3):
+                    obs[o[4] + 6 * i + 3 + k] = rm[3 * k] * w0 + rm[3 * k + 1] * w1 + rm[3 * k + 2] * w2
     else:
         aq, ad = ii[I_ARM_QPOS], ii[I_ARM_DOF]
         for k in range(ii[I_NU]):
@@ -472,8 +484,9 @@ def step_info(ii: np.ndarray, pp: np.ndarray, views: tuple, table: np.ndarray, r
     return dmg or pos_err > pp[P_MAX_POS] or rot_err > pp[P_MAX_ROT]
 
 
-def pack_ints(physics: CoopPhysics, obs_slices: Mapping[str, slice]) -> np.ndarray:
-    """The int64 array ``ii`` of a :class:`coop_envs.physics.CoopPhysics` and an observation layout."""
+def pack_ints(physics: CoopPhysics, obs_slices: Mapping[str, slice], same_instant: bool = True) -> np.ndarray:
+    """The int64 array ``ii`` of a :class:`coop_envs.physics.CoopPhysics` and an observation layout;
+    ``same_instant``: ideal EE poses of qpos's instant (see :data:`I_SAME_INSTANT`)."""
     from coop_envs.physics import DIVERGENCE_WARNINGS
 
     ph = physics
@@ -487,14 +500,16 @@ def pack_ints(physics: CoopPhysics, obs_slices: Mapping[str, slice]) -> np.ndarr
     header[I_WARN:I_WARN + 3] = DIVERGENCE_WARNINGS
     header[I_WALL_ON], header[I_WALL_LINEAR] = int(wall.enabled), int(wall.model == "linear")
     header[I_NU] = 6 * n if ph.ideal else ph.arm_qpos.size
+    header[I_SAME_INSTANT] = int(same_instant)
     for k, name in enumerate(OBS_PARTS):
         if name in obs_slices:
             header[I_OBS + k] = obs_slices[name].start
     if ph.ideal:
         ee_bodies = np.asarray(ph.ee_bodies, dtype=np.int64)
         ee_dof = np.array([m.jnt_dofadr[m.body_jntadr[b]] for b in ee_bodies], dtype=np.int64)
+        ee_qpos = np.array([m.jnt_qposadr[m.body_jntadr[b]] for b in ee_bodies], dtype=np.int64)
     else:
-        ee_bodies = ee_dof = np.zeros(0, dtype=np.int64)
+        ee_bodies = ee_dof = ee_qpos = np.zeros(0, dtype=np.int64)
     tables = [
         (I_ARM_QPOS, np.asarray(ph.arm_qpos, dtype=np.int64).ravel()),
         (I_ARM_DOF, np.asarray(ph.arm_dof, dtype=np.int64).ravel()),
@@ -503,6 +518,7 @@ def pack_ints(physics: CoopPhysics, obs_slices: Mapping[str, slice]) -> np.ndarr
         (I_OBJ_SITES, np.asarray(ph.object_sites, dtype=np.int64)),
         (I_EE_BODIES, ee_bodies),
         (I_EE_DOF, ee_dof),
+        (I_EE_QPOS, ee_qpos),
     ]
     parts = [header]
     offset = I_HEADER

@@ -146,6 +146,11 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         width, height: rendered image size (pixels).
         all_internal_wrench_definitions: also report definitions 2 (De Pascali, R29) and 3 (Erhart &
             Hirche, R26/R27) of the internal wrench in ``info`` (see :meth:`internal_wrench_definitions`).
+        rest_reset: reset into the rest state of the soft welds (:meth:`CoopPhysics.settle`: the held
+            object does not accelerate at t = 0); False: the v0 reset (unstrained welds under the holding
+            torques, which accelerate the object at t = 0).
+        same_instant_ee: ideal arms' EE pose and twist in the observation of qpos/qvel's instant, the
+            object's; False: the v0 observation (EE pose of the previous mj_forward, one step older).
     """
 
     # render_fps: one frame per env step (1 ms by default), so gymnasium's RecordVideo writes real time;
@@ -167,6 +172,8 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         height: int = 480,
         all_internal_wrench_definitions: bool = False,
         fast: bool = True,
+        rest_reset: bool = True,
+        same_instant_ee: bool = True,
     ) -> None:
         if render_mode not in (None, *self.metadata["render_modes"]):
             modes = self.metadata["render_modes"]
@@ -192,6 +199,8 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.width, self.height = width, height
         self.all_internal_wrench_definitions = all_internal_wrench_definitions
         self.fast = fast
+        self.rest_reset = rest_reset
+        self.same_instant_ee = same_instant_ee
 
         n = self.scene.n_arms
         self.n_arms = n
@@ -243,7 +252,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         n, ph, noise = self.n_arms, self.physics, self.sensor_noise
         self._views = ph.views()
         self._backup = ph.backups()
-        self._ii = core.pack_ints(ph, self.obs_layout.slices)
+        self._ii = core.pack_ints(ph, self.obs_layout.slices, self.same_instant_ee)
         std = np.tile(np.array([noise.force_std] * 3 + [noise.torque_std] * 3), n)
         self._white_noise = bool(noise.force_std > 0 or noise.torque_std > 0)
         self._mocap_noise = bool(noise.mocap_position_std > 0 or noise.mocap_rotation_std > 0)
@@ -355,7 +364,11 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         # first observation is the state the episode starts from, not one of unactuated arms.
         weight = np.zeros(6)
         weight[:3] = self.scene.object.mass * np.asarray(self.scene.gravity)
-        ph.hold_static(-(grasp_pinv(grasp_matrix(ph.grasp_points() - p_o)) @ weight).reshape(self.n_arms, 6))
+        hold = -(grasp_pinv(grasp_matrix(ph.grasp_points() - p_o)) @ weight).reshape(self.n_arms, 6)
+        if self.rest_reset:
+            ph.settle(hold)  # the welds' rest deformation: no acceleration at t = 0
+        else:
+            ph.hold_static(hold)
         noise = self.sensor_noise
         self._bias[:] = np.tile(np.concatenate([noise.force_bias, noise.torque_bias]), self.n_arms)
         if noise.random_bias_std > 0:
@@ -548,12 +561,18 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         if ph.ideal:
             d = ph.data
             for i, b in enumerate(ph.ee_bodies):
-                obs[lay["ee_pos"]][3 * i : 3 * i + 3] = d.xpos[b]
-                obs[lay["ee_quat"]][4 * i : 4 * i + 4] = d.xquat[b]
                 jnt = ph.model.body_jntadr[b]
                 v = d.qvel[ph.model.jnt_dofadr[jnt] : ph.model.jnt_dofadr[jnt] + 6]
+                if self.same_instant_ee:  # qpos's instant, as the object's pose and twist
+                    adr = ph.model.jnt_qposadr[jnt]
+                    pos, quat = d.qpos[adr : adr + 3], d.qpos[adr + 3 : adr + 7]
+                    rot = np.array(core.quat_to_rot(quat)).reshape(3, 3)
+                else:  # v0: the pose of the last mj_forward (one step older than qpos after mj_step)
+                    pos, quat, rot = d.xpos[b], d.xquat[b], d.xmat[b].reshape(3, 3)
+                obs[lay["ee_pos"]][3 * i : 3 * i + 3] = pos
+                obs[lay["ee_quat"]][4 * i : 4 * i + 4] = quat
                 obs[lay["ee_twist"]][6 * i : 6 * i + 3] = v[:3]
-                obs[lay["ee_twist"]][6 * i + 3 : 6 * i + 6] = d.xmat[b].reshape(3, 3) @ v[3:]
+                obs[lay["ee_twist"]][6 * i + 3 : 6 * i + 6] = rot @ v[3:]
         else:
             obs[lay["q"]] = ph.arm_q().ravel()
             obs[lay["qd"]] = ph.arm_qd().ravel()

@@ -151,6 +151,33 @@ class CoopPhysics:
             d.ctrl[:] = tau / m.actuator_gear[:, 0]
         mujoco.mj_forward(m, d)
 
+    def settle(self, wrenches: Array, tol: float = 1e-7, max_iter: int = 400) -> int:
+        """Relax the held state into the rest state of the soft welds, returning the iterations used.
+
+        Under :meth:`hold_static`'s commands, unstrained welds do not hold the object at rest: a soft
+        MuJoCo constraint with zero residual delivers only part of the holding force, so the object
+        accelerates at t = 0 until the welds have deformed. This moves every body quasi-statically
+        (a position step h^2 q_dd from rest, velocities kept zero, holding commands re-evaluated at the
+        new configuration) until max |q_dd| < ``tol`` (m/s^2, rad/s^2), then leaves the state at rest
+        with the sensors of that state (mj_forward). Time is unchanged. The pseudo-step h is half the
+        welds' time constant tau (MuJoCo's constraint stiffness is about 1/tau^2, whatever the mass),
+        so each iteration shrinks the residual by about 1 - (h/tau)^2 = 3/4, independently of dt.
+        Raises RuntimeError if it has not converged after ``max_iter`` iterations.
+        """
+        m, d = self.model, self.data
+        step = np.zeros(m.nv)
+        tau = max(float(m.eq_solref[self.weld_ids, 0].min()), 2.0 * m.opt.timestep)  # MuJoCo's refsafe clamp
+        h = 0.5 * tau
+        for k in range(max_iter):
+            self.hold_static(wrenches)
+            if float(np.abs(d.qacc).max()) < tol:
+                return k
+            np.multiply(d.qacc, h, out=step)
+            mujoco.mj_integratePos(m, d.qpos, step, h)
+            d.qvel[:] = 0.0
+        raise RuntimeError(f"settle: expected max |q_dd| < {tol:g} within {max_iter} iterations, "
+                           f"got {float(np.abs(d.qacc).max()):.3g}")
+
     def set_ideal_ee_poses(self, positions: Array, quats: Array) -> None:
         """Place the ideal end-effector bodies (free joints) at given world poses."""
         for i, b in enumerate(self.ee_bodies):

@@ -271,3 +271,38 @@ def test_c2_contact_ramp_makes_the_object_impedance_consistent() -> None:
     mm, _, _ = _run(Case("wall_all_loops", "motion_only", scenario_edit=ramp))
     assert mo["contact_force_steady_state_error"] == pytest.approx(mm["contact_force_steady_state_error"], rel=0.05)
     assert mo["peak_torque"] < 4.0
+
+
+# --- issue 25: a reset at rest, the eigenvalue band of every step, the lag of one instant --------------
+@pytest.mark.parametrize("kind", ["philips", "ideal"])
+def test_reset_is_at_rest(kind: str) -> None:
+    """The reset state is a rest state of the soft welds: nothing accelerates at t = 0 (< 1e-6 m/s^2,
+    rad/s^2), and the held object stays put over the first steps under the holding commands.
+    ``rest_reset=False`` keeps the v0 reset, whose unstrained welds accelerate the object (0.17 m/s^2)."""
+    kw = {"arm_model": "ideal", "scenario": "report_translation"} if kind == "ideal" else {}
+    for rest in (True, False):
+        env = CoopImpedanceEnv(rest_reset=rest, **kw)
+        env.reset(seed=0)
+        ph = env.physics
+        acc = float(np.abs(ph.data.qacc).max())
+        if rest:
+            assert acc < 1e-6, acc
+            p0 = ph.object_position().copy()
+            hold = ph.data.ctrl.copy() if kind == "philips" else ph.data.xfrc_applied[ph.ee_bodies].ravel().copy()
+            for _ in range(20):
+                ph.step(hold)
+            assert np.abs(ph.object_position() - p0).max() < 1e-9
+        else:
+            assert np.abs(ph.data.qacc[ph.object_dof]).max() > 0.05
+
+
+def test_eigen_band_is_recorded_at_every_step() -> None:
+    """run(record_q=True) records q at every control step (the fused rollout would call act once), so the
+    band along free_motion_internal is real: hand frame 0.70-1.40, world-frozen 0.11-8.9 (not 1-1)."""
+    m, r, q = run(Case("free_motion_internal"), record_q=True)
+    assert q.shape == (m["steps"], 2, 6)
+    env = CoopImpedanceEnv()
+    lo, hi = eigen_band(q, "hand", env)
+    assert 0.6 < lo < 0.8 and 1.3 < hi < 1.5, (lo, hi)
+    lo, hi = eigen_band(q, "world", env)
+    assert lo < 0.2 and hi > 5.0, (lo, hi)

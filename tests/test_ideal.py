@@ -186,3 +186,29 @@ def test_compiled_step_matches_numpy_controller(ee_state: str) -> None:
             u, u_ref = compiled.controller.compute(obs).copy(), reference.controller.compute(obs)
             assert np.abs(u - u_ref).max() <= 1e-12 * np.abs(u_ref).max()
             obs, *_ = env.step((u / compiled._scale).astype(np.float32))
+
+
+@pytest.mark.parametrize("fast", [False, True])
+def test_ideal_observation_is_one_instant(fast: bool) -> None:
+    """The ideal arms' EE poses and twists are of qpos/qvel's instant, the object's (issue 25, item 6):
+    after mj_step they equal the EE free joints' qpos (float32), and the EE-to-object offset is the
+    captured grasp up to the welds' compliance. ``same_instant_ee=False`` keeps the v0 observation (EE
+    pose of the previous mj_forward, up to 0.13 mm older)."""
+    from coop_envs.env import CoopImpedanceEnv
+
+    old_gap = 0.0
+    for same in (True, False):
+        env = CoopImpedanceEnv(arm_model="ideal", scenario="report_rotation_step", fast=fast, same_instant_ee=same)
+        policy = IdealImpedancePolicy(load_ideal_config("ideal_nullspace"), 2)
+        obs, _ = env.reset(seed=0)
+        ph, lay = env.physics, env.obs_layout
+        adr = [ph.model.jnt_qposadr[ph.model.body_jntadr[b]] for b in ph.ee_bodies]
+        for _ in range(200):
+            obs, *_ = env.step(policy.act(obs))
+            qpos_pose = np.concatenate([ph.data.qpos[a:a + 3] for a in adr]).astype(np.float32)
+            gap = np.abs(lay.get(obs, "ee_pos") - qpos_pose).max()
+            if same:
+                assert gap == 0.0
+            else:
+                old_gap = max(old_gap, float(gap))
+    assert old_gap > 1e-5  # the v0 observation mixed instants

@@ -1,0 +1,175 @@
+"""Experiments that isolate why a thesis outcome differs (issue 25): each varies ONE factor from the
+scenario's default and prints the outcome next to it (Markdown tables for docs/scenarios.md).
+
+- :func:`motion_only_decay_table` (fig. 4.5): the motion-only internal force over 8 s, and its peak
+  against dt at a fixed weld (the dt exponent).
+- :func:`motion_only_factors_table` (fig. 4.5): the motion-only internal force's size and direction
+  with the initial offset, the commanded rotation or the weld varied alone.
+- :func:`wall_shortfall_table` (figs. 5.3, D.1): where the motion-only steady-state contact-force
+  shortfall sits (sphere, end-effectors, welds) and how the weld stiffness sets it, at a fixed dt.
+- :func:`ramp_table` (figs. D.1, D.2, D.3, 5.5): the contact-force outcomes of each controller against
+  the duration of the linear contact ramp, which sets the object-loop lag.
+
+Run with ``python -m coop_envs.baselines.experiments NAME`` (``decay``, ``motion-factors``,
+``wall-shortfall``, ``ramp``). Units SI; internal force = arm 1's f_I (N) unless "max" says max over arms.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+
+from coop_envs.baselines.cascade import CascadePolicy
+from coop_envs.baselines.config import load_controller_config
+from coop_envs.baselines.evaluate import metrics, rollout
+from coop_envs.baselines.experiments import Case, build, contact_ramp, desired_object_lag, run
+from coop_envs.baselines.kernel import slot_id
+from coop_envs.scenarios import ScenarioConfig
+
+
+def _fmt(v: float) -> str:
+    return "nan" if isinstance(v, float) and math.isnan(v) else f"{v:.3g}"
+
+
+def _duration(seconds: float) -> Any:
+    return lambda sc: dataclasses.replace(sc, duration=seconds)
+
+
+def motion_only_decay_table() -> str:
+    """free_motion_motion_only (seed 0) run for 8 s: arm 1's ||f_I|| at 1, 2, 4 and 8 s; then its peak
+    and settled RMS for dt = 0.5, 1, 2 ms at one fixed weld (solref 4 ms, the smallest that 2 ms allows),
+    and the exponent p of peak ∝ dt^p between neighbouring dt."""
+    _, r, _ = run(Case("free_motion_motion_only", scenario_edit=_duration(8.0)))
+    f = np.linalg.norm(r.internal_wrench[:, :3], axis=1)
+    at = {t: float(f[np.argmin(np.abs(r.time - t))]) for t in (1.0, 2.0, 4.0, 8.0)}
+    lines = ["| t [s] | " + " | ".join(f"{t:g}" for t in at) + " |", "|---|" + "---|" * len(at),
+             "| ‖f_I,1‖ [N] | " + " | ".join(_fmt(v) for v in at.values()) + " |", "",
+             "| dt [ms] (weld solref 4 ms) | f_I peak [N] | f_I RMS, last 0.5 s [N] | exponent p (peak ∝ dt^p) |",
+             "|---|---|---|---|"]
+    prev = None
+    for dt in (0.0005, 0.001, 0.002):
+        m, _, _ = run(Case("free_motion_motion_only", dt=dt, weld_solref=0.004))
+        peak = float(m["internal_force_peak"])
+        p = "" if prev is None else _fmt(math.log(peak / prev[1]) / math.log(dt / prev[0]))
+        lines.append(f"| {1e3 * dt:g} | {_fmt(peak)} | {_fmt(m['internal_force_rms_settled'])} | {p} |")
+        prev = (dt, peak)
+    return "\n".join(lines)
+
+
+def _offset(position: float | None = None, rotation: float | None = None) -> Any:
+    """Scenario edit: the fixed initial offset per axis (None = unchanged); the random parts off."""
+
+    def edit(sc: ScenarioConfig) -> ScenarioConfig:
+        off = dataclasses.replace(sc.initial_offset, random_position_std=0.0, random_rotvec_std=0.0)
+        if position is not None:
+            off = dataclasses.replace(off, position=(position,) * 3)
+        if rotation is not None:
+            off = dataclasses.replace(off, rotvec=(rotation,) * 3)
+        return dataclasses.replace(sc, initial_offset=off)
+
+    return edit
+
+
+def _no_rotation(sc: ScenarioConfig) -> ScenarioConfig:
+    return _offset()(dataclasses.replace(sc, rotation=dataclasses.replace(sc.rotation, components=())))
+
+
+def _no_translation(sc: ScenarioConfig) -> ScenarioConfig:
+    return _offset()(dataclasses.replace(sc, translation=()))
+
+
+def motion_only_factors_table() -> str:
+    """free_motion_motion_only with one factor changed (random offset parts off in every row): arm 1's
+    f_I at its peak (components), the x-z share there, and μ_I peak (max over arms)."""
+    cases = [
+        ("fixed offset 5 mm, 0.02 rad (default, random parts off)", Case("free_motion_motion_only",
+                                                                        scenario_edit=_offset())),
+        ("rotation offset 0", Case("free_motion_motion_only", scenario_edit=_offset(rotation=0.0))),
+        ("position offset 0", Case("free_motion_motion_only", scenario_edit=_offset(position=0.0))),
+        ("no initial offset", Case("free_motion_motion_only", scenario_edit=_offset(0.0, 0.0))),
+        ("no commanded rotation", Case("free_motion_motion_only", scenario_edit=_no_rotation)),
+        ("no commanded translation", Case("free_motion_motion_only", scenario_edit=_no_translation)),
+        ("weld solref 8 ms (4× softer)", Case("free_motion_motion_only", weld_solref=0.008, scenario_edit=_offset())),
+    ]
+    lines = ["| case | ‖f_I,1‖ peak [N] | f_I,1 at the peak (x, y, z) [N] | x-z share | μ_I peak [N m] |",
+             "|---|---|---|---|---|"]
+    for label, case in cases:
+        m, r, _ = run(case)
+        f = r.internal_wrench[:, :3]
+        k = int(np.argmax(np.linalg.norm(f, axis=1)))
+        norm = float(np.linalg.norm(f[k]))
+        share = float(np.hypot(f[k, 0], f[k, 2])) / norm
+        comps = ", ".join(_fmt(float(v)) for v in f[k])
+        lines.append(f"| {label} | {_fmt(norm)} | {comps} | {share:.3f} | {_fmt(m['internal_moment_peak'])} |")
+    return "\n".join(lines)
+
+
+def _wall_route(case: Any, seed: int = 0) -> dict[str, float]:
+    """Contact-force metrics of a wall case and, at its end, the z shortfalls (actual - desired, m):
+    sphere centre against x_oc, end-effectors (mean over arms) against x_id, and the welds' deformation
+    (object grasp site - EE grasp site, mean over arms, z)."""
+    env, cfg = build(case)
+    policy = CascadePolicy(cfg, env.n_arms)
+    r = rollout(env, policy, seed)
+    c = env.scenario.contact
+    m = metrics(r, c.ramp.start if c else None)
+    ph, views = env.physics, policy.controller.views
+    d = ph.data
+    ee = d.site_xpos[ph.arm_sites][:, 2]
+    obj_sites = d.site_xpos[ph.object_sites][:, 2]
+    desired = np.array([views["tp"][slot_id(i), 2] for i in range(env.n_arms)])
+    return {
+        **{k: float(m[k]) for k in ("contact_force_steady_state_error", "contact_force_settling_time",
+                                     "contact_force_overshoot_pct", "internal_force_peak")},
+        "sphere": float(ph.object_position()[2] - env.references.p[2]),
+        "ee": float(np.mean(ee - desired)),
+        "weld": float(np.mean(obj_sites - ee)),
+    }
+
+
+def wall_shortfall_table() -> str:
+    """wall_motion_only and wall_motion_internal at dt = 0.25 ms (so that a 10× stiffer weld, solref
+    2/√10 ms, is allowed), the weld's stiffness varied alone; and the default dt = 1 ms row."""
+    stiff = 0.002 / math.sqrt(10.0)
+    rows = [
+        ("motion only, dt 1 ms, weld solref 2 ms (default)", Case("wall_motion_only")),
+        ("motion only, dt 0.25 ms, weld solref 2 ms", Case("wall_motion_only", dt=0.00025)),
+        (f"motion only, dt 0.25 ms, weld solref {1e3 * stiff:.3g} ms (10× stiffer)",
+         Case("wall_motion_only", dt=0.00025, weld_solref=stiff)),
+        ("motion + internal, dt 1 ms (default)", Case("wall_motion_internal")),
+        ("motion + internal, dt 0.25 ms, weld solref 2 ms", Case("wall_motion_internal", dt=0.00025)),
+        (f"motion + internal, dt 0.25 ms, weld solref {1e3 * stiff:.3g} ms (10× stiffer)",
+         Case("wall_motion_internal", dt=0.00025, weld_solref=stiff)),
+    ]
+    lines = ["| case | f_ext steady-state error [N] | 2% settling [s] | overshoot [%] | sphere z − z_oc [µm] | "
+             "EE z − z_id (mean) [µm] | weld deformation z (mean) [µm] |", "|---|---|---|---|---|---|---|"]
+    for label, case in rows:
+        w = _wall_route(case)
+        lines.append(
+            f"| {label} | {_fmt(w['contact_force_steady_state_error'])} | {_fmt(w['contact_force_settling_time'])} | "
+            f"{_fmt(w['contact_force_overshoot_pct'])} | {1e6 * w['sphere']:.3g} | {1e6 * w['ee']:.3g} | "
+            f"{1e6 * w['weld']:.3g} |"
+        )
+    return "\n".join(lines)
+
+
+RAMP_CONTROLLERS = ("motion_only", "motion_internal", "motion_object", "all_loops", "all_loops_underdamped")
+
+
+def ramp_table(durations: tuple[float, ...] = (0.005, 0.02, 0.05)) -> str:
+    """wall_all_loops with each controller, the linear contact ramp's duration varied alone: overshoot,
+    2% settling and the same-instant lag max |z_oc - z_od| over 0.5-0.8 s."""
+    lines = ["| linear ramp [ms] | controller | overshoot [%] | 2% settling [s] | steady-state error [N] | "
+             "max z_oc − z_od, 0.5–0.8 s [mm] |", "|---|---|---|---|---|---|"]
+    for duration in durations:
+        for ctrl in RAMP_CONTROLLERS:
+            case = Case("wall_all_loops", ctrl, scenario_edit=contact_ramp("linear", duration))
+            m, _, _ = run(case)
+            lag = desired_object_lag(case) if load_controller_config(ctrl).object.enabled else 0.0
+            lines.append(f"| {1e3 * duration:g} | `{ctrl}` | {_fmt(m['contact_force_overshoot_pct'])} | "
+                         f"{_fmt(m['contact_force_settling_time'])} | {_fmt(m['contact_force_steady_state_error'])} | "
+                         f"{1e3 * lag:.3g} |")
+    return "\n".join(lines)
