@@ -14,7 +14,7 @@ Each experiment varies the suspected cause and prints a Markdown table; run one 
   D.3) hold.
 - ``measured-form``: the object impedance's measured-force form (positive feedback of gain
   S_env/S_o, varied through S_o - S_env) against the model and corrected forms.
-- ``decay``, ``motion-factors``, ``wall-shortfall``, ``ramp``: the experiments of
+- ``decay``, ``motion-factors``, ``wall-shortfall``, ``ramp``, ``first-step``, ``reset``: the experiments of
   :mod:`coop_envs.baselines.isolation` (one factor varied per row; docs/scenarios.md).
 - ``thesis-outcomes --seeds N [--out PATH]``: which thesis statements hold, on how many of seeds
   0..N-1 (:mod:`coop_envs.baselines.thesis_outcomes`; the page docs/thesis_outcomes.md).
@@ -432,7 +432,8 @@ def _with_duration(sc: ScenarioConfig, duration: float) -> ScenarioConfig:
 
 # Subcommands of coop_envs.baselines.isolation (name -> its table function).
 ISOLATION = {"decay": "motion_only_decay_table", "motion-factors": "motion_only_factors_table",
-             "wall-shortfall": "wall_shortfall_table", "ramp": "ramp_table"}
+             "wall-shortfall": "wall_shortfall_table", "ramp": "ramp_table", "first-step": "first_step_table",
+             "reset": "reset_table"}
 
 
 def thesis_runs(seeds: int) -> list[dict[str, tuple[dict[str, Any], Rollout]]]:

@@ -7,11 +7,15 @@ scenario's default and prints the outcome next to it (Markdown tables for docs/s
   with the initial offset, the commanded rotation or the weld varied alone.
 - :func:`wall_shortfall_table` (figs. 5.3, D.1): where the motion-only steady-state contact-force
   shortfall sits (sphere, end-effectors, welds) and how the weld stiffness sets it, at a fixed dt.
-- :func:`ramp_table` (figs. D.1, D.2, D.3, 5.5): the contact-force outcomes of each controller against
-  the duration of the linear contact ramp, which sets the object-loop lag.
+- :func:`ramp_table` (figs. 5.3, D.1, D.2, D.3, 5.5): the contact-force outcomes of each controller
+  against the contact ramp's duration and, separately, its shape (which set the object-loop lag).
+- :func:`reset_table`: the v0 and v1 resets (acceleration and internal moment at t = 0).
+- :func:`first_step_table` (fig. 4.8): where the peak internal moment sits, with and without the
+  initial offset.
 
 Run with ``python -m coop_envs.baselines.experiments NAME`` (``decay``, ``motion-factors``,
-``wall-shortfall``, ``ramp``). Units SI; internal force = arm 1's f_I (N) unless "max" says max over arms.
+``wall-shortfall``, ``ramp``, ``first-step``, ``reset``). Units SI; internal force = arm 1's f_I (N)
+unless "max" says max over arms.
 """
 
 from __future__ import annotations
@@ -21,12 +25,12 @@ import math
 from typing import Any
 
 import numpy as np
-
 from coop_envs.baselines.cascade import CascadePolicy
 from coop_envs.baselines.config import load_controller_config
 from coop_envs.baselines.evaluate import metrics, rollout
 from coop_envs.baselines.experiments import Case, build, contact_ramp, desired_object_lag, run
 from coop_envs.baselines.kernel import slot_id
+
 from coop_envs.scenarios import ScenarioConfig
 
 
@@ -131,14 +135,19 @@ def _wall_route(case: Any, seed: int = 0) -> dict[str, float]:
 
 
 def wall_shortfall_table() -> str:
-    """wall_motion_only and wall_motion_internal at dt = 0.25 ms (so that a 10× stiffer weld, solref
-    2/√10 ms, is allowed), the weld's stiffness varied alone; and the default dt = 1 ms row."""
+    """wall_motion_only, wall_motion_object and wall_motion_internal at dt = 0.25 ms (so that a 10×
+    stiffer weld, solref 2/√10 ms, is allowed), the weld's stiffness varied alone; and the default
+    dt = 1 ms row of each."""
     stiff = 0.002 / math.sqrt(10.0)
     rows = [
         ("motion only, dt 1 ms, weld solref 2 ms (default)", Case("wall_motion_only")),
         ("motion only, dt 0.25 ms, weld solref 2 ms", Case("wall_motion_only", dt=0.00025)),
         (f"motion only, dt 0.25 ms, weld solref {1e3 * stiff:.3g} ms (10× stiffer)",
          Case("wall_motion_only", dt=0.00025, weld_solref=stiff)),
+        ("motion + object, dt 1 ms (default)", Case("wall_motion_object")),
+        ("motion + object, dt 0.25 ms, weld solref 2 ms", Case("wall_motion_object", dt=0.00025)),
+        (f"motion + object, dt 0.25 ms, weld solref {1e3 * stiff:.3g} ms (10× stiffer)",
+         Case("wall_motion_object", dt=0.00025, weld_solref=stiff)),
         ("motion + internal, dt 1 ms (default)", Case("wall_motion_internal")),
         ("motion + internal, dt 0.25 ms, weld solref 2 ms", Case("wall_motion_internal", dt=0.00025)),
         (f"motion + internal, dt 0.25 ms, weld solref {1e3 * stiff:.3g} ms (10× stiffer)",
@@ -159,17 +168,62 @@ def wall_shortfall_table() -> str:
 RAMP_CONTROLLERS = ("motion_only", "motion_internal", "motion_object", "all_loops", "all_loops_underdamped")
 
 
-def ramp_table(durations: tuple[float, ...] = (0.005, 0.02, 0.05)) -> str:
-    """wall_all_loops with each controller, the linear contact ramp's duration varied alone: overshoot,
-    2% settling and the same-instant lag max |z_oc - z_od| over 0.5-0.8 s."""
-    lines = ["| linear ramp [ms] | controller | overshoot [%] | 2% settling [s] | steady-state error [N] | "
+RAMPS = (("linear", 0.005), ("linear", 0.05), ("min_jerk", 0.05))
+
+
+def ramp_table() -> str:
+    """wall_all_loops with each controller and each contact ramp: the duration varied alone (linear 5 ->
+    50 ms), then the shape alone (linear -> min-jerk at 50 ms): overshoot, 2% settling, steady-state
+    error and the same-instant lag max |z_oc - z_od| over 0.5-0.8 s."""
+    lines = ["| contact ramp | controller | overshoot [%] | 2% settling [s] | steady-state error [N] | "
              "max z_oc − z_od, 0.5–0.8 s [mm] |", "|---|---|---|---|---|---|"]
-    for duration in durations:
+    for shape, duration in RAMPS:
         for ctrl in RAMP_CONTROLLERS:
-            case = Case("wall_all_loops", ctrl, scenario_edit=contact_ramp("linear", duration))
+            case = Case("wall_all_loops", ctrl, scenario_edit=contact_ramp(shape, duration))
             m, _, _ = run(case)
             lag = desired_object_lag(case) if load_controller_config(ctrl).object.enabled else 0.0
-            lines.append(f"| {1e3 * duration:g} | `{ctrl}` | {_fmt(m['contact_force_overshoot_pct'])} | "
-                         f"{_fmt(m['contact_force_settling_time'])} | {_fmt(m['contact_force_steady_state_error'])} | "
-                         f"{1e3 * lag:.3g} |")
+            lines.append(f"| {shape.replace('_', '-')} {1e3 * duration:g} ms | `{ctrl}` | "
+                         f"{_fmt(m['contact_force_overshoot_pct'])} | {_fmt(m['contact_force_settling_time'])} | "
+                         f"{_fmt(m['contact_force_steady_state_error'])} | {1e3 * lag:.3g} |")
+    return "\n".join(lines)
+
+
+def first_step_table() -> str:
+    """free_motion_internal and free_motion_stiff (seed 0): the peak internal moment (max over arms), its
+    step, and the peak after the first 10 ms, with the scenario's initial offset and without it (the
+    initial offset varied alone)."""
+    lines = ["| scenario | initial offset | μ_I peak [N m] | at t [ms] | μ_I peak, t ≥ 10 ms [N m] |",
+             "|---|---|---|---|---|"]
+    for name in ("free_motion_internal", "free_motion_stiff"):
+        for label, edit in (("5 mm, 0.02 rad + random (default)", None), ("none", _offset(0.0, 0.0))):
+            _, r, _ = run(Case(name, scenario_edit=edit))
+            mu = np.linalg.norm(r.internal_wrench.reshape(len(r.time), -1, 6)[:, :, 3:], axis=2).max(axis=1)
+            k = int(np.argmax(mu))
+            late = float(mu[r.time >= 0.01].max())
+            lines.append(f"| `{name}` | {label} | {_fmt(float(mu[k]))} | {1e3 * r.time[k]:.3g} | {_fmt(late)} |")
+    return "\n".join(lines)
+
+
+def reset_table() -> str:
+    """free_motion_internal (seed 0) with the v0 and the v1 reset: the largest acceleration at t = 0, the
+    internal moment (max over arms) at t = 0 and after the cascade's first step, and the settle's cost."""
+    import time
+
+    from coop_envs.env import CoopImpedanceEnv
+
+    lines = ["| reset | max abs q_dd at t = 0 [m/s², rad/s²] | object acceleration at t = 0 [m/s²] | "
+             "μ_I at t = 0 [N m] | μ_I after step 1 [N m] | reset CPU time [ms] |", "|---|---|---|---|---|---|"]
+    for label, rest in (("v0 (`rest_reset=False`)", False), ("v1 (default)", True)):
+        env = CoopImpedanceEnv(scenario="free_motion_internal", rest_reset=rest)
+        env.reset(seed=0)  # the first reset builds the compiled core's tables
+        t0 = time.thread_time()
+        obs, info = env.reset(seed=0)
+        cpu = time.thread_time() - t0
+        d, ph = env.physics.data, env.physics
+        acc = (float(np.abs(d.qacc).max()), float(np.linalg.norm(d.qacc[ph.object_dof][:3])))
+        mu0 = float(np.linalg.norm(info["internal_wrench"].reshape(-1, 6)[:, 3:], axis=1).max())
+        policy = CascadePolicy(load_controller_config("motion_internal"), env.n_arms)
+        _, _, _, _, info = env.step(policy.act(obs))
+        mu1 = float(np.linalg.norm(info["internal_wrench"].reshape(-1, 6)[:, 3:], axis=1).max())
+        lines.append(f"| {label} | {_fmt(acc[0])} | {_fmt(acc[1])} | {_fmt(mu0)} | {_fmt(mu1)} | {1e3 * cpu:.3g} |")
     return "\n".join(lines)

@@ -5,7 +5,8 @@ orderings of fig. 5.5) as a predicate over the metrics of one seed's runs of eve
 with its own controller (:data:`coop_envs.baselines.experiments.THESIS_SCENARIOS`). ``table(seeds)``
 runs every scenario on seeds 0..N-1 (the seed draws the random part of the initial offset) and
 prints, per statement, on how many seeds it holds and the median of the quantity it compares. The
-``cause`` column names the isolating experiment of docs/scenarios.md for a statement that fails.
+``cause`` column names the factor that docs/scenarios.md varies alone, under the figure's heading,
+for a statement that fails.
 
 Generated page: ``python -m coop_envs.baselines.experiments thesis-outcomes --seeds 5 --out
 docs/thesis_outcomes.md``.
@@ -22,7 +23,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-
 from coop_envs.baselines.evaluate import Rollout
 
 Metrics = dict[str, Any]
@@ -68,6 +68,25 @@ def _disturbance_19hz_least(runs: Runs) -> tuple[bool, float]:
         amp.append(float(np.linalg.norm(np.abs(basis @ (f - f.mean(axis=0))) * 2 / len(t))))
     ratio = amp[2] / max(amp[0], amp[1])
     return ratio > 1.0, ratio
+
+
+FIRST_STEPS = 0.01  # [s] the internal loop's first steps: x_ir starts at x_id, so it has not acted yet
+
+
+def _moment_after(a: str, b: str) -> Callable[[Runs], tuple[bool, float]]:
+    """``a``'s peak internal moment (max over arms) after FIRST_STEPS above ``b``'s; the quantity is the
+    ratio. Within the first step every internal-loop setting gives the same moment (the motion loop's
+    answer to the initial offset, before x_ir has moved), so it cannot order those settings."""
+
+    def peak(r: Rollout) -> float:
+        mu = r.internal_wrench.reshape(len(r.time), -1, 6)[:, :, 3:]
+        return float(np.linalg.norm(mu, axis=2).max(axis=1)[r.time >= FIRST_STEPS].max())
+
+    def pred(runs: Runs) -> tuple[bool, float]:
+        ratio = peak(runs[a][1]) / peak(runs[b][1])
+        return ratio > 1.0, ratio
+
+    return pred
 
 
 @dataclass(frozen=True)
@@ -124,27 +143,35 @@ def _settles(name: str) -> Callable[[Runs], tuple[bool, float]]:
 
 FM, FI, G10, ST, CP, DI = ("free_motion_motion_only", "free_motion_internal", "free_motion_gains_x10",
                            "free_motion_stiff", "compression_2n", "disturbance")
-WO, WI, WOB, WA, WU = "wall_motion_only", "wall_motion_internal", "wall_motion_object", "wall_all_loops", "wall_underdamped"
+WO, WI, WOB, WA, WU = ("wall_motion_only", "wall_motion_internal", "wall_motion_object", "wall_all_loops",
+                       "wall_underdamped")
 FIP, MIP = "internal_force_peak", "internal_moment_peak"
 
 STATEMENTS: tuple[Statement, ...] = (
     Statement("4.5", "pose errors converge to zero", "final position error [m]", _converges(FM)),
     Statement("4.5", "internal forces build up and are not negligible (> 0.1 N)", "f_I peak [N]",
               _threshold(FM, FIP, above=0.1)),
-    Statement("4.5", "f_I peak ≈ 0.27 N (within a factor 2)", "f_I peak [N]", _threshold(FM, FIP, above=0.135, below=0.54),
-              "§4.5 motion-only internal force"),
-    Statement("4.5", "f_I along x and z", "x-z share of f_I at its peak", _xz_share, "§4.5 motion-only internal force"),
+    Statement("4.5", "f_I peak ≈ 0.27 N (within a factor 2)", "f_I peak [N]",
+              _threshold(FM, FIP, above=0.135, below=0.54),
+              "size: the initial rotation offset (fig. 4.5)"),
+    Statement("4.5", "f_I along x and z", "x-z share of f_I at its peak", _xz_share,
+              "not isolated: y in every one-factor variation (fig. 4.5)"),
     Statement("4.5", "μ_I peak ≈ 0.005 N m (within a factor 2)", "μ_I peak [N m]",
-              _threshold(FM, MIP, above=0.0025, below=0.01), "§4.5 motion-only internal force"),
+              _threshold(FM, MIP, above=0.0025, below=0.01),
+              "not isolated: above 0.005 N m in every one-factor variation (fig. 4.5)"),
     Statement("4.6", "pose errors converge to zero", "final position error [m]", _converges(FI)),
-    Statement("4.6", "f_I peak clearly below motion only (< 0.5×)", "f_I peak ratio to 4.5", _cmp(FI, FM, FIP, factor=0.5)),
+    Statement("4.6", "f_I peak clearly below motion only (< 0.5×)", "f_I peak ratio to 4.5",
+              _cmp(FI, FM, FIP, factor=0.5)),
     Statement("4.6", "μ_I peak below motion only", "μ_I peak ratio to 4.5", _cmp(FI, FM, MIP)),
     Statement("4.6", "internal wrench converges to zero (settled RMS < 1 mN)", "f_I RMS, last 0.5 s [N]",
               _threshold(FI, "internal_force_rms_settled", below=1e-3)),
     Statement("4.7", "pose errors converge to zero", "final position error [m]", _converges(G10)),
     Statement("4.7", "f_I larger than fig. 4.6", "f_I peak ratio to 4.6", _cmp(G10, FI, FIP, less=False)),
     Statement("4.8", "f_I larger than fig. 4.6", "f_I peak ratio to 4.6", _cmp(ST, FI, FIP, less=False)),
-    Statement("4.8", "μ_I larger than fig. 4.6", "μ_I peak ratio to 4.6", _cmp(ST, FI, MIP, less=False)),
+    Statement("4.8", "μ_I larger than fig. 4.6", "μ_I peak ratio to 4.6", _cmp(ST, FI, MIP, less=False),
+              "the initial offset's first-step moment, equal for every internal setting (fig. 4.8)"),
+    Statement("4.8", "μ_I larger than fig. 4.6, after the internal loop's first 10 ms",
+              "μ_I peak ratio to 4.6, t ≥ 10 ms", _moment_after(ST, FI)),
     Statement("4.9", "pose errors converge to zero", "final position error [m]", _converges(CP)),
     Statement("4.9", "internal force error converges to zero (< 2% of 2 N)", "f_I error, final [N]",
               _threshold(CP, "internal_force_error_final", below=0.04)),
@@ -159,16 +186,18 @@ STATEMENTS: tuple[Statement, ...] = (
               _threshold(WO, "contact_force_overshoot_pct", above=0.0)),
     Statement("5.3", "internal wrench uncontrolled and significant (> 0.1 N)", "f_I peak [N]",
               _threshold(WO, FIP, above=0.1)),
-    Statement("5.3", "contact force settles (2% band)", "2% settling [s]", _settles(WO), "§5.3 steady-state shortfall"),
+    Statement("5.3", "contact force settles (2% band)", "2% settling [s]", _settles(WO),
+              "the weld compliance (fig. 5.3)"),
     Statement("D.1", "internal wrench converges to zero (settled RMS < 1 mN)", "f_I RMS, last 0.5 s [N]",
               _threshold(WI, "internal_force_rms_settled", below=1e-3)),
     Statement("D.1", "contact force without overshoot (< 0.1%)", "f_ext overshoot [%]",
-              _threshold(WI, "contact_force_overshoot_pct", below=0.1), "§D.1 overshoot"),
+              _threshold(WI, "contact_force_overshoot_pct", below=0.1),
+              "the contact ramp's shape (fig. D.1)"),
     Statement("D.1", "settling about as fig. 5.3 (both settle, within 0.1 s)", "2% settling [s]",
               lambda r: (abs(_settle(r[WI][0]) - _settle(r[WO][0])) < 0.1, _settle(r[WI][0])),
-              "§5.3 steady-state shortfall"),
+              "fig. 5.3 never settles: the weld compliance (fig. 5.3)"),
     Statement("D.2", "contact force settles faster than motion only", "2% settling [s]", _settle_cmp(WOB, WO),
-              "§D.2/D.3 object-loop lag"),
+              "the weld compliance (fig. 5.3)"),
     Statement("D.2", "internal wrench not controlled (> 0.1 N)", "f_I peak [N]", _threshold(WOB, FIP, above=0.1)),
     Statement("5.4", "internal wrench → 0 (settled RMS < 1 mN)", "f_I RMS, last 0.5 s [N]",
               _threshold(WA, "internal_force_rms_settled", below=1e-3)),
@@ -178,13 +207,15 @@ STATEMENTS: tuple[Statement, ...] = (
               _cmp(WA, WO, "contact_force_overshoot_pct")),
     Statement("5.5", "all loops settle faster than motion only", "2% settling [s]", _settle_cmp(WA, WO)),
     Statement("5.5", "all loops overshoot less than motion + internal", "overshoot ratio to D.1",
-              _cmp(WA, WI, "contact_force_overshoot_pct"), "§D.2/D.3 object-loop lag"),
+              _cmp(WA, WI, "contact_force_overshoot_pct"),
+              "the object-loop lag of the linear ramp (figs. D.2, D.3, 5.5)"),
     Statement("5.5", "all loops settle faster than motion + internal", "2% settling [s]", _settle_cmp(WA, WI),
-              "§D.2/D.3 object-loop lag"),
+              "the object-loop lag of the linear ramp (figs. D.2, D.3, 5.5)"),
     Statement("5.5", "motion + internal overshoots less than motion only", "overshoot ratio to 5.3",
               _cmp(WI, WO, "contact_force_overshoot_pct")),
     Statement("D.3", "underdamped object impedance settles later than critically damped", "2% settling [s]",
-              _settle_cmp(WU, WA, faster=False), "§D.2/D.3 object-loop lag"),
+              _settle_cmp(WU, WA, faster=False),
+              "not reproduced: the object loop's only input is the lag (figs. D.2, D.3, 5.5)"),
     Statement("D.3", "internal wrench and pose errors converge", "final position error [m]",
               lambda r: (_converges(WU)(r)[0] and _m(r, WU, "internal_force_rms_settled") < 1e-3,
                          _m(r, WU, "position_error_final"))),

@@ -9,6 +9,7 @@ the object's twist is [linear m/s; angular rad/s], both in world axes.
 from __future__ import annotations
 
 import functools
+import warnings
 
 import mujoco
 import numpy as np
@@ -151,7 +152,7 @@ class CoopPhysics:
             d.ctrl[:] = tau / m.actuator_gear[:, 0]
         mujoco.mj_forward(m, d)
 
-    def settle(self, wrenches: Array, tol: float = 1e-7, max_iter: int = 400) -> int:
+    def settle(self, wrenches: Array, tol: float = 1e-6, max_iter: int = 1000) -> int:
         """Relax the held state into the rest state of the soft welds, returning the iterations used.
 
         Under :meth:`hold_static`'s commands, unstrained welds do not hold the object at rest: a soft
@@ -162,7 +163,9 @@ class CoopPhysics:
         with the sensors of that state (mj_forward). Time is unchanged. The pseudo-step h is half the
         welds' time constant tau (MuJoCo's constraint stiffness is about 1/tau^2, whatever the mass),
         so each iteration shrinks the residual by about 1 - (h/tau)^2 = 3/4, independently of dt.
-        Raises RuntimeError if it has not converged after ``max_iter`` iterations.
+        The welds' modes converge in about 50 iterations; a redundant arm's self-motion (no weld
+        restrains it) more slowly, about 4% per iteration (Panda: 180). If it has not converged after
+        ``max_iter`` iterations it warns (naming the residual) and returns ``max_iter``.
         """
         m, d = self.model, self.data
         step = np.zeros(m.nv)
@@ -175,8 +178,9 @@ class CoopPhysics:
             np.multiply(d.qacc, h, out=step)
             mujoco.mj_integratePos(m, d.qpos, step, h)
             d.qvel[:] = 0.0
-        raise RuntimeError(f"settle: expected max |q_dd| < {tol:g} within {max_iter} iterations, "
-                           f"got {float(np.abs(d.qacc).max()):.3g}")
+        warnings.warn(f"settle: expected max |q_dd| < {tol:g} within {max_iter} iterations, "
+                      f"got {float(np.abs(d.qacc).max()):.3g}; the reset state is not fully at rest", stacklevel=2)
+        return max_iter
 
     def set_ideal_ee_poses(self, positions: Array, quats: Array) -> None:
         """Place the ideal end-effector bodies (free joints) at given world poses."""

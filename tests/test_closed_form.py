@@ -27,7 +27,7 @@ from coop_envs.baselines.kernel import SLOT_OD, slot_id
 
 from coop_envs.env import CoopImpedanceEnv
 from coop_envs.geometry import orientation_error
-from coop_envs.scenarios import InitialOffsetConfig, ScenarioConfig, load_scenario
+from coop_envs.scenarios import InitialOffsetConfig, load_scenario
 
 OFFSET = 2e-3  # [m] initial object offset along y (no gravity component, no moment about the centre)
 
@@ -189,3 +189,28 @@ def test_cascade_internal_loop_matches_its_closed_form() -> None:
         assert np.abs(exact[-1]).max() > 0.5 * np.abs(np.linalg.solve(s, dh)).max()  # well under way to S^-1 dh
         errors[dt] = float((np.abs(e - exact) / scale).max())
     _assert_first_order(errors)
+
+
+def _errors_table() -> str:
+    """The measured errors against the closed forms at dt = 1, 0.5, 0.25 ms (docs/scenarios.md)."""
+    cfg = load_ideal_config("ideal_nullspace")
+    rows = {"ideal object impedance": [], "cascade object loop": [], "cascade internal loop": []}
+    for dt in (1e-3, 5e-4, 2.5e-4):
+        e, t, mass = _ideal_offset_response(dt)
+        exact = _second_order(mass, 2 * cfg.damping_translation, 2 * cfg.stiffness_translation, np.array([OFFSET]), t)
+        rows["ideal object impedance"].append(np.abs(e - exact[:, 0]).max() / OFFSET)
+        x_od, x_oc, g = _object_loop(dt)
+        a = np.array([[0.0, 1.0], [-g["S"] / g["D"], -g["B"] / g["D"]]])
+        tau = dt * np.arange(1, len(x_od) + 1) - dt / 2
+        ex = np.array([(scipy.linalg.expm(a * s) @ np.array([0.0, -V_STEP]))[0] for s in tau])
+        rows["cascade object loop"].append(np.abs(x_od - x_oc - ex).max() / np.abs(ex).max())
+        e6, dinv, b, s6, dh = _internal_loop(dt)
+        ex6 = _second_order(np.linalg.inv(dinv), b, s6, np.zeros(6), dt * np.arange(1, len(e6) + 1), force=dh)
+        rows["cascade internal loop"].append((np.abs(e6 - ex6) / np.abs(ex6).max(axis=0)).max())
+    lines = ["| loop | dt 1 ms | dt 0.5 ms | dt 0.25 ms |", "|---|---|---|---|"]
+    lines += [f"| {k} | " + " | ".join(f"{100 * v:.3g}%" for v in vals) + " |" for k, vals in rows.items()]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":  # python tests/test_closed_form.py: the error table of docs/scenarios.md
+    print(_errors_table())

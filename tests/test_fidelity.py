@@ -299,7 +299,7 @@ def test_reset_is_at_rest(kind: str) -> None:
 def test_eigen_band_is_recorded_at_every_step() -> None:
     """run(record_q=True) records q at every control step (the fused rollout would call act once), so the
     band along free_motion_internal is real: hand frame 0.70-1.40, world-frozen 0.11-8.9 (not 1-1)."""
-    m, r, q = run(Case("free_motion_internal"), record_q=True)
+    m, _, q = run(Case("free_motion_internal"), record_q=True)
     assert q.shape == (m["steps"], 2, 6)
     env = CoopImpedanceEnv()
     lo, hi = eigen_band(q, "hand", env)
