@@ -331,8 +331,10 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
         ``options={"scenario": NAME}`` switches scenario. The actual object pose is the commanded
         one plus the scenario's initial offset (fixed part plus seeded random part); the arms are
-        put on their grasps by IK (elbow-down), velocities zero, welds unstrained, and held in static
-        equilibrium (:meth:`CoopPhysics.hold_static`: the object's weight shared through G^+).
+        put on their grasps by IK (elbow-down), velocities zero, and held in static equilibrium
+        (:meth:`CoopPhysics.hold_static`: the object's weight shared through G^+). With ``rest_reset``
+        (default) the welds are then settled into their rest deformation (:meth:`CoopPhysics.settle`),
+        so nothing accelerates at t = 0; without it (v0) they start unstrained.
         """
         super().reset(seed=seed)
         options = dict(options or {})

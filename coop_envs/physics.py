@@ -9,6 +9,7 @@ the object's twist is [linear m/s; angular rad/s], both in world axes.
 from __future__ import annotations
 
 import functools
+import math
 import warnings
 
 import mujoco
@@ -152,34 +153,40 @@ class CoopPhysics:
             d.ctrl[:] = tau / m.actuator_gear[:, 0]
         mujoco.mj_forward(m, d)
 
-    def settle(self, wrenches: Array, tol: float = 1e-6, max_iter: int = 1000) -> int:
+    def settle(self, wrenches: Array, tol: float = 1e-10, accept: float = 1e-6, max_iter: int = 1000) -> int:
         """Relax the held state into the rest state of the soft welds, returning the iterations used.
 
         Under :meth:`hold_static`'s commands, unstrained welds do not hold the object at rest: a soft
         MuJoCo constraint with zero residual delivers only part of the holding force, so the object
         accelerates at t = 0 until the welds have deformed. This moves every body quasi-statically
         (a position step h^2 q_dd from rest, velocities kept zero, holding commands re-evaluated at the
-        new configuration) until max |q_dd| < ``tol`` (m/s^2, rad/s^2), then leaves the state at rest
-        with the sensors of that state (mj_forward). Time is unchanged. The pseudo-step h is half the
-        welds' time constant tau (MuJoCo's constraint stiffness is about 1/tau^2, whatever the mass),
-        so each iteration shrinks the residual by about 1 - (h/tau)^2 = 3/4, independently of dt.
-        The welds' modes converge in about 50 iterations; a redundant arm's self-motion (no weld
-        restrains it) more slowly, about 4% per iteration (Panda: 180). If it has not converged after
-        ``max_iter`` iterations it warns (naming the residual) and returns ``max_iter``.
+        new configuration) until max |q_dd| < ``tol`` (m/s^2, rad/s^2), or until it has stopped
+        decreasing (50 iterations without a new minimum) below ``accept``, which is as far as MuJoCo's
+        solver tolerance lets it go; then it leaves the state at rest with the sensors of that state
+        (mj_forward). Time is unchanged. The pseudo-step h is half the welds' time constant tau
+        (MuJoCo's constraint stiffness is about 1/tau^2, whatever the mass), so each iteration shrinks
+        the welds' residual by about 1 - (h/tau)^2 = 3/4, independently of dt; a redundant arm's
+        self-motion (no weld restrains it) converges more slowly (Panda: about 200 iterations). If
+        max |q_dd| is still above ``accept`` after ``max_iter`` iterations it warns, naming it.
         """
         m, d = self.model, self.data
         step = np.zeros(m.nv)
         tau = max(float(m.eq_solref[self.weld_ids, 0].min()), 2.0 * m.opt.timestep)  # MuJoCo's refsafe clamp
         h = 0.5 * tau
+        best, best_k = math.inf, 0
         for k in range(max_iter):
             self.hold_static(wrenches)
-            if float(np.abs(d.qacc).max()) < tol:
+            res = float(np.abs(d.qacc).max())
+            if res < best:
+                best, best_k = res, k
+            if res < tol or (best < accept and k - best_k >= 50):
                 return k
             np.multiply(d.qacc, h, out=step)
             mujoco.mj_integratePos(m, d.qpos, step, h)
             d.qvel[:] = 0.0
-        warnings.warn(f"settle: expected max |q_dd| < {tol:g} within {max_iter} iterations, "
-                      f"got {float(np.abs(d.qacc).max()):.3g}; the reset state is not fully at rest", stacklevel=2)
+        if res >= accept:
+            warnings.warn(f"settle: expected max |q_dd| < {accept:g} within {max_iter} iterations, got {res:.3g}; "
+                          "the reset state is not fully at rest", stacklevel=2)
         return max_iter
 
     def set_ideal_ee_poses(self, positions: Array, quats: Array) -> None:

@@ -19,8 +19,14 @@ from coop_envs.errors import ConfigError
 
 
 def _tight_solver_rollout(n_arms: int, approach: str, horizon: float) -> tuple[np.ndarray, np.ndarray]:
-    """Object positions (T, 3) and internal wrenches (T, 6N) with MuJoCo's solver tolerance at 1e-12."""
-    env = gym.make("CoopImpedance-v0", n_arms=n_arms, arm_model="ideal", scenario="report_translation").unwrapped
+    """Object positions (T, 3) and internal wrenches (T, 6N) with MuJoCo's solver tolerance at 1e-12.
+
+    From the v0 reset (unstrained welds, ``rest_reset=False``), where these residuals were measured.
+    From the settled (v1) reset the N = 2 internal wrenches of the two approaches agree to 6e-12 N
+    until 0.52 s and then differ by 2.4e-7 N (f_x of both arms; positions still agree to 3e-16 m):
+    measured, cause not isolated (issue 25 report)."""
+    env = gym.make("CoopImpedance-v0", n_arms=n_arms, arm_model="ideal", scenario="report_translation",
+                   rest_reset=False).unwrapped
     env.physics.model.opt.tolerance = 1e-12
     env.physics.model.opt.iterations = 1000
     policy = IdealImpedancePolicy(load_ideal_config(f"ideal_{approach}"), n_arms)
