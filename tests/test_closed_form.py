@@ -123,7 +123,7 @@ def test_cascade_object_loop_matches_its_discrete_law_and_closed_form() -> None:
     """Out of contact the object impedance (T5.1, f_d = f_c = 0) is D_o e'' + B_o e' + S_o e = 0 for
     e = x_od - x_oc. x_od is integrated from the commanded acceleration (zero here), so a commanded
     velocity step V starts e = 0, e' = -V. The kernel's x_od equals the semi-implicit Euler recurrence
-    a_od = (B_o (v_oc - v_od) + S_o (x_oc - x_od)) / D_o to round-off (1e-15 m against 0.2 mm), and
+    a_od = (B_o (v_oc - v_od) + S_o (x_oc - x_od)) / D_o to round-off (1e-15 m against a 0.11 mm peak), and
     that recurrence the closed form e(t) to first order in dt."""
     errors = {}
     for dt in (1e-3, 5e-4):
@@ -140,7 +140,7 @@ def test_cascade_object_loop_matches_its_discrete_law_and_closed_form() -> None:
         a = np.array([[0.0, 1.0], [-g["S"] / g["D"], -g["B"] / g["D"]]])
         exact = np.array([(scipy.linalg.expm(a * t) @ np.array([0.0, -V_STEP]))[0] for t in tau])
         e = x_od - x_oc
-        assert np.abs(e).max() > 0.5 * np.abs(exact).max() > 1e-5  # the lag is there (0.12 mm peak)
+        assert np.abs(e).max() > 0.5 * np.abs(exact).max() > 1e-5  # the lag is there (0.11 mm peak)
         errors[dt] = float(np.abs(e - exact).max() / np.abs(exact).max())
     _assert_first_order(errors)
 

@@ -250,8 +250,9 @@ def test_weld_rotational_margin() -> None:
 
 # --- mechanisms (items 3-5) ------------------------------------------------------------------------
 def test_motion_only_internal_force_bounded_as_dt_changes() -> None:
-    """Motion only: the internal force is a per-step integrator, so it depends on dt (about dt^-0.9),
-    but it stays bounded (< 3 N, no growth over the last 0.5 s) at dt = 0.5, 1 and 2 ms."""
+    """Motion only: the internal force's peak depends on dt (about dt^-0.67 at a fixed weld, docs/scenarios.md;
+    the 2 ms row here also softens the weld), but it stays bounded (< 3 N, no growth over the last 0.5 s) at
+    dt = 0.5, 1 and 2 ms."""
     for dt, solref in ((0.0005, None), (0.001, None), (0.002, 0.004)):
         m, r, _ = _run(Case("free_motion_motion_only", dt=dt, weld_solref=solref))
         f = np.linalg.norm(r.internal_wrench.reshape(len(r.time), -1, 6)[:, 0, :3], axis=1)
