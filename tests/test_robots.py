@@ -154,10 +154,13 @@ def test_env_checkers_pass(arm_model: str) -> None:
 
 @pytest.mark.parametrize("arm_model", ROBOTS)
 def test_reset_puts_the_arms_on_their_grasps_within_limits(arm_model: str) -> None:
-    """After reset the welds are unstrained (< 1e-9 m) and every joint is inside its URDF range."""
+    """IK puts the arms on their grasps: with the v0 reset the welds are unstrained (< 1e-9 m); the v1
+    reset settles them into their rest deformation (< 1e-6 m, 1e-5 rad); every joint is inside its URDF range."""
+    _, info = CoopImpedanceEnv(arm_model=arm_model, rest_reset=False).reset(seed=3)
+    assert info["grasp_drift_position"] < 1e-9 and info["grasp_drift_rotation"] < 1e-9
     e = CoopImpedanceEnv(arm_model=arm_model)
     _, info = e.reset(seed=3)
-    assert info["grasp_drift_position"] < 1e-9 and info["grasp_drift_rotation"] < 1e-9
+    assert info["grasp_drift_position"] < 1e-6 and info["grasp_drift_rotation"] < 1e-5
     ranges = robots.joint_ranges(arm_model)
     q = e.physics.arm_q()
     assert ((q > ranges[:, 0]) & (q < ranges[:, 1])).all()
