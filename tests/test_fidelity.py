@@ -250,8 +250,9 @@ def test_weld_rotational_margin() -> None:
 
 # --- mechanisms (items 3-5) ------------------------------------------------------------------------
 def test_motion_only_internal_force_bounded_as_dt_changes() -> None:
-    """Motion only: the internal force is a per-step integrator, so it depends on dt (about dt^-0.9),
-    but it stays bounded (< 3 N, no growth over the last 0.5 s) at dt = 0.5, 1 and 2 ms."""
+    """Motion only: the internal force's peak depends on dt (about dt^-0.67 at a fixed weld, docs/scenarios.md;
+    the 2 ms row here also softens the weld), but it stays bounded (< 3 N, no growth over the last 0.5 s) at
+    dt = 0.5, 1 and 2 ms."""
     for dt, solref in ((0.0005, None), (0.001, None), (0.002, 0.004)):
         m, r, _ = _run(Case("free_motion_motion_only", dt=dt, weld_solref=solref))
         f = np.linalg.norm(r.internal_wrench.reshape(len(r.time), -1, 6)[:, 0, :3], axis=1)
@@ -271,3 +272,38 @@ def test_c2_contact_ramp_makes_the_object_impedance_consistent() -> None:
     mm, _, _ = _run(Case("wall_all_loops", "motion_only", scenario_edit=ramp))
     assert mo["contact_force_steady_state_error"] == pytest.approx(mm["contact_force_steady_state_error"], rel=0.05)
     assert mo["peak_torque"] < 4.0
+
+
+# --- issue 25: a reset at rest, the eigenvalue band of every step, the lag of one instant --------------
+@pytest.mark.parametrize("kind", ["philips", "ideal"])
+def test_reset_is_at_rest(kind: str) -> None:
+    """The reset state is a rest state of the soft welds: nothing accelerates at t = 0 (< 1e-6 m/s^2,
+    rad/s^2), and the held object stays put over the first steps under the holding commands.
+    ``rest_reset=False`` keeps the v0 reset, whose unstrained welds accelerate the object (0.17 m/s^2)."""
+    kw = {"arm_model": "ideal", "scenario": "report_translation"} if kind == "ideal" else {}
+    for rest in (True, False):
+        env = CoopImpedanceEnv(rest_reset=rest, **kw)
+        env.reset(seed=0)
+        ph = env.physics
+        acc = float(np.abs(ph.data.qacc).max())
+        if rest:
+            assert acc < 1e-6, acc
+            p0 = ph.object_position().copy()
+            hold = ph.data.ctrl.copy() if kind == "philips" else ph.data.xfrc_applied[ph.ee_bodies].ravel().copy()
+            for _ in range(20):
+                ph.step(hold)
+            assert np.abs(ph.object_position() - p0).max() < 1e-9
+        else:
+            assert np.abs(ph.data.qacc[ph.object_dof]).max() > 0.05
+
+
+def test_eigen_band_is_recorded_at_every_step() -> None:
+    """run(record_q=True) records q at every control step (the fused rollout would call act once), so the
+    band along free_motion_internal is real: hand frame 0.70-1.40, world-frozen 0.11-8.9 (not 1-1)."""
+    m, _, q = run(Case("free_motion_internal"), record_q=True)
+    assert q.shape == (m["steps"], 2, 6)
+    env = CoopImpedanceEnv()
+    lo, hi = eigen_band(q, "hand", env)
+    assert 0.6 < lo < 0.8 and 1.3 < hi < 1.5, (lo, hi)
+    lo, hi = eigen_band(q, "world", env)
+    assert lo < 0.2 and hi > 5.0, (lo, hi)
