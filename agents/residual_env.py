@@ -671,7 +671,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         inner_seed = seed if seed is not None else int(self.np_random.integers(2**31 - 1))
         if self.config.counterfactual:
             self._run_counterfactual(inner_seed)
-        obs, _ = self.inner.reset(seed=inner_seed)
+        obs, inner_info = self.inner.reset(seed=inner_seed)
         self._inner_obs = obs
         if self.config.privileged:
             self._privileged = privileged_features(self.plant, self.nominal_scene, self.inner._bias)
@@ -685,7 +685,28 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         self._contact = False
         self._needs_reset = False
         out = self._observe(integrate=False, fill_history=True)
-        return out, {"plant": plant}
+        info = self._info(dict.fromkeys((*RESIDUAL_TERMS, "termination"), 0.0), inner_info, "", ())
+        if self.record:
+            info["trace"] = {}  # no decision taken yet
+        return out, info
+
+    def _info(self, terms: dict[str, float], inner: dict[str, Any], reason: str, warnings: tuple[str, ...]
+              ) -> dict[str, Any]:
+        """The info of ``reset`` (zero reward terms) and ``step``: the decision's reward terms, the inner
+        env's state at its last physics step, why the episode ends ("" if it goes on), MuJoCo's warnings
+        and the episode's plant."""
+        return {
+            "reward_terms": terms,
+            "internal_wrench": inner["internal_wrench"],
+            "contact_force": inner["contact_force"],
+            "position_error": inner["position_error"],
+            "rotation_error": inner["rotation_error"],
+            "diverged": inner["diverged"],
+            "termination_reason": reason,
+            "mujoco_warnings": warnings,
+            "time": inner["time"],
+            "plant": self.plant,
+        }
 
     def _run_counterfactual(self, inner_seed: int) -> None:
         """Run the base controller alone on this episode's plant and seed; keep its per-decision
@@ -821,18 +842,8 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         reward = float(sum(decision_terms.values()))
         if terminated or truncated:
             self._needs_reset = True
-        out = {
-            "reward_terms": decision_terms,
-            "internal_wrench": info["internal_wrench"],
-            "contact_force": info["contact_force"],
-            "position_error": info["position_error"],
-            "rotation_error": info["rotation_error"],
-            "diverged": info["diverged"],
-            "termination_reason": self._termination_reason(info, terminated, truncated),
-            "mujoco_warnings": info.get("mujoco_warnings", ()),
-            "time": info["time"],
-            "plant": self.plant,
-        }
+        out = self._info(decision_terms, info, self._termination_reason(info, terminated, truncated),
+                         info.get("mujoco_warnings", ()))
         if self.record:
             out["trace"] = {k: np.asarray(v, dtype=float) for k, v in trace.items()}
             out["trace"]["reward"][-1] += decision_terms["termination"]

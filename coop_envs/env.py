@@ -373,13 +373,20 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             self._mocap()
             if noise.delay_steps:
                 self._delay_measured(self._obs32)
-            return self._obs32.copy(), self._info_fast(0, False)
+            return self._obs32.copy(), self._reset_info(self._info_fast(0, False))
         h = self.physics.ee_wrenches().ravel().copy()
         f_ext = self.physics.wall_force()
         obs = self._observe(h, f_ext)
         self._h_int_sensors[:] = self._refs.h_int
-        info = self._info(np.zeros(self.action_space.shape), 0, False, h, f_ext)
-        return obs, info
+        return obs, self._reset_info(self._info(np.zeros(self.action_space.shape), 0, False, h, f_ext))
+
+    @staticmethod
+    def _reset_info(info: dict[str, Any]) -> dict[str, Any]:
+        """``reset``'s info: ``step``'s keys, the episode not ending (``termination_reason`` "") and the
+        MuJoCo warnings raised while placing the arms."""
+        info["termination_reason"] = ""
+        info["mujoco_warnings"] = mjwarnings.take()
+        return info
 
     def _validate_action(self, action: Any) -> Array:
         try:
