@@ -29,12 +29,12 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from tqdm import tqdm
+from coop_envs.agents.residual_env import ADAPTIVE_BASES, with_adaptation
 from coop_envs.baselines.cascade import CascadePolicy
 from coop_envs.baselines.config import load_controller_config
+from tqdm import tqdm
 
 from coop_envs import __version__
-from coop_envs.agents.residual_env import ADAPTIVE_BASES, with_adaptation
 from coop_envs.errors import CoopEnvsError
 from coop_envs.params import load_scene
 

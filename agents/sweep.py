@@ -41,6 +41,7 @@ import json
 import math
 import os
 import shutil
+import socket
 import sys
 import time
 from dataclasses import dataclass, field, replace
@@ -415,6 +416,27 @@ def _param_space(config: SweepConfig) -> dict[str, Any]:
     return space
 
 
+CONNECT_TIMEOUT_S = 5.0  # [s] to reach a cluster's address before Ray is asked to attach
+
+
+def check_address(address: str | None) -> None:
+    """Raise CoopEnvsError unless ``address`` is None (embedded), ``auto``, or ``ray://HOST:PORT`` /
+    ``HOST:PORT`` accepting a TCP connection within CONNECT_TIMEOUT_S (Ray's own client retries for
+    about half a minute and then raises a traceback)."""
+    if address is None or address == "auto":
+        return
+    hostport = address.removeprefix("ray://")
+    host, _, port = hostport.rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise CoopEnvsError(f"--address: expected auto, ray://HOST:PORT or HOST:PORT, got {address!r}")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT_S):
+            pass
+    except OSError as exc:
+        raise CoopEnvsError(f"--address: expected a reachable Ray cluster, got {address!r} "
+                            f"({exc.strerror or exc or 'timed out'} within {CONNECT_TIMEOUT_S:g} s)") from None
+
+
 def _init_ray(address: str | None) -> None:
     """Start Ray embedded (loopback, no dashboard) or attach to the cluster at ``address``."""
     if address is None:
@@ -427,8 +449,12 @@ def _init_ray(address: str | None) -> None:
         return
     if address is None:
         ray.init(address="local", include_dashboard=False, configure_logging=False)
-    else:
+        return
+    try:
         ray.init(address=address)
+    except (ConnectionError, RuntimeError, ValueError) as exc:  # e.g. auto with no cluster running
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise CoopEnvsError(f"--address: cannot attach to the Ray cluster at {address!r}: {first}") from None
 
 
 def _tuner(config: SweepConfig, base: TrainConfig, experiment: Path, resume: bool) -> Any:
@@ -624,6 +650,7 @@ def plot_curves(directory: Path, trials: list[dict[str, Any]]) -> list[Path]:
 def run_sweep(config: SweepConfig, out: Path, address: str | None = None, resume: bool = False) -> dict[str, Any]:
     """Run (or ``resume``) ``config`` into ``out``; returns the sweep.json document."""
     base = validate(config)
+    check_address(address)
     out = out.resolve()
     experiment = out / EXPERIMENT
     stored = out / "sweep_config.yaml"
@@ -635,9 +662,9 @@ def run_sweep(config: SweepConfig, out: Path, address: str | None = None, resume
             raise CoopEnvsError(f"--resume: the config differs from the one {out} was started with ({stored})")
     elif stored.exists() or experiment.exists():
         raise CoopEnvsError(f"{out} already holds a sweep; pass --resume to continue it, or choose another --out")
+    _init_ray(address)  # before anything is written: a cluster that refuses leaves no half-started sweep
     out.mkdir(parents=True, exist_ok=True)
     stored.write_text(as_yaml)
-    _init_ray(address)
     from ray import tune
 
     if resume and not tune.Tuner.can_restore(str(experiment)):

@@ -356,6 +356,32 @@ def _time_limit_callback(seconds: float) -> Any:
     return TimeLimit()
 
 
+def learn_steps(model: Any, remaining: int) -> int:
+    """The env steps ``model.learn`` takes for ``remaining`` more: SB3 stops only between rollouts, so a
+    PPO run takes whole rollouts of ``n_steps * n_envs`` steps, an off-policy run whole collection
+    rounds of ``train_freq * n_envs`` (a per-episode ``train_freq`` has no fixed size: ``remaining``)."""
+    if hasattr(model, "n_steps"):
+        chunk = model.n_steps * model.n_envs
+    elif model.train_freq.unit.value == "step":
+        chunk = model.train_freq.frequency * model.n_envs
+    else:
+        return remaining
+    return -(-remaining // chunk) * chunk
+
+
+def _progress_bar_callback() -> Any:
+    """SB3's progress bar with the total the run takes (:func:`learn_steps`), resumed or not (SB3's
+    counts the remaining budget, so a run's last rollout took it past 100 %)."""
+    from stable_baselines3.common.callbacks import ProgressBarCallback, tqdm  # SB3's tqdm (rich)
+
+    class ProgressBar(ProgressBarCallback):  # type: ignore[misc]
+        def _on_training_start(self) -> None:
+            remaining = self.locals["total_timesteps"] - self.model.num_timesteps
+            self.pbar = tqdm(total=learn_steps(self.model, remaining))
+
+    return ProgressBar()
+
+
 def _vec_normalize(env: Any) -> Any:
     """The VecNormalize wrapper of ``env`` (None when the run does not normalise)."""
     from stable_baselines3.common.vec_env import VecNormalize
@@ -609,10 +635,12 @@ def train(config: TrainConfig, out_dir: Path, resume: Path | None = None, callba
         selector = _do_no_harm_callback(config, out_dir) if config.eval_every else None
         if selector is not None:
             builtin.append(selector)
+        if config.progress_bar:
+            builtin.append(_progress_bar_callback())
         model.learn(
             total_timesteps=config.total_timesteps - start_steps,
             callback=[*builtin, *(callbacks or [])],
-            progress_bar=config.progress_bar,
+            progress_bar=False,  # _progress_bar_callback, with the run's true total
             reset_num_timesteps=resume is None,
             tb_log_name=config.algorithm,
         )

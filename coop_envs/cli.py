@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
@@ -21,8 +22,6 @@ from coop_envs.errors import CoopEnvsError
 from coop_envs.paths import output_dir, output_file
 
 if TYPE_CHECKING:
-    from collections.abc import Callable
-
     import numpy as np
     from numpy.typing import NDArray
 
@@ -31,6 +30,8 @@ if TYPE_CHECKING:
     Policy = Callable[[NDArray[np.float32]], NDArray[np.float32]]
 
 ARM_MODELS_WITH_JOINTS = ("philips", "panda", "ur5")  # coop_envs.params.ARM_MODELS minus "ideal"
+# coop_envs.agents.record.RECORD_POLICIES (the classical controllers), checked by a test
+RECORD_POLICIES = ("cascade", "cascade_pi", "cascade_fid", "cascade_pi_fid", "cascade_mfid", "cascade_pi_mfid")
 
 DEFAULT_SCENARIO = "wall_all_loops"  # the env's default (coop_envs.env.DEFAULT_SCENARIO), checked by a test
 _PEAK_TORQUE_HELP = (
@@ -51,26 +52,43 @@ class _Parser(argparse.ArgumentParser):
 
 
 # --- argument types: argparse turns their ArgumentTypeError into "argument --x: MESSAGE" -----------
-def positive_int(text: str) -> int:
-    """An integer >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
+# Upper bounds, so that no count runs without end or allocates beyond memory (an --episodes of 1e20
+# overflowed the progress bar; a --steps of 1e23 timed forever).
+SEED_MAX = 2**31 - 1  # SB3 seeds NumPy's legacy generator (< 2**32) with seed + env index
+EPISODES_MAX = 1_000_000
+BENCH_STEPS_MAX = 1_000_000  # [physics steps] per row and repeat (a bench holds one float per step)
+REPEATS_MAX = 100
+TIMESTEPS_MAX = 10**12  # [env decisions]
+PIXELS_MAX = 16384  # [px]; the scene's offscreen buffer bounds it further
+SECONDS_MAX = 600.0  # [s] of a rendered rollout (a video keeps every frame in memory)
+FPS_MAX = 1000.0  # [1/s]: one frame per 1 ms physics step
 
 
-def non_negative_int(text: str) -> int:
-    """An integer >= 0."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
-    return value
+def int_in(low: int, high: int) -> Callable[[str], int]:
+    """The argument type of an integer from ``low`` to ``high``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = low - 1
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"expected an integer from {low} to {high}, got {text!r}")
+        return value
+
+    return parse
+
+
+def float_in(high: float) -> Callable[[str], float]:
+    """The argument type of a number > 0 and <= ``high``."""
+
+    def parse(text: str) -> float:
+        value = positive_float(text)
+        if value > high:
+            raise argparse.ArgumentTypeError(f"expected a positive number up to {high:g}, got {text!r}")
+        return value
+
+    return parse
 
 
 def positive_float(text: str) -> float:
@@ -312,6 +330,28 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return cmd_sweep(args)
 
 
+def _cmd_record(args: argparse.Namespace) -> int:
+    """``record``: a Minari dataset of a classical controller (coop_envs.agents.record)."""
+    _check_scenario(args.scenario)
+    if _uses_ideal_arms(_scenario_controller(args.scenario)):
+        raise CoopEnvsError(f"--scenario: expected a scenario for arms with joints, got {args.scenario!r} "
+                            "(ideal end-effectors)")
+    if args.controller is not None:
+        _check_controller(args.controller)
+    from coop_envs.agents.evaluate import check_mismatches
+    from coop_envs.agents.record import check_output, record
+
+    check_mismatches([args.mismatch])
+    out = Path(args.out)
+    check_output(out)  # a new directory named as a Minari id
+    output_dir(out.parent)
+    dataset = record(args.policy, args.scenario, args.mismatch, args.episodes, args.seed, out,
+                     args.arm_model or "philips", args.controller, progress=True)
+    print(f"wrote {out}: {dataset.total_episodes} episodes, {dataset.total_steps} steps (Minari dataset "
+          f"{dataset.id!r}; load it with minari.MinariDataset({str(out / 'data')!r}))")
+    return 0
+
+
 def _cmd_study(args: argparse.Namespace) -> int:
     """``study allocator``: the report's null-space vs allocator study."""
     from coop_envs.baselines.allocator_study import run_study_command
@@ -322,7 +362,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
 
 # --- the parser -------------------------------------------------------------------------------------
 def _add_seed(p: argparse.ArgumentParser, what: str) -> None:
-    p.add_argument("--seed", type=non_negative_int, default=0, help=f"{what} (default %(default)s)")
+    p.add_argument("--seed", type=int_in(0, SEED_MAX), default=0, help=f"{what} (default %(default)s)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -358,11 +398,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="FILE", help="output file: .png, .mp4 or .gif")
     p.add_argument("--policy", choices=("zero", "cascade"), default="zero",
                    help="zero torques, or the scenario's own controller (default %(default)s)")
-    p.add_argument("--fps", type=positive_float, default=30.0, help="video frame rate [1/s] (default %(default)s)")
-    p.add_argument("--duration", type=positive_float, default=None, metavar="S",
+    p.add_argument("--fps", type=float_in(FPS_MAX), default=30.0, help="video frame rate [1/s] (default %(default)s)")
+    p.add_argument("--duration", type=float_in(SECONDS_MAX), default=None, metavar="S",
                    help="seconds to simulate (default: the scenario's)")
-    p.add_argument("--width", type=positive_int, default=640, help="image width [px] (default %(default)s)")
-    p.add_argument("--height", type=positive_int, default=480, help="image height [px] (default %(default)s)")
+    p.add_argument("--width", type=int_in(1, PIXELS_MAX), default=640, help="image width [px] (default %(default)s)")
+    p.add_argument("--height", type=int_in(1, PIXELS_MAX), default=480, help="image height [px] (default %(default)s)")
     _add_seed(p, "reset seed")
     p.add_argument("--arm-model", choices=ARM_MODELS_WITH_JOINTS, default=None,
                    help="the arms (default: the scene's, Philips); panda and ur5 need the [robots] extra")
@@ -394,7 +434,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "randomized_heldout); held-out episodes")
     p.add_argument("--controller", default=None,
                    help="controller config name or YAML path (default: the scenario's; residual: the agent's base)")
-    p.add_argument("--episodes", type=positive_int, default=1, help="episodes (per mismatch; default %(default)s)")
+    p.add_argument("--episodes", type=int_in(1, EPISODES_MAX), default=1,
+                   help="episodes (per mismatch; default %(default)s)")
     _add_seed(p, "first episode's reset seed; episode k uses seed + k")
     p.add_argument("--out", default="out/evaluate", metavar="DIR", help="output directory (default %(default)s)")
     p.add_argument("--arm-model", choices=ARM_MODELS_WITH_JOINTS, default=None,
@@ -422,9 +463,10 @@ def build_parser() -> argparse.ArgumentParser:
         description="Time raw mj_step, env.step, the cascade and the residual env, in separate processes "
                     "(thread CPU clock); print ratios to mj_step (coop_envs.agents.bench).",
     )
-    p.add_argument("--steps", type=positive_int, default=2000,
+    p.add_argument("--steps", type=int_in(1, BENCH_STEPS_MAX), default=2000,
                    help="physics steps per row and repeat (default %(default)s)")
-    p.add_argument("--repeats", type=positive_int, default=3, help="separate processes per path (default %(default)s)")
+    p.add_argument("--repeats", type=int_in(1, REPEATS_MAX), default=3,
+                   help="separate processes per path (default %(default)s)")
     p.add_argument("--arm-model", default=None, choices=ARM_MODELS_WITH_JOINTS,
                    help="time this arm pair (default: the default scene's)")
     p.add_argument("--path", choices=("both", "fast", "reference"), default="both",
@@ -441,14 +483,41 @@ def build_parser() -> argparse.ArgumentParser:
         ),
     )
     p.add_argument("--config", required=True, help="training config: a name (configs/train/NAME.yaml) or YAML path")
-    p.add_argument("--seed", type=non_negative_int, default=None, help="overrides the config's seed")
+    p.add_argument("--seed", type=int_in(0, SEED_MAX), default=None, help="overrides the config's seed")
     p.add_argument("--out", default=None, metavar="DIR", help="run directory (default out/train/NAME/seed_S)")
     p.add_argument("--resume", default=None, metavar="CHECKPOINT",
                    help="continue the run in --out from this checkpoint .zip (its checkpoints/ or model.zip)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run in --out")
-    p.add_argument("--total-timesteps", type=positive_int, default=None,
+    p.add_argument("--total-timesteps", type=int_in(1, TIMESTEPS_MAX), default=None,
                    help="overrides the config's budget (env decisions)")
     p.set_defaults(func=_cmd_train)
+
+    p = sub.add_parser(
+        "record",
+        help="record a classical controller's episodes as a Minari dataset (offline RL, imitation)",
+        description=(
+            "Record episodes of a classical controller on CoopImpedanceResidual-v0 (the from-scratch action: "
+            "the whole joint torque, one decision per physics step) as a Minari dataset: observations, actions, "
+            "rewards, terminations, truncations and infos, with the env's spec (dataset.recover_environment()). "
+            "Needs the [datasets] extra."
+        ),
+    )
+    p.add_argument("--policy", choices=RECORD_POLICIES, default="cascade",
+                   help="the classical controller (default %(default)s)")
+    p.add_argument("--scenario", default=DEFAULT_SCENARIO,
+                   help="scenario name or YAML path (default %(default)s)")
+    p.add_argument("--mismatch", default="nominal", metavar="NAME",
+                   help="the plant: mismatch config name or YAML path (configs/mismatch/; default %(default)s); "
+                        "a randomized one draws each episode's plant from its seed")
+    p.add_argument("--controller", default=None,
+                   help="controller config the adaptive parts are added to (default: the scenario's)")
+    p.add_argument("--episodes", type=int_in(1, EPISODES_MAX), default=10, help="episodes (default %(default)s)")
+    _add_seed(p, "first episode's reset seed; episode k uses seed + k")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="the new dataset directory, named NAME-vVERSION (its Minari id), e.g. out/wall-cascade-v0")
+    p.add_argument("--arm-model", choices=ARM_MODELS_WITH_JOINTS, default=None,
+                   help="the arms (default: the scene's, Philips); panda and ur5 need the [robots] extra")
+    p.set_defaults(func=_cmd_record)
 
     p = sub.add_parser("study", help="run a study", description="Run a study and write its results.")
     studies = p.add_subparsers(dest="study", required=True, metavar="STUDY")
