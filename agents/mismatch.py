@@ -43,7 +43,7 @@ from coop_envs.config import CONFIG_ROOT, load_yaml, non_negative, positive, rep
 from coop_envs.errors import ConfigError, UnknownNameError
 from coop_envs.params import SceneParams
 from coop_envs.robots import joint_count
-from coop_envs.task import SensorNoise
+from coop_envs.task import MAX_DELAY_STEPS, SensorNoise
 
 MISMATCH_DIR = CONFIG_ROOT / "mismatch"
 
@@ -81,8 +81,9 @@ class PlantMismatch:
             positive("wall_stiffness", self.wall_stiffness)
         for g in self.actuator_gain:
             positive("actuator_gain", g)
-        if not isinstance(self.sensor_delay_steps, int) or self.sensor_delay_steps < 0:
-            raise ConfigError(f"sensor_delay_steps: expected an integer >= 0, got {self.sensor_delay_steps!r}")
+        if not isinstance(self.sensor_delay_steps, int) or not 0 <= self.sensor_delay_steps <= MAX_DELAY_STEPS:
+            raise ConfigError(f"sensor_delay_steps: expected an integer from 0 to {MAX_DELAY_STEPS}, "
+                              f"got {self.sensor_delay_steps!r}")
         for i, v in enumerate(self.grasp_offset):
             if len(v) != 3:
                 raise ConfigError(f"grasp_offset[{i}]: expected 3 numbers [m], got {len(v)}")
@@ -194,8 +195,9 @@ class PlantRanges:
             raise ConfigError(f"actuator_gain_error: expected magnitudes < 1, got {list(self.actuator_gain_error)}")
         if self.sensor_delay_steps is not None:
             lo, hi = self.sensor_delay_steps
-            if not 0 <= lo <= hi:
-                raise ConfigError(f"sensor_delay_steps: expected [low, high] with 0 <= low <= high, got {[lo, hi]}")
+            if not 0 <= lo <= hi <= MAX_DELAY_STEPS:
+                raise ConfigError(f"sensor_delay_steps: expected [low, high] with 0 <= low <= high <= "
+                                  f"{MAX_DELAY_STEPS}, got {[lo, hi]}")
         if not 0.0 <= self.active_probability <= 1.0:
             raise ConfigError(f"active_probability: expected a number in [0, 1], got {self.active_probability}")
 

@@ -14,7 +14,10 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from coop_envs import jit
+
 Array = NDArray[np.float64]
+jit.install_compile_notice()
 
 
 @njit(cache=True)

@@ -31,9 +31,11 @@ import pinocchio as pin
 from numba import njit
 from numpy.typing import NDArray
 
+from coop_envs import jit
 from coop_envs.errors import ConfigError
 
 Array = NDArray[np.float64]
+jit.install_compile_notice()
 
 
 class Chain(NamedTuple):

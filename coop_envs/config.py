@@ -2,8 +2,8 @@
 
 Rules: every key must be a field of the target dataclass (an unknown or misspelled key is an error
 naming it and the file); values are checked against the field's type (int, float, bool, str,
-tuples of those, nested dataclasses, ``Optional``, ``Literal``); missing keys take the field's
-default. No code is ever evaluated from YAML.
+tuples of those, nested dataclasses, ``Optional``, ``Literal``; a float must be finite); missing keys
+take the field's default. No code is ever evaluated from YAML.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import importlib.resources
 import math
+import numbers
 import types
 from pathlib import Path
 from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
@@ -83,7 +84,14 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{where}: expected a number, got {type(value).__name__} {value!r}")
-        return float(value)
+        try:
+            out = float(value)
+        except OverflowError:  # an int beyond the float range
+            digits = len(str(value))
+            raise ConfigError(f"{where}: expected a finite number, got an integer of {digits} digits") from None
+        if not math.isfinite(out):
+            raise ConfigError(f"{where}: expected a finite number, got {value!r}")
+        return out
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{where}: expected int, got {type(value).__name__} {value!r}")
@@ -176,6 +184,23 @@ def replace_nested(obj: T, overrides: dict[str, Any], where: str = "overrides") 
     return from_dict(type(obj), base, where)
 
 
+def check_finite(obj: Any, where: str = "") -> None:
+    """Raise ConfigError naming the field unless every number of dataclass ``obj`` (nested dataclasses
+    and tuples included) is finite: NaN or inf in a parameter must not reach the simulation."""
+    for f in dataclasses.fields(obj):
+        _check_finite_value(getattr(obj, f.name), f"{where}{f.name}")
+
+
+def _check_finite_value(value: Any, where: str) -> None:
+    if isinstance(value, numbers.Real) and not isinstance(value, bool | int) and not math.isfinite(value):
+        raise ConfigError(f"{where}: expected a finite number, got {value!r}")
+    if isinstance(value, tuple):
+        for i, v in enumerate(value):
+            _check_finite_value(v, f"{where}[{i}]")
+    elif dataclasses.is_dataclass(value) and not isinstance(value, type):
+        check_finite(value, f"{where}.")
+
+
 def positive(name: str, value: float) -> None:
     """Raise ConfigError unless ``value`` is finite and > 0 (inf and NaN are rejected)."""
     if not (math.isfinite(value) and value > 0):
@@ -190,6 +215,7 @@ def non_negative(name: str, value: float) -> None:
 
 __all__ = [
     "CONFIG_ROOT",
+    "check_finite",
     "from_dict",
     "load_named",
     "load_yaml",

@@ -31,13 +31,15 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numba import njit
 
-from coop_envs import mjcall
+from coop_envs import jit, mjcall
 from coop_envs.mjcall import call_mj_step
 
 if TYPE_CHECKING:
     from coop_envs.params import WallParams
     from coop_envs.physics import CoopPhysics
     from coop_envs.task import RewardWeights, TerminationLimits
+
+jit.install_compile_notice()
 
 # --- int header -------------------------------------------------------------------------------
 I_N, I_IDEAL, I_OBJ_QPOS, I_OBJ_DOF, I_OBJ_BODY, I_NQ, I_NV = 0, 1, 2, 3, 4, 5, 6

@@ -41,7 +41,7 @@ from coop_envs.geometry import (
 )
 from coop_envs.kinematics import grasp_frames, seed_for, solve_ik
 from coop_envs.mjcall import mj_step_address
-from coop_envs.params import URDF_ARMS, SceneParams, load_scene
+from coop_envs.params import URDF_ARMS, SceneParams, check_episode_steps, load_scene
 from coop_envs.physics import CoopPhysics
 from coop_envs.robots import joint_count, layout_overrides
 from coop_envs.scenarios import References, ScenarioConfig, ScenarioReference, load_scenario
@@ -288,10 +288,14 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.__dict__.update(state)
         self._views = self.physics.views()
         self._backup = self.physics.backups()
+        # The reference table is shared read-only (ScenarioReference.table); a copy comes back writeable, a
+        # different Numba type that would compile the core a second time.
+        self._table.setflags(write=False)
 
     # --- scenario ------------------------------------------------------------------------------
     def _set_scenario(self, scenario: str | Path | ScenarioConfig) -> None:
         cfg = scenario if isinstance(scenario, ScenarioConfig) else load_scenario(scenario)
+        check_episode_steps(cfg.duration, self.scene.timestep, cfg.name)
         self.scenario = cfg
         self.reference = ScenarioReference(cfg, self.scene.grasp_points_object(), self.scene.wall.stiffness)
 

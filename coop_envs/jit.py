@@ -5,17 +5,20 @@ so it runs before any ``@njit(cache=True)`` decorator; it imports nothing heavy 
   is not writable, under the user's cache directory (``$XDG_CACHE_HOME`` or ``~/.cache``); with
   neither writable every ``cache=True`` decorator raises at import. Then the cache moves to a
   per-user temporary directory (``NUMBA_CACHE_DIR``), unless the user has set it.
-- :func:`announce_compilation`: the CLI prints one line when Numba starts compiling this package's
-  code (the first run; later runs load the cache and print nothing).
+- :func:`install_compile_notice`: one ``logging`` warning when Numba starts compiling this package's
+  code from Python (the first use; later runs load the cache and say nothing);
+  :func:`announce_compilation`: the CLI's one line instead.
 """
 
 from __future__ import annotations
 
+import logging
 import os
 import sys
 import tempfile
 from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 
@@ -60,21 +63,43 @@ def configure_cache() -> None:
         os.environ["NUMBA_CACHE_DIR"] = str(fallback)
 
 
-def announce_compilation(message: str = "compiling the controller with Numba (first run only, 1-2 minutes)") -> None:
-    """Print ``coop-envs: MESSAGE ...`` to stderr once, when Numba first compiles code of this package."""
+NOTICE = "compiling the controller and env core with Numba (first use only, 1-4 minutes; cached afterwards)"
+logger = logging.getLogger("coop_envs")
+_notice: dict[str, Any] = {"installed": False, "done": False, "emit": None}
+
+
+def install_compile_notice() -> None:
+    """Announce, once per process, that Numba starts compiling this package's code (a cold cache; a
+    warm one loads and says nothing): a ``logging`` WARNING on the ``coop_envs`` logger (shown on stderr
+    when logging is not configured), or the CLI's line (:func:`announce_compilation`). Called at import
+    by the modules defining compiled code (``core``, ``chain``, ``baselines.linalg``, which every
+    other compiled module imports); idempotent."""
+    if _notice["installed"]:
+        return
+    _notice["installed"] = True
     from numba.core import event
 
     class Announce(event.Listener):  # type: ignore[misc]
-        done = False
-
         def on_start(self, ev: event.Event) -> None:
             dispatcher = (ev.data or {}).get("dispatcher")
-            module = getattr(getattr(dispatcher, "py_func", None), "__module__", "") or ""
-            if not self.done and module.startswith("coop_envs"):
-                Announce.done = True
-                print(f"coop-envs: {message} ...", file=sys.stderr, flush=True)
+            func = getattr(dispatcher, "py_func", None)
+            module = getattr(func, "__module__", "") or ""
+            if not _notice["done"] and module.startswith("coop_envs"):
+                _notice["done"] = True
+                emit = _notice["emit"]
+                if emit is None:
+                    logger.warning("coop_envs: %s, starting with %s.%s", NOTICE, module, func.__qualname__)
+                else:
+                    emit()
 
         def on_end(self, ev: event.Event) -> None:
             pass
 
     event.register("numba:compile", Announce())
+
+
+def announce_compilation(message: str = "compiling the controller with Numba (first run only, 1-2 minutes)") -> None:
+    """The CLI's notice: print ``coop-envs: MESSAGE ...`` to stderr once, when Numba first compiles code of
+    this package (instead of :func:`install_compile_notice`'s log record)."""
+    _notice["emit"] = lambda: print(f"coop-envs: {message} ...", file=sys.stderr, flush=True)
+    install_compile_notice()

@@ -31,12 +31,27 @@ from pathlib import Path
 
 import numpy as np
 
-from coop_envs.config import CONFIG_ROOT, load_yaml, non_negative, positive
+from coop_envs.config import CONFIG_ROOT, check_finite, load_yaml, non_negative, positive
 from coop_envs.errors import ConfigError
 
 Vec3 = tuple[float, float, float]
 
 # Arms of example-robot-data's URDFs (coop_envs.robots; the [robots] extra).
+# The smallest physics step [s] (100 kHz), and the most physics steps in an episode: the env tabulates
+# its references per step, (34 + 6N) floats each (at most 560 MB for 6 arms).
+MIN_TIMESTEP = 1e-5
+MAX_EPISODE_STEPS = 1_000_000
+
+
+def check_episode_steps(duration: float, timestep: float, scenario: str) -> None:
+    """Raise ConfigError unless an episode of ``duration`` s takes at most MAX_EPISODE_STEPS steps."""
+    steps = duration / timestep
+    if steps > MAX_EPISODE_STEPS:
+        raise ConfigError(
+            f"scenario {scenario!r}: expected at most {MAX_EPISODE_STEPS} physics steps per episode "
+            f"(duration / timestep), got {steps:.4g} (duration {duration:g} s, timestep {timestep:g} s)"
+        )
+
 URDF_ARMS = ("panda", "ur5")
 ARM_MODELS = ("philips", "ideal", *URDF_ARMS)
 
@@ -195,6 +210,7 @@ class SceneParams:
     ideal_moment_limit: float = 5.0  # [N m], action scale of an ideal EE's commanded moment
 
     def __post_init__(self) -> None:
+        check_finite(self)
         if not 2 <= self.n_arms <= 6:
             raise ConfigError(f"n_arms: expected 2 to 6, got {self.n_arms}")
         if self.arm_model not in ARM_MODELS:
@@ -214,6 +230,8 @@ class SceneParams:
             )
         for name in ("timestep", "ideal_ee_mass", "ideal_ee_inertia", "ideal_force_limit", "ideal_moment_limit"):
             positive(name, getattr(self, name))
+        if self.timestep < MIN_TIMESTEP:
+            raise ConfigError(f"timestep: expected at least {MIN_TIMESTEP:g} s, got {self.timestep!r}")
         if self.timestep > self.weld.solref[0] / 2:
             raise ConfigError(
                 f"timestep: expected at most weld.solref[0] / 2 = {self.weld.solref[0] / 2:g} s (MuJoCo needs the "

@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from coop_envs import core
-from coop_envs.config import non_negative, positive
+from coop_envs.config import check_finite, non_negative, positive
 from coop_envs.errors import ConfigError
 
 Array = NDArray[np.float64]
@@ -59,6 +59,10 @@ class TerminationLimits:
             positive(name, getattr(self, name))
 
 
+# The longest sensor delay [physics steps] (10 s at 1 kHz): the env keeps that many observations.
+MAX_DELAY_STEPS = 10_000
+
+
 @dataclass(frozen=True)
 class SensorNoise:
     """Measurement noise added by the env (MuJoCo's sensor noise attribute does not act).
@@ -82,8 +86,10 @@ class SensorNoise:
     def __post_init__(self) -> None:
         for name in ("force_std", "torque_std", "random_bias_std", "mocap_position_std", "mocap_rotation_std"):
             non_negative(name, getattr(self, name))
-        if isinstance(self.delay_steps, bool) or not isinstance(self.delay_steps, int) or self.delay_steps < 0:
-            raise ConfigError(f"delay_steps: expected an integer >= 0, got {self.delay_steps!r}")
+        check_finite(self)
+        if (isinstance(self.delay_steps, bool) or not isinstance(self.delay_steps, int)
+                or not 0 <= self.delay_steps <= MAX_DELAY_STEPS):
+            raise ConfigError(f"delay_steps: expected an integer from 0 to {MAX_DELAY_STEPS}, got {self.delay_steps!r}")
         if len(self.force_bias) != 3 or len(self.torque_bias) != 3:
             raise ConfigError("force_bias/torque_bias: expected 3 numbers each")
 

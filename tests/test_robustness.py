@@ -68,9 +68,12 @@ def test_render_fps_is_the_step_rate() -> None:
 @pytest.mark.parametrize(
     ("overrides", "message"),
     [
-        ({"object": {"mass": math.inf}}, r"object: mass: expected a positive number, got inf"),
-        ({"wall": {"stiffness": math.inf}}, r"wall: stiffness: expected a positive number, got inf"),
-        ({"object": {"mass": math.nan}}, r"object: mass: expected a positive number, got nan"),
+        ({"object": {"mass": math.inf}}, r"object\.mass: expected a finite number, got inf"),
+        ({"wall": {"stiffness": math.inf}}, r"wall\.stiffness: expected a finite number, got inf"),
+        ({"object": {"mass": math.nan}}, r"object\.mass: expected a finite number, got nan"),
+        ({"object": {"mass": -1.0}}, r"object: mass: expected a positive number, got -1\.0"),
+        ({"gravity": [math.nan, 0.0, 0.0]}, r"gravity\[0\]: expected a finite number, got nan"),
+        ({"timestep": 1e-9}, r"timestep: expected at least 1e-05 s, got 1e-09"),
         ({"timestep": 1.0}, r"timestep: expected at most weld\.solref\[0\] / 2 = 0\.001 s .*got 1\.0"),
     ],
 )
