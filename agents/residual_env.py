@@ -87,8 +87,8 @@ from coop_envs import core
 from coop_envs.arm_model import EE_FRAME, ArmModel
 from coop_envs.chain import chain_from_pinocchio
 from coop_envs.config import from_dict, load_yaml, non_negative, positive, replace_nested
-from coop_envs.env import DEFAULT_SCENARIO, CoopImpedanceEnv, ObservationLayout
-from coop_envs.errors import ConfigError, InvalidActionError
+from coop_envs.env import DEFAULT_SCENARIO, CoopImpedanceEnv, ObservationLayout, as_action
+from coop_envs.errors import ConfigError
 from coop_envs.geometry import orientation_error
 from coop_envs.params import ARM_MODELS, SceneParams, load_scene
 from coop_envs.robots import joint_count, layout_overrides, torque_limits
@@ -820,9 +820,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         """
         if self._needs_reset:
             raise ResetNeeded("Cannot call env.step() before calling env.reset()")
-        a = np.asarray(action, dtype=float)
-        if a.shape != self.action_space.shape or not np.isfinite(a).all():
-            raise InvalidActionError(f"action: expected finite values of shape {self.action_space.shape}, got {a!r}")
+        a = as_action(action, self.action_space.shape)
         np.minimum(np.maximum(a, -1.0, out=self._residual), 1.0, out=self._residual)  # clip (a is finite)
         if self.config.residual == "setpoint" and self._policy is not None:
             self._apply_setpoint()

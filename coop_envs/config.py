@@ -117,6 +117,10 @@ def from_dict(cls: type[T], data: Any, where: str = "") -> T:
         raise ConfigError(
             f"{name}: unknown key {unknown[0]!r} for {cls.__name__}; valid keys: {sorted(fields)}"
         )
+    missing = [k for k, f in fields.items() if k not in data and f.default is dataclasses.MISSING
+               and f.default_factory is dataclasses.MISSING]
+    if missing:
+        raise ConfigError(f"{name}: expected key {missing[0]!r} (required for {cls.__name__}), got keys {sorted(data)}")
     kwargs = {k: _convert(v, hints[k], f"{name}.{k}" if name else k) for k, v in data.items()}
     try:
         return cls(**kwargs)
@@ -147,7 +151,9 @@ def load_yaml(cls: type[T], path: str | Path) -> T:
     except FileNotFoundError as exc:
         raise ConfigError(f"config file not found: {path}") from exc
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: invalid YAML: {exc}") from exc
+        raise ConfigError(f"{path}: expected valid YAML, got: {exc}") from exc
+    except (UnicodeDecodeError, IsADirectoryError) as exc:
+        raise ConfigError(f"{path}: expected a UTF-8 YAML file, got: {exc}") from exc
     return from_dict(cls, data, str(path))
 
 

@@ -118,6 +118,29 @@ def observation_layout(n_arms: int, arm_model: str) -> ObservationLayout:
     return ObservationLayout(slices, start)
 
 
+ACTION_KINDS = "fiu"  # NumPy kinds of an action: float, signed and unsigned integer
+
+
+def as_action(action: Any, shape: tuple[int, ...]) -> Array:
+    """``action`` as a float64 array of ``shape`` with finite entries; raises InvalidActionError otherwise,
+    for complex and boolean arrays too (NumPy would drop an imaginary part or read True as 1)."""
+    try:
+        raw = np.asarray(action)
+    except (TypeError, ValueError) as exc:  # e.g. a ragged sequence
+        raise InvalidActionError(f"action: expected a numeric array of shape {shape}, got {type(action).__name__}"
+                                 ) from exc
+    if raw.dtype.kind not in ACTION_KINDS:
+        raise InvalidActionError(f"action: expected real numbers (float or integer) of shape {shape}, got dtype "
+                                 f"{raw.dtype} ({type(action).__name__})")
+    if raw.shape != shape:
+        raise InvalidActionError(f"action: expected shape {shape}, got {raw.shape}")
+    a = raw.astype(np.float64)
+    bad = np.flatnonzero(~np.isfinite(a))
+    if bad.size:
+        raise InvalidActionError(f"action: expected finite values, got {a[bad].tolist()} at entries {bad.tolist()}")
+    return a
+
+
 def _as_config(cls: type, value: Any, name: str) -> Any:
     """A config dataclass from an instance, a mapping, a YAML path or None (defaults)."""
     if value is None:
@@ -128,7 +151,17 @@ def _as_config(cls: type, value: Any, name: str) -> Any:
         return from_dict(cls, dict(value), name)
     if isinstance(value, str | Path):
         return load_yaml(cls, value)
-    raise InvalidActionError(f"{name}: expected {cls.__name__}, a mapping or a YAML path, got {type(value).__name__}")
+    raise ConfigError(f"{name}: expected {cls.__name__}, a mapping or a YAML path, got {type(value).__name__}")
+
+
+def _check_argument_types(scene_overrides: Any, n_arms: Any, arm_model: Any) -> None:
+    """Raise ConfigError for constructor arguments of the wrong type (before they are merged)."""
+    if scene_overrides is not None and not isinstance(scene_overrides, Mapping):
+        raise ConfigError(f"scene_overrides: expected a mapping or None, got {type(scene_overrides).__name__}")
+    if n_arms is not None and (isinstance(n_arms, bool) or not isinstance(n_arms, int | np.integer)):
+        raise ConfigError(f"n_arms: expected an integer or None, got {n_arms!r}")
+    if arm_model is not None and not isinstance(arm_model, str):
+        raise ConfigError(f"arm_model: expected a name or None, got {arm_model!r}")
 
 
 class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
@@ -170,7 +203,8 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     ) -> None:
         if render_mode not in (None, *self.metadata["render_modes"]):
             modes = self.metadata["render_modes"]
-            raise ValueError(f"render_mode: expected one of {modes} or None, got {render_mode!r}")
+            raise ConfigError(f"render_mode: expected one of {modes} or None, got {render_mode!r}")
+        _check_argument_types(scene_overrides, n_arms, arm_model)
         self.render_mode = render_mode
         params = scene if isinstance(scene, SceneParams) else load_scene(scene)
         overrides = dict(scene_overrides or {})
@@ -294,6 +328,8 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     # --- scenario ------------------------------------------------------------------------------
     def _set_scenario(self, scenario: str | Path | ScenarioConfig) -> None:
+        if not isinstance(scenario, str | Path | ScenarioConfig):
+            raise ConfigError(f"scenario: expected a name, a YAML path or a ScenarioConfig, got {scenario!r}")
         cfg = scenario if isinstance(scenario, ScenarioConfig) else load_scenario(scenario)
         check_episode_steps(cfg.duration, self.scene.timestep, cfg.name)
         self.scenario = cfg
@@ -393,18 +429,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         return info
 
     def _validate_action(self, action: Any) -> Array:
-        try:
-            a = np.asarray(action, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise InvalidActionError(
-                f"action: expected a numeric array of shape {self.action_space.shape}, got {type(action).__name__}"
-            ) from exc
-        if a.shape != self.action_space.shape:
-            raise InvalidActionError(f"action: expected shape {self.action_space.shape}, got {a.shape}")
-        bad = np.flatnonzero(~np.isfinite(a))
-        if bad.size:
-            raise InvalidActionError(f"action: expected finite values, got {a[bad].tolist()} at entries {bad.tolist()}")
-        return a
+        return as_action(action, self.action_space.shape)
 
     def step(
         self, action: NDArray[np.float32]
@@ -444,11 +469,13 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     ) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
         """``step`` through the compiled core: the same results as the reference path, bit for bit."""
         try:
-            a = np.asarray(action, dtype=float)
+            a = np.asarray(action)
         except (TypeError, ValueError):
             a = self._validate_action(action)  # raises with the reference path's message
-        if a.shape != self.action_space.shape:
+        if a.dtype.kind not in ACTION_KINDS or a.shape != self.action_space.shape:
             self._validate_action(action)
+        if a.dtype != np.float64:
+            a = a.astype(np.float64)
         ph = self.physics
         t = ph.data.time
         addr = mj_step_address()

@@ -64,7 +64,7 @@ def test_value_errors_name_the_file(tmp_path: Path) -> None:
 def test_malformed_yaml_and_missing_file(tmp_path: Path) -> None:
     """Invalid YAML and a missing file are ConfigErrors naming the file."""
     path = _write(tmp_path, "wall: {stiffness: [1.0\n")
-    with pytest.raises(ConfigError, match=rf"^{path}: invalid YAML"):
+    with pytest.raises(ConfigError, match=rf"^{path}: expected valid YAML"):
         load_yaml(SceneParams, path)
     with pytest.raises(ConfigError, match=r"config file not found: .*nowhere\.yaml"):
         load_yaml(SceneParams, tmp_path / "nowhere.yaml")
