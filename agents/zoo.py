@@ -37,7 +37,7 @@ def ppo_hyperparams(config: TrainConfig) -> dict[str, Any]:
         "learning_rate": config.learning_rate,
         "gamma": config.gamma,
         "normalize": {"norm_obs": True, "norm_reward": True, "clip_obs": 10.0} if config.normalize else False,
-        "policy_kwargs": {"net_arch": {"pi": arch, "vf": arch}, "log_std_init": config.log_std_init},
+        "policy_kwargs": {"net_arch": {"pi": arch, "vf": list(arch)}, "log_std_init": config.log_std_init},
     }
 
 

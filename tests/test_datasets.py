@@ -118,7 +118,7 @@ def test_record_round_trip(tmp_path: Path, capsys: pytest.CaptureFixture[str], p
     (["--out", "{tmp}/exists-v0"], "expected a new directory"),
     (["--out", "{tmp}/x-v0", "--scenario", "report_translation"], "expected a scenario for arms with joints"),
     (["--out", "{tmp}/x-v0", "--mismatch", "no_such_mismatch"], "no_such_mismatch"),
-    (["--out", "{tmp}/x-v0", "--episodes", "0"], "expected a positive integer"),
+    (["--out", "{tmp}/x-v0", "--episodes", "0"], "expected an integer from 1 to 1000000"),
 ])
 def test_record_bad_input_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str],
                                       message: str) -> None:
