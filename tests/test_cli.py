@@ -82,8 +82,10 @@ BAD_INPUTS = [
     (["evaluate", "--episodes", "0"],
      "coop-envs evaluate: error: argument --episodes: expected an integer from 1 to 1000000, got '0'"),
     (["evaluate", "--episodes", "99999999999999999999"],
-     "coop-envs evaluate: error: argument --episodes: expected an integer from 1 to 1000000, got '99999999999999999999'"),
-    (["bench", "--steps", "0"], "coop-envs bench: error: argument --steps: expected an integer from 1 to 1000000, got '0'"),
+     "coop-envs evaluate: error: argument --episodes: expected an integer from 1 to 1000000, got "
+     "'99999999999999999999'"),
+    (["bench", "--steps", "0"],
+     "coop-envs bench: error: argument --steps: expected an integer from 1 to 1000000, got '0'"),
     (["bench", "--steps", "99999999999999999999999"],
      "coop-envs bench: error: argument --steps: expected an integer from 1 to 1000000, got '99999999999999999999999'"),
     (["render", "--scenario", "wall_all_loops", "--out", "{tmp}/x.png", "--duration", "-1"],
