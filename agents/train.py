@@ -50,6 +50,7 @@ import shutil
 import signal
 import sys
 import time
+import warnings
 import zipfile
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
@@ -373,11 +374,14 @@ def _progress_bar_callback() -> Any:
     """SB3's progress bar with the total the run takes (:func:`learn_steps`), resumed or not (SB3's
     counts the remaining budget, so a run's last rollout took it past 100 %)."""
     from stable_baselines3.common.callbacks import ProgressBarCallback, tqdm  # SB3's tqdm (rich)
+    from tqdm import TqdmExperimentalWarning
 
     class ProgressBar(ProgressBarCallback):  # type: ignore[misc]
         def _on_training_start(self) -> None:
             remaining = self.locals["total_timesteps"] - self.model.num_timesteps
-            self.pbar = tqdm(total=learn_steps(self.model, remaining))
+            with warnings.catch_warnings():  # tqdm.rich is "experimental", as SB3's own bar says nothing of
+                warnings.simplefilter("ignore", TqdmExperimentalWarning)
+                self.pbar = tqdm(total=learn_steps(self.model, remaining))
 
     return ProgressBar()
 
