@@ -6,9 +6,9 @@ wall clock would. Every figure is divided by the raw ``mj_step`` time measured i
 Rows (per physics step, µs, unless stated):
 
 - ``mj_step``: ``mujoco.mj_step`` on the default scene from Python, at the grasp configuration;
-- ``env_step``: ``env.step`` with a zero action on ``gym.make("CoopImpedance-v0")``;
+- ``env_step``: ``env.step`` with a zero action on ``gym.make("CoopImpedance-v1")``;
 - ``act_step``: the cascade's ``policy.act(obs)`` then ``env.step`` through the Gym API;
-- ``residual``: ``gym.make("CoopImpedanceResidual-v0")`` with a zero residual, per physics step
+- ``residual``: ``gym.make("CoopImpedanceResidual-v1")`` with a zero residual, per physics step
   (one decision = ``steps_per_decision`` physics steps), and its decisions per second;
 - ``controller_p50`` / ``controller_p99``: one ``policy.act`` call, percentiles over the steps of ``act_step``.
 
@@ -39,7 +39,7 @@ def _raw_mj_step(steps: int, arm_model: str | None = None) -> float:
     configuration."""
     import mujoco
 
-    env = gym.make("CoopImpedance-v0", arm_model=arm_model)
+    env = gym.make("CoopImpedance-v1", arm_model=arm_model)
     env.reset(seed=0)
     ph = env.unwrapped.physics
     m, d = ph.model, ph.data
@@ -57,7 +57,7 @@ def _raw_mj_step(steps: int, arm_model: str | None = None) -> float:
 
 def _env_zero(fast: bool, steps: int, arm_model: str | None = None) -> float:
     """Mean thread CPU time (µs) of ``env.step(0)`` (resets excluded)."""
-    env = gym.make("CoopImpedance-v0", fast=fast, arm_model=arm_model)
+    env = gym.make("CoopImpedance-v1", fast=fast, arm_model=arm_model)
     zero = np.zeros(env.action_space.shape, np.float32)
     env.reset(seed=0)
     for _ in range(20):  # warm-up (compilation, checker)
@@ -80,7 +80,7 @@ def _act_step(fast: bool, steps: int, arm_model: str | None = None) -> tuple[flo
     from coop_envs.baselines.cascade import CascadePolicy
     from coop_envs.baselines.config import load_controller_config
 
-    env = gym.make("CoopImpedance-v0", fast=fast, arm_model=arm_model)
+    env = gym.make("CoopImpedance-v1", fast=fast, arm_model=arm_model)
     config = load_controller_config(env.unwrapped.scenario.controller).for_scene(env.unwrapped.scene)
     policy = CascadePolicy(config, env.unwrapped.n_arms)
     obs, _ = env.reset(seed=0)
@@ -106,7 +106,7 @@ def _act_step(fast: bool, steps: int, arm_model: str | None = None) -> tuple[flo
 def _residual(fast: bool, steps: int, arm_model: str | None = None) -> float:
     """Mean thread CPU time (µs) per physics step of the residual env (default arms, or ``arm_model``'s)
     with a zero residual."""
-    env = gym.make("CoopImpedanceResidual-v0", fast=fast, arm_model=arm_model)
+    env = gym.make("CoopImpedanceResidual-v1", fast=fast, arm_model=arm_model)
     per = env.unwrapped.steps_per_decision
     zero = np.zeros(env.action_space.shape, np.float32)
     env.reset(seed=0)

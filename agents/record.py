@@ -2,7 +2,7 @@
 
 A dataset holds episodes of one classical controller (``cascade``, ``cascade_pi``, ``cascade_fid``,
 ``cascade_pi_fid``, ``cascade_mfid``, ``cascade_pi_mfid``: :data:`coop_envs.agents.residual_env.ADAPTIVE_BASES`)
-on ``CoopImpedanceResidual-v0`` configured as the from-scratch env at the physics rate
+on ``CoopImpedanceResidual-v1`` configured as the from-scratch env at the physics rate
 (:func:`recording_config`: ``base: none``, ``residual: joint_torque``, one decision per 1 ms physics step,
 no history or identification features). Its action is the whole normalised joint torque the
 controller commands, so that the dataset pairs the learner's observation with the classical
@@ -39,7 +39,7 @@ from coop_envs.errors import CoopEnvsError
 from coop_envs.params import load_scene
 
 RECORD_POLICIES = tuple(ADAPTIVE_BASES)
-ENV_ID = "CoopImpedanceResidual-v0"
+ENV_ID = "CoopImpedanceResidual-v1"
 
 
 def recording_config(scenario: str, mismatch: str, arm_model: str, controller: str | None) -> dict[str, Any]:

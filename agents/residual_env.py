@@ -1,4 +1,4 @@
-"""CoopImpedanceResidual-v0: a learner modulates (or adds a residual to) the cascade controller.
+"""CoopImpedanceResidual-v1: a learner modulates (or adds a residual to) the cascade controller.
 
 Inside, the plant is :class:`coop_envs.env.CoopImpedanceEnv` at 1 kHz (with the plant of a
 :mod:`coop_envs.agents.mismatch` config) on the arms of ``ResidualEnvConfig.arm_model`` (the Philips
@@ -334,7 +334,7 @@ class CurriculumConfig:
 
 @dataclass(frozen=True)
 class ResidualEnvConfig:
-    """Configuration of CoopImpedanceResidual-v0 (see the module docstring); units SI.
+    """Configuration of CoopImpedanceResidual-v1 (see the module docstring); units SI.
 
     ``arm_model``: the arms (``philips``, or ``panda`` / ``ur5`` with the ``[robots]`` extra) in their
     default layout; the base controller models them (``CascadeConfig.for_scene``). ``torque_scale``
@@ -504,6 +504,8 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         arm_model: overrides ``config.arm_model`` (``gym.make(..., arm_model="panda")``).
         variant: overrides ``config.variant``, the base controller's variant (``CoopImpedanceResidual-v0``
             registers ``"thesis"``, the thesis-literal cascade; ``-v1`` the default, ``"robust"``).
+        rest_reset: the plant env's reset into the welds' rest state (``CoopImpedanceEnv``; ``-v0``
+            registers False, the reset of CoopImpedance-v0).
         render_mode: None, ``"rgb_array"`` or ``"human"``: the plant env's, one frame per decision.
     """
 
@@ -520,6 +522,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         render_mode: str | None = None,
         arm_model: str | None = None,
         variant: Literal["robust", "thesis"] | None = None,
+        rest_reset: bool = True,
     ) -> None:
         if render_mode not in (None, *self.metadata["render_modes"]):
             modes = self.metadata["render_modes"]
@@ -535,6 +538,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         self.mismatch: MismatchConfig = source if isinstance(source, MismatchConfig) else load_mismatch(source)
         self.record = record
         self.fast = fast
+        self.rest_reset = rest_reset
         self.scenario = residual_scenario(cfg)
         scene = load_scene()
         self.nominal_scene: SceneParams = replace_nested(
@@ -621,6 +625,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             limits=self.config.limits,
             fast=self.fast,
             render_mode=self.render_mode,
+            rest_reset=self.rest_reset,
         )
         self._apply_gear(env, plant)
         env.reference = ScenarioReference(

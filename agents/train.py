@@ -198,7 +198,7 @@ def worker_env_config(config: TrainConfig, k: int) -> ResidualEnvConfig:
 
 
 def make_vec_env(config: TrainConfig) -> Any:
-    """The training vector env: ``n_envs`` workers of CoopImpedanceResidual-v0, seeded seed + k
+    """The training vector env: ``n_envs`` workers of CoopImpedanceResidual-v1, seeded seed + k
     (Monitor-wrapped), in VecNormalize when ``normalize``."""
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize

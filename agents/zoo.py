@@ -5,11 +5,11 @@
 They are the shipped agent's PPO settings, read from its training config (:data:`SOURCE`,
 ``configs/train/residual_mfid_ppo_fallback.yaml``), so the two never differ: workers, rollout length,
 batch, epochs, learning rate, discount, network, initial log standard deviation, VecNormalize of
-observations and rewards (clipped at 10, the run's discount), and for ``CoopImpedanceResidual-v0`` the
+observations and rewards (clipped at 10, the run's discount), and for ``CoopImpedanceResidual-v1`` the
 run's env config. What ``coop-envs train`` adds and the zoo does not do: the zero-initialised action
 layer (the residual starts at exactly zero), the second training scenario (worker k runs
 ``scenarios[k % 2]``; the zoo's workers all run the first), the do-no-harm model selection, the
-fallback envelope and the wall-time limit. ``CoopImpedance-v0`` (whole joint torques at 1 kHz) takes
+fallback envelope and the wall-time limit. ``CoopImpedance-v1`` (whole joint torques at 1 kHz) takes
 the same PPO settings, a starting point, not a tuned result.
 """
 
@@ -48,8 +48,8 @@ def zoo_hyperparams(name: str = SOURCE) -> dict[str, dict[str, Any]]:
     if config.scenarios:
         env["scenario"] = config.scenarios[0]
     return {
-        "CoopImpedanceResidual-v0": {**ppo_hyperparams(config), "env_kwargs": {"config": env}},
-        "CoopImpedance-v0": ppo_hyperparams(config),
+        "CoopImpedanceResidual-v1": {**ppo_hyperparams(config), "env_kwargs": {"config": env}},
+        "CoopImpedance-v1": ppo_hyperparams(config),
     }
 
 

@@ -105,7 +105,7 @@ def rollout(
     from coop_envs.config import replace_nested
 
     config = replace_nested(load_ideal_config(f"ideal_{approach}"), dict(overrides), "config_overrides")
-    env = gym.make("CoopImpedance-v0", n_arms=n_arms, arm_model="ideal", scenario=scenario).unwrapped
+    env = gym.make("CoopImpedance-v1", n_arms=n_arms, arm_model="ideal", scenario=scenario).unwrapped
     policy = IdealImpedancePolicy(config, n_arms, compiled=path != "numpy")
     duration = env.scenario.duration if horizon is None else min(horizon, env.scenario.duration)
     steps = max(round(duration / env.dt), 1)

@@ -1,8 +1,10 @@
 """coop-envs: Gymnasium environments for cooperative manipulation with impedance control.
 
-Importing the package registers ``CoopImpedance-v0`` and ``CoopImpedanceResidual-v0`` (the
-residual-RL env of ``coop_envs.agents.residual_env``; it needs no torch or stable-baselines3) with
-Gymnasium's ``register``, the mechanism Gymnasium documents. Gymnasium 1.x has no plugin entry
+Importing the package registers ``CoopImpedance-v1`` and ``CoopImpedanceResidual-v1`` (the
+residual-RL env of ``coop_envs.agents.residual_env``; it needs no torch or stable-baselines3), and their
+previous versions ``-v0`` (docs/versioning.md: v1 resets into the welds' rest state, observes the ideal
+arms at one instant, and the residual env's base is the robust cascade), with Gymnasium's ``register``,
+the mechanism Gymnasium documents. Gymnasium 1.x has no plugin entry
 points, so a process that never imports the package (a ``SubprocVecEnv`` worker started with spawn or
 forkserver, a Ray worker) finds the ids through their module-qualified form,
 ``gym.make("coop_envs:CoopImpedanceResidual-v0")``, which imports the package first.
@@ -18,17 +20,22 @@ from coop_envs import gl, jit
 
 __version__ = "0.1.0"
 
-ENV_IDS = {
-    "CoopImpedance-v0": "coop_envs.env:CoopImpedanceEnv",
-    "CoopImpedanceResidual-v0": "coop_envs.agents.residual_env:CoopImpedanceResidualEnv",
+_ENV = "coop_envs.env:CoopImpedanceEnv"
+_RESIDUAL = "coop_envs.agents.residual_env:CoopImpedanceResidualEnv"
+# id -> (entry point, the version's constructor defaults); the newest version takes the class defaults.
+ENV_IDS: dict[str, tuple[str, dict[str, object]]] = {
+    "CoopImpedance-v1": (_ENV, {}),
+    "CoopImpedance-v0": (_ENV, {"rest_reset": False, "same_instant_ee": False}),
+    "CoopImpedanceResidual-v1": (_RESIDUAL, {}),
+    "CoopImpedanceResidual-v0": (_RESIDUAL, {"variant": "thesis", "rest_reset": False}),
 }
 
 
 def register_envs() -> None:
     """Register the suite's env ids with Gymnasium (idempotent)."""
-    for env_id, entry_point in ENV_IDS.items():
+    for env_id, (entry_point, kwargs) in ENV_IDS.items():
         if env_id not in registry:
-            register(id=env_id, entry_point=entry_point)
+            register(id=env_id, entry_point=entry_point, kwargs=kwargs)
 
 
 gl.choose_backend()

@@ -1,4 +1,4 @@
-"""The compiled per-step core of CoopImpedance-v0 (Numba): everything ``env.step`` does around ``mj_step``.
+"""The compiled per-step core of CoopImpedance-v1 (Numba): everything ``env.step`` does around ``mj_step``.
 
 One call before ``mj_step`` (:func:`pre_step`: action check and clip, wall force, disturbance, actuator
 commands, state backup) and one after (:func:`post_step`: divergence check, measured wrenches, the

@@ -1,4 +1,4 @@
-"""CoopImpedance-v0: the Gymnasium environment (physics + scenario task + observation/reward).
+"""CoopImpedance-v1: the Gymnasium environment (physics + scenario task + observation/reward).
 
 Action: normalised actuator commands in [-1, 1]^(6N), scaled by ``SceneParams.action_scale()``
 (the joint torque limits of each Philips arm, or the force/moment limits of an ideal EE); values

@@ -1,4 +1,4 @@
-"""Tests of the residual-RL layer: CoopImpedanceResidual-v0, the mismatch suite, training and evaluation."""
+"""Tests of the residual-RL layer: CoopImpedanceResidual-v1, the mismatch suite, training and evaluation."""
 
 from __future__ import annotations
 
@@ -45,7 +45,7 @@ TINY = TrainConfig(
 
 @pytest.mark.parametrize("residual", ["ee_wrench", "joint_torque"])
 def test_zero_residual_equals_cascade(residual: str) -> None:
-    """A zero residual gives exactly the cascade's rollout on CoopImpedance-v0 (torques, wrenches, forces)."""
+    """A zero residual gives exactly the cascade's rollout on CoopImpedance-v1 (torques, wrenches, forces)."""
     config = ResidualEnvConfig(residual=residual)
     env = CoopImpedanceResidualEnv(config, record=True)
     ours = episode(env, lambda obs: np.zeros(env.action_space.shape, np.float32), 7)
@@ -57,8 +57,8 @@ def test_zero_residual_equals_cascade(residual: str) -> None:
 
 
 def test_check_env_passes() -> None:
-    """Gymnasium's check_env (warnings as errors) and SB3's pass for CoopImpedanceResidual-v0."""
-    env = gym.make("CoopImpedanceResidual-v0", mismatch="randomized")
+    """Gymnasium's check_env (warnings as errors) and SB3's pass for CoopImpedanceResidual-v1."""
+    env = gym.make("CoopImpedanceResidual-v1", mismatch="randomized")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         gym_check_env(env.unwrapped, skip_render_check=True)

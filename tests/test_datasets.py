@@ -38,8 +38,8 @@ def _short_scenario(tmp_path: Path) -> Path:
 
 @pytest.mark.parametrize("fast", [True, False], ids=["fast", "reference"])
 def test_base_env_reset_and_step_infos_have_one_structure(fast: bool) -> None:
-    """CoopImpedance-v0: reset's info has step's keys and value types; the episode is not ending."""
-    env = gym.make("CoopImpedance-v0", fast=fast)
+    """CoopImpedance-v1: reset's info has step's keys and value types; the episode is not ending."""
+    env = gym.make("CoopImpedance-v1", fast=fast)
     _, reset_info = env.reset(seed=0)
     _, _, _, _, step_info = env.step(np.zeros(env.action_space.shape, np.float32))
     assert _structure(reset_info) == _structure(step_info)
@@ -50,9 +50,9 @@ def test_base_env_reset_and_step_infos_have_one_structure(fast: bool) -> None:
 
 @pytest.mark.parametrize("record", [False, True], ids=["plain", "record"])
 def test_residual_env_reset_and_step_infos_have_one_structure(record: bool) -> None:
-    """CoopImpedanceResidual-v0: reset's info has step's keys (reward terms by name, zero at reset), the
+    """CoopImpedanceResidual-v1: reset's info has step's keys (reward terms by name, zero at reset), the
     inner env's state at reset, no termination reason, no warnings."""
-    env = gym.make("CoopImpedanceResidual-v0", record=record)
+    env = gym.make("CoopImpedanceResidual-v1", record=record)
     _, reset_info = env.reset(seed=0)
     _, _, _, _, step_info = env.step(np.zeros(env.action_space.shape, np.float32))
     assert reset_info.keys() == step_info.keys()

@@ -1,4 +1,4 @@
-"""Tests of the Gymnasium environment CoopImpedance-v0: API conformance, determinism, bad input,
+"""Tests of the Gymnasium environment CoopImpedance-v1: API conformance, determinism, bad input,
 divergence handling and headless rendering."""
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ N_ACTIONS = 12
 @pytest.fixture
 def env() -> Iterator[CoopImpedanceEnv]:
     """The default environment, reset with seed 0."""
-    e = gym.make("CoopImpedance-v0").unwrapped
+    e = gym.make("CoopImpedance-v1").unwrapped
     e.reset(seed=0)
     yield e
     e.close()
@@ -75,7 +75,7 @@ def _random_actions(seed: int, n: int, scale: float = 0.05) -> np.ndarray:
 
 # --- API conformance -----------------------------------------------------------------------------
 @pytest.mark.parametrize(
-    ("env_id", "scenario"), [("CoopImpedance-v0", s) for s in SAMPLE_SCENARIOS] + [(r, None) for r in REGISTERED]
+    ("env_id", "scenario"), [("CoopImpedance-v1", s) for s in SAMPLE_SCENARIOS] + [(r, None) for r in REGISTERED]
 )
 def test_gymnasium_and_sb3_check_env(env_id: str, scenario: str | None) -> None:
     """Gymnasium's and SB3's env checkers pass with every warning turned into an error."""
@@ -90,23 +90,23 @@ def test_gymnasium_and_sb3_check_env(env_id: str, scenario: str | None) -> None:
 
 
 def test_make_with_module_prefix_in_fresh_process() -> None:
-    """gym.make("coop_envs:CoopImpedance-v0") works without importing coop_envs first."""
+    """gym.make("coop_envs:CoopImpedance-v1") works without importing coop_envs first."""
     code = (
         "import sys, gymnasium as gym\n"
         "assert 'coop_envs' not in sys.modules\n"
-        "env = gym.make('coop_envs:CoopImpedance-v0')\n"
+        "env = gym.make('coop_envs:CoopImpedance-v1')\n"
         "obs, _ = env.reset(seed=0)\n"
         "obs, *_ = env.step(env.action_space.sample())\n"
         "print(obs.shape)\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
-    size = gym.make("CoopImpedance-v0").observation_space.shape[0]
+    size = gym.make("CoopImpedance-v1").observation_space.shape[0]
     assert out.stdout.strip() == f"({size},)"
 
 
 def test_seeded_rollouts_are_bit_identical() -> None:
     """Two rollouts with the same seed and actions give bit-identical observations and rewards."""
-    e = gym.make("CoopImpedance-v0")
+    e = gym.make("CoopImpedance-v1")
     actions = _random_actions(3, 50)
     obs_a, rew_a = _rollout(e, 7, actions)
     obs_b, rew_b = _rollout(e, 7, actions)
@@ -177,7 +177,7 @@ def _assert_untouched_and_working(e: CoopImpedanceEnv, before: tuple[np.ndarray,
     """The state equals ``before`` and a valid step from it matches a clean env's step bit for bit."""
     after = _state(e)
     assert np.array_equal(after[0], before[0]) and np.array_equal(after[1], before[1]) and after[2] == before[2]
-    clean = gym.make("CoopImpedance-v0").unwrapped
+    clean = gym.make("CoopImpedance-v1").unwrapped
     clean.reset(seed=0)
     a = _random_actions(6, 1)[0]
     assert np.array_equal(e.step(a)[0], clean.step(a)[0])
@@ -210,7 +210,7 @@ def test_out_of_range_action_is_clipped(env: CoopImpedanceEnv) -> None:
     """Entries outside [-1, 1] are clipped, counted in info, and act exactly like the clipped action."""
     action = _random_actions(8, 1)[0]
     action[[0, 6]] = (3.0, -7.5)
-    clean = gym.make("CoopImpedance-v0").unwrapped
+    clean = gym.make("CoopImpedance-v1").unwrapped
     clean.reset(seed=0)
     obs, reward, *_, info = env.step(action)
     obs_c, reward_c, *_, info_c = clean.step(np.clip(action, -1.0, 1.0))
@@ -231,7 +231,7 @@ def test_step_before_reset_raises() -> None:
 def test_unknown_scenario_lists_valid_names(env: CoopImpedanceEnv) -> None:
     """An unknown scenario, in the constructor or in reset(options), is an error listing the valid names."""
     with pytest.raises(UnknownNameError, match=r"'nope'.*free_motion_internal.*wall_all_loops"):
-        gym.make("CoopImpedance-v0", scenario="nope")
+        gym.make("CoopImpedance-v1", scenario="nope")
     before = _state(env)
     with pytest.raises(UnknownNameError, match=r"'nope'.*free_motion_internal.*wall_all_loops"):
         env.reset(options={"scenario": "nope"})
@@ -335,7 +335,7 @@ def test_render_rgb_array_headless() -> None:
     """rgb_array rendering with MUJOCO_GL=osmesa gives a non-constant (480, 640, 3) uint8 image."""
     code = (
         "import gymnasium as gym, numpy as np, coop_envs\n"
-        "env = gym.make('CoopImpedance-v0', render_mode='rgb_array')\n"
+        "env = gym.make('CoopImpedance-v1', render_mode='rgb_array')\n"
         "env.reset(seed=0)\n"
         "img = env.render()\n"
         "print(img.shape, img.dtype, int(img.min()), int(img.max()), len(np.unique(img.reshape(-1, 3), axis=0)))\n"

@@ -90,14 +90,14 @@ def _fuzz_actions(env: gym.Env, action: Any) -> None:
 
 @pytest.fixture(scope="module")
 def base_env() -> gym.Env:
-    env = gym.make("CoopImpedance-v0").unwrapped
+    env = gym.make("CoopImpedance-v1").unwrapped
     env.reset(seed=0)
     return env
 
 
 @pytest.fixture(scope="module")
 def residual_env() -> gym.Env:
-    env = gym.make("CoopImpedanceResidual-v0").unwrapped
+    env = gym.make("CoopImpedanceResidual-v1").unwrapped
     env.reset(seed=0)
     return env
 
@@ -105,7 +105,7 @@ def residual_env() -> gym.Env:
 @settings(max_examples=250)
 @given(data=st.data())
 def test_base_env_actions(base_env: gym.Env, data: st.DataObject) -> None:
-    """CoopImpedance-v0 refuses complex, boolean, non-numeric, wrong-shape and non-finite actions with
+    """CoopImpedance-v1 refuses complex, boolean, non-numeric, wrong-shape and non-finite actions with
     InvalidActionError and steps on every real finite one (clipped) to a finite observation."""
     _fuzz_actions(base_env, data.draw(_actions(base_env.action_space.shape)))
 
@@ -113,7 +113,7 @@ def test_base_env_actions(base_env: gym.Env, data: st.DataObject) -> None:
 @settings(max_examples=60)
 @given(data=st.data())
 def test_residual_env_actions(residual_env: gym.Env, data: st.DataObject) -> None:
-    """CoopImpedanceResidual-v0: the same rule."""
+    """CoopImpedanceResidual-v1: the same rule."""
     _fuzz_actions(residual_env, data.draw(_actions(residual_env.action_space.shape)))
 
 
@@ -147,10 +147,10 @@ MAKE_KWARGS = st.fixed_dictionaries({}, optional={
 @settings(max_examples=40)
 @given(kwargs=MAKE_KWARGS)
 def test_make_kwargs_and_scene_overrides(kwargs: dict[str, Any]) -> None:
-    """gym.make("CoopImpedance-v0", **kwargs) either refuses the arguments with the package's error, or
+    """gym.make("CoopImpedance-v1", **kwargs) either refuses the arguments with the package's error, or
     builds an env whose reset and first steps are finite (no silent NaN from a parameter)."""
     try:
-        env = gym.make("CoopImpedance-v0", **kwargs)
+        env = gym.make("CoopImpedance-v1", **kwargs)
         obs, _ = env.reset(seed=0)
     except CoopEnvsError as exc:
         _assert_clean(exc)

@@ -14,7 +14,7 @@ from coop_envs.baselines.ideal import IdealImpedanceConfig, IdealImpedancePolicy
 from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-import coop_envs  # noqa: F401 - registers CoopImpedance-v0
+import coop_envs  # noqa: F401 - registers CoopImpedance-v1
 from coop_envs.errors import ConfigError
 
 
@@ -25,7 +25,7 @@ def _tight_solver_rollout(n_arms: int, approach: str, horizon: float) -> tuple[n
     From the settled (v1) reset the N = 2 internal wrenches of the two approaches agree to 6e-12 N
     until 0.52 s and then differ by 2.4e-7 N (f_x of both arms; positions still agree to 3e-16 m):
     measured, cause not isolated (issue 25 report)."""
-    env = gym.make("CoopImpedance-v0", n_arms=n_arms, arm_model="ideal", scenario="report_translation",
+    env = gym.make("CoopImpedance-v1", n_arms=n_arms, arm_model="ideal", scenario="report_translation",
                    rest_reset=False).unwrapped
     env.physics.model.opt.tolerance = 1e-12
     env.physics.model.opt.iterations = 1000
@@ -83,7 +83,7 @@ def test_ideal_env_passes_check_env(n_arms: int) -> None:
     """N = 3 and N = 4 ideal envs pass Gymnasium's check_env (warnings as errors) and SB3's check_env."""
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        env = gym.make("CoopImpedance-v0", n_arms=n_arms, arm_model="ideal", scenario="report_rotation_step")
+        env = gym.make("CoopImpedance-v1", n_arms=n_arms, arm_model="ideal", scenario="report_rotation_step")
         # Rendering needs an OpenGL backend: tested headless in a subprocess by test_env.py.
         check_env(env.unwrapped, skip_render_check=True)
         sb3_check_env(env.unwrapped, warn=True)
@@ -92,7 +92,7 @@ def test_ideal_env_passes_check_env(n_arms: int) -> None:
 
 def test_predict_batch_matches_act() -> None:
     """predict on a batch of two equal observations gives the clipped act() action for each."""
-    env = gym.make("CoopImpedance-v0", n_arms=4, arm_model="ideal", scenario="report_rotation_step").unwrapped
+    env = gym.make("CoopImpedance-v1", n_arms=4, arm_model="ideal", scenario="report_rotation_step").unwrapped
     obs, _ = env.reset(seed=0)
     policy = IdealImpedancePolicy(IdealImpedanceConfig(approach="allocator"), 4)
     single = np.clip(policy.act(obs), -1.0, 1.0)

@@ -104,8 +104,8 @@ def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_envs_register_whichever_is_imported_first() -> None:
     """gym.make finds both env ids whether coop_envs or gymnasium is imported first, and via "coop_envs:ID"."""
     for script in ("import coop_envs\nimport gymnasium as gym", "import gymnasium as gym\nimport coop_envs",
-                   "import gymnasium as gym\ngym.make('coop_envs:CoopImpedance-v0')"):
-        check = script + "\nprint(all(i in gym.registry for i in ('CoopImpedance-v0', 'CoopImpedanceResidual-v0')))"
+                   "import gymnasium as gym\ngym.make('coop_envs:CoopImpedance-v1')"):
+        check = script + "\nprint(all(i in gym.registry for i in ('CoopImpedance-v1', 'CoopImpedanceResidual-v1')))"
         out = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True, timeout=300, check=True)
         assert out.stdout.strip() == "True", script
 

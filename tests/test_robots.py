@@ -141,7 +141,7 @@ def test_mass_factor_scales_both_models() -> None:
 @pytest.mark.parametrize("arm_model", ROBOTS)
 def test_env_checkers_pass(arm_model: str) -> None:
     """Gymnasium's and SB3's env checkers pass on gym.make(..., arm_model=...) with warnings as errors."""
-    e = gym.make("CoopImpedance-v0", arm_model=arm_model).unwrapped
+    e = gym.make("CoopImpedance-v1", arm_model=arm_model).unwrapped
     nj = robots.joint_count(arm_model)
     assert e.action_space.shape == (2 * nj,)
     assert e.obs_layout.slices["q"] == slice(0, 2 * nj)
@@ -408,11 +408,11 @@ def test_zero_residual_equals_the_cascade_on_the_plain_env(arm_model: str, resid
 def test_residual_env_checkers_pass_and_sizes_follow_nj(
     arm_model: str, residual: str, torque_channel: bool, size: int
 ) -> None:
-    """Gymnasium's and SB3's checkers pass on gym.make(CoopImpedanceResidual-v0, arm_model=...); sizes follow nj."""
+    """Gymnasium's and SB3's checkers pass on gym.make(CoopImpedanceResidual-v1, arm_model=...); sizes follow nj."""
     from coop_envs.agents.residual_env import action_size, residual_observation_layout
 
     config = {"residual": residual, "torque_channel": torque_channel}
-    e = gym.make("CoopImpedanceResidual-v0", arm_model=arm_model, config=config).unwrapped
+    e = gym.make("CoopImpedanceResidual-v1", arm_model=arm_model, config=config).unwrapped
     nj = robots.joint_count(arm_model)
     assert e.action_space.shape == (action_size(e.config, 2, nj),) == (size,)
     for part in ("q", "qd", "base_action", "gravity_deficit"):

@@ -128,8 +128,16 @@ def test_mass_dead_zone_is_a_threshold_not_a_shrinkage() -> None:
     assert kernel._mass_compensation(fp, fid, 6) == 0.0
 
 
-def test_residual_env_defaults_to_the_robust_base_and_v0_variant_is_thesis() -> None:
-    env = CoopImpedanceResidualEnv()
-    assert env.controller_config.orientation_error == "log"
-    assert CoopImpedanceResidualEnv(variant="thesis").controller_config.orientation_error == "thesis"
+def test_version_ids_select_the_base_and_the_reset() -> None:
+    """-v1 (the class defaults): the robust base and the rest reset; -v0: the thesis-literal base and the
+    previous reset (docs/versioning.md)."""
+    import gymnasium as gym
+
+    v0, v1 = gym.make("CoopImpedanceResidual-v0").unwrapped, gym.make("CoopImpedanceResidual-v1").unwrapped
     assert ResidualEnvConfig().variant == "robust"
+    assert CoopImpedanceResidualEnv().controller_config.orientation_error == "log"
+    assert v1.controller_config.orientation_error == "log" and v1.rest_reset and v1.inner.rest_reset
+    assert v0.controller_config.orientation_error == "thesis" and not v0.inner.rest_reset
+    assert v0.controller_config.motion.joint_stiffness == 0.0
+    p0, p1 = gym.make("CoopImpedance-v0").unwrapped, gym.make("CoopImpedance-v1").unwrapped
+    assert not p0.rest_reset and not p0.same_instant_ee and p1.rest_reset and p1.same_instant_ee

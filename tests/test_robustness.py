@@ -30,17 +30,17 @@ import gymnasium as gym
 import coop_envs
 from gymnasium.utils.env_checker import check_env
 backend = os.environ["MUJOCO_GL"]
-env = gym.make("CoopImpedance-v0", render_mode="rgb_array")
+env = gym.make("CoopImpedance-v1", render_mode="rgb_array")
 env.reset(seed=0)
 image = env.render()
 assert image.shape == (480, 640, 3) and image.std() > 10.0, image.std()
 with warnings.catch_warnings(record=True) as caught:
     warnings.simplefilter("always")
-    human = gym.make("CoopImpedance-v0", render_mode="human")
+    human = gym.make("CoopImpedance-v1", render_mode="human")
     human.reset(seed=0)
     assert human.render() is None
 assert any("no display" in str(w.message) for w in caught)
-check_env(gym.make("CoopImpedance-v0").unwrapped)  # default arguments: re-makes and renders every mode
+check_env(gym.make("CoopImpedance-v1").unwrapped)  # default arguments: re-makes and renders every mode
 print("ok", backend)
 """
 
@@ -156,7 +156,7 @@ def test_envs_pickle_and_continue_identically(make: Any) -> None:
 
 def test_rollout_accepts_an_env_from_gym_make() -> None:
     """baselines.evaluate.rollout runs on a gym.make env (wrappers included) like on the bare env."""
-    wrapped = gym.make("CoopImpedance-v0", scenario="free_motion_internal")
+    wrapped = gym.make("CoopImpedance-v1", scenario="free_motion_internal")
     bare = CoopImpedanceEnv(scenario="free_motion_internal")
     config = load_controller_config(bare.scenario.controller)
     a = rollout(wrapped, CascadePolicy(config, 2), seed=0)

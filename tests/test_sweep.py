@@ -170,7 +170,7 @@ def test_core_package_and_gym_make_never_import_ray() -> None:
     """Importing coop_envs, both gym.make calls, the CLI parser and even agents.sweep leave Ray unimported."""
     code = (
         "import sys, gymnasium as gym, coop_envs\n"
-        "gym.make('CoopImpedance-v0'); gym.make('CoopImpedanceResidual-v0')\n"
+        "gym.make('CoopImpedance-v1'); gym.make('CoopImpedanceResidual-v1')\n"
         "from coop_envs.cli import build_parser; build_parser()\n"
         "import coop_envs.agents.sweep\n"
         "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('ray', 'optuna'))\n"

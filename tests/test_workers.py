@@ -41,12 +41,12 @@ if __name__ == "__main__":
 
 def test_spawned_subproc_workers_need_the_module_qualified_id(tmp_path: Path) -> None:
     """SB3 SubprocVecEnv workers started with spawn, in a program that never imports coop_envs, make and
-    step "coop_envs:CoopImpedanceResidual-v0" (Gymnasium imports the module before looking the id up).
+    step "coop_envs:CoopImpedanceResidual-v1" (Gymnasium imports the module before looking the id up).
     The bare id fails there: Gymnasium 1.x loads no plugins (the cause the docs give for the form)."""
-    size = gym.make("CoopImpedanceResidual-v0").observation_space.shape[0]
+    size = gym.make("CoopImpedanceResidual-v1").observation_space.shape[0]
     script = tmp_path / "spawn_workers.py"
     script.write_text(SPAWN_WORKERS)
-    out = subprocess.run([sys.executable, str(script), "CoopImpedance-v0", "1", "coop_envs:CoopImpedanceResidual-v0",
+    out = subprocess.run([sys.executable, str(script), "CoopImpedance-v1", "1", "coop_envs:CoopImpedanceResidual-v1",
                           "2"], capture_output=True, text=True, timeout=900, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-3000:]
     bare, qualified = out.stdout.strip().splitlines()[-2:]
@@ -58,7 +58,7 @@ def _signatures() -> dict[str, int]:
     return {name: len(fn.signatures) for name, fn in vars(core).items() if hasattr(fn, "signatures")}
 
 
-@pytest.mark.parametrize("env_id", ["CoopImpedance-v0", "CoopImpedanceResidual-v0"])
+@pytest.mark.parametrize("env_id", ["CoopImpedance-v1", "CoopImpedanceResidual-v1"])
 def test_deepcopied_env_steps_with_the_compiled_specialisations(env_id: str) -> None:
     """A deepcopy'd env (mid-episode, stepped without a reset) calls the compiled core with the argument
     types of the original: no new Numba specialisation (the reference table stays read-only), and the

@@ -13,7 +13,7 @@ import yaml
 from coop_envs.agents.train import load_train_config
 
 ZOO_STEPS = 1024  # one PPO rollout (2 workers x 512 steps) and its update
-ENV_ID = "CoopImpedanceResidual-v0"
+ENV_ID = "CoopImpedanceResidual-v1"
 
 
 def test_zoo_hyperparams_are_the_shipped_agents_ppo_settings() -> None:
@@ -22,7 +22,7 @@ def test_zoo_hyperparams_are_the_shipped_agents_ppo_settings() -> None:
     from coop_envs.agents.zoo import SOURCE, hyperparams
 
     config = load_train_config(SOURCE)
-    assert set(hyperparams) == {"CoopImpedance-v0", ENV_ID}
+    assert set(hyperparams) == {"CoopImpedance-v1", ENV_ID}
     for entry in hyperparams.values():
         assert (entry["n_envs"], entry["n_steps"], entry["batch_size"], entry["n_epochs"]) == (
             config.n_envs, config.n_steps, config.batch_size, config.n_epochs)
@@ -32,7 +32,7 @@ def test_zoo_hyperparams_are_the_shipped_agents_ppo_settings() -> None:
         assert bool(entry["normalize"]) == config.normalize
     env = hyperparams[ENV_ID]["env_kwargs"]["config"]
     assert env["base"] == config.env.base == "cascade_pi_mfid" and env["scenario"] == config.scenarios[0]
-    assert "env_kwargs" not in hyperparams["CoopImpedance-v0"]
+    assert "env_kwargs" not in hyperparams["CoopImpedance-v1"]
 
 
 @pytest.mark.zoo
