@@ -58,8 +58,8 @@ nav:
   - Getting started: getting_started.md
   - Installation: install.md
   - Environments:
-      - CoopImpedance-v0: envs/CoopImpedance-v0.md
-      - CoopImpedanceResidual-v0: envs/CoopImpedanceResidual-v0.md
+      - CoopImpedance-v1: envs/CoopImpedance-v0.md
+      - CoopImpedanceResidual-v1: envs/CoopImpedanceResidual-v0.md
       - Versioning: versioning.md
   - Scenarios and the thesis:
       - Scenarios: scenarios.md
@@ -72,8 +72,8 @@ nav:
       - Residual RL: residual_rl.md
       - Evaluation statistics: statistics.md
       - The plant-aware oracle: oracle.md
-      # - Datasets (Minari): datasets.md      # added by the clients engineer's branch
-      # - rl-zoo3: zoo.md                     # added by the clients engineer's branch
+      - Datasets (Minari): datasets.md
+      - rl-zoo3: zoo.md
   - N arms and the allocator:
       - N arms: n_arms.md
       - Allocator study: allocator_study.md

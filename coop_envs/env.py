@@ -1,4 +1,4 @@
-"""CoopImpedance-v0: the Gymnasium environment (physics + scenario task + observation/reward).
+"""CoopImpedance-v1: the Gymnasium environment (physics + scenario task + observation/reward).
 
 Action: normalised actuator commands in [-1, 1]^(6N), scaled by ``coop_envs.scene.action_scale(scene)``
 (the joint torque limits of each Philips arm, or the force/moment limits of an ideal EE); values
@@ -29,17 +29,14 @@ from numpy.typing import NDArray
 from coop_envs import allocator, core, gl, mjwarnings, observation, rendering
 from coop_envs.arm_model import ArmModel, scene_arm_models
 from coop_envs.config import from_dict, load_yaml, replace_nested
-from coop_envs.errors import InvalidActionError
+from coop_envs.errors import ConfigError, InvalidActionError
 from coop_envs.geometry import (
-    grasp_matrix,
-    grasp_pinv,
-    matrix_to_quat,
     rotvec_to_matrix,
 )
-from coop_envs.kinematics import grasp_frames, seed_for, solve_ik
+from coop_envs.kinematics import place_at_grasps
 from coop_envs.mjcall import mj_step_address
 from coop_envs.observation import MEASURED_PARTS, ObservationLayout, observation_layout  # noqa: F401 (re-exported)
-from coop_envs.params import URDF_ARMS, SceneParams, load_scene
+from coop_envs.params import URDF_ARMS, SceneParams, check_episode_steps, load_scene
 from coop_envs.physics import CoopPhysics
 from coop_envs.robots import layout_overrides
 from coop_envs.scenarios import References, ScenarioConfig, ScenarioReference, load_scenario
@@ -49,12 +46,34 @@ from coop_envs.task import (
     SensorNoise,
     TerminationLimits,
     termination_reason,
-    validate_action,
 )
 
 Array = NDArray[np.float64]
 
 DEFAULT_SCENARIO = "wall_all_loops"
+
+
+ACTION_KINDS = "fiu"  # NumPy kinds of an action: float, signed and unsigned integer
+
+
+def as_action(action: Any, shape: tuple[int, ...]) -> Array:
+    """``action`` as a float64 array of ``shape`` with finite entries; raises InvalidActionError otherwise,
+    for complex and boolean arrays too (NumPy would drop an imaginary part or read True as 1)."""
+    try:
+        raw = np.asarray(action)
+    except (TypeError, ValueError) as exc:  # e.g. a ragged sequence
+        raise InvalidActionError(f"action: expected a numeric array of shape {shape}, got {type(action).__name__}"
+                                 ) from exc
+    if raw.dtype.kind not in ACTION_KINDS:
+        raise InvalidActionError(f"action: expected real numbers (float or integer) of shape {shape}, got dtype "
+                                 f"{raw.dtype} ({type(action).__name__})")
+    if raw.shape != shape:
+        raise InvalidActionError(f"action: expected shape {shape}, got {raw.shape}")
+    a = raw.astype(np.float64)
+    bad = np.flatnonzero(~np.isfinite(a))
+    if bad.size:
+        raise InvalidActionError(f"action: expected finite values, got {a[bad].tolist()} at entries {bad.tolist()}")
+    return a
 
 
 def _as_config(cls: type, value: Any, name: str) -> Any:
@@ -67,7 +86,17 @@ def _as_config(cls: type, value: Any, name: str) -> Any:
         return from_dict(cls, dict(value), name)
     if isinstance(value, str | Path):
         return load_yaml(cls, value)
-    raise InvalidActionError(f"{name}: expected {cls.__name__}, a mapping or a YAML path, got {type(value).__name__}")
+    raise ConfigError(f"{name}: expected {cls.__name__}, a mapping or a YAML path, got {type(value).__name__}")
+
+
+def _check_argument_types(scene_overrides: Any, n_arms: Any, arm_model: Any) -> None:
+    """Raise ConfigError for constructor arguments of the wrong type (before they are merged)."""
+    if scene_overrides is not None and not isinstance(scene_overrides, Mapping):
+        raise ConfigError(f"scene_overrides: expected a mapping or None, got {type(scene_overrides).__name__}")
+    if n_arms is not None and (isinstance(n_arms, bool) or not isinstance(n_arms, int | np.integer)):
+        raise ConfigError(f"n_arms: expected an integer or None, got {n_arms!r}")
+    if arm_model is not None and not isinstance(arm_model, str):
+        raise ConfigError(f"arm_model: expected a name or None, got {arm_model!r}")
 
 
 class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
@@ -85,6 +114,11 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         width, height: rendered image size (pixels).
         all_internal_wrench_definitions: also report definitions 2 (De Pascali, R29) and 3 (Erhart &
             Hirche, R26/R27) of the internal wrench in ``info`` (see :meth:`internal_wrench_definitions`).
+        rest_reset: reset into the rest state of the soft welds (:meth:`CoopPhysics.settle`: the held
+            object does not accelerate at t = 0); False: the v0 reset (unstrained welds under the holding
+            torques, which accelerate the object at t = 0).
+        same_instant_ee: ideal arms' EE pose and twist in the observation of qpos/qvel's instant, the
+            object's; False: the v0 observation (EE pose of the previous mj_forward, one step older).
     """
 
     # render_fps: one frame per env step (1 ms by default), so gymnasium's RecordVideo writes real time;
@@ -106,31 +140,23 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         height: int = 480,
         all_internal_wrench_definitions: bool = False,
         fast: bool = True,
+        rest_reset: bool = True,
+        same_instant_ee: bool = True,
     ) -> None:
         if render_mode not in (None, *self.metadata["render_modes"]):
             modes = self.metadata["render_modes"]
-            raise ValueError(f"render_mode: expected one of {modes} or None, got {render_mode!r}")
+            raise ConfigError(f"render_mode: expected one of {modes} or None, got {render_mode!r}")
+        _check_argument_types(scene_overrides, n_arms, arm_model)
         self.render_mode = render_mode
-        params = scene if isinstance(scene, SceneParams) else load_scene(scene)
-        overrides = dict(scene_overrides or {})
-        if n_arms is not None:
-            overrides["n_arms"] = n_arms
-        if arm_model is not None:
-            overrides["arm_model"] = arm_model
-        if overrides.get("arm_model") in URDF_ARMS and "base_positions" not in overrides:
-            n_layout = int(overrides.get("n_arms", params.n_arms))
-            overrides = layout_overrides(overrides["arm_model"], n_layout) | overrides
-        if "n_arms" in overrides and "grasp_directions" not in overrides:
-            overrides["grasp_directions"] = _ring_directions(int(overrides["n_arms"]))
-            if params.arm_model == "philips" and overrides.get("arm_model", params.arm_model) == "philips":
-                overrides.setdefault("base_positions", _ring_bases(int(overrides["n_arms"])))
-        self.scene: SceneParams = replace_nested(params, overrides, "scene_overrides")
+        self.scene: SceneParams = _scene_of(scene, scene_overrides, n_arms, arm_model)
         self.reward_weights: RewardWeights = _as_config(RewardWeights, reward_weights, "reward_weights")
         self.sensor_noise: SensorNoise = _as_config(SensorNoise, sensor_noise, "sensor_noise")
         self.limits: TerminationLimits = _as_config(TerminationLimits, limits, "limits")
         self.width, self.height = width, height
         self.all_internal_wrench_definitions = all_internal_wrench_definitions
         self.fast = fast
+        self.rest_reset = rest_reset
+        self.same_instant_ee = same_instant_ee
 
         n = self.scene.n_arms
         self.n_arms = n
@@ -201,10 +227,16 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.__dict__.update(state)
         self._views = self.physics.views()
         self._backup = self.physics.backups()
+        # The reference table is shared read-only (ScenarioReference.table); a copy comes back writeable, a
+        # different Numba type that would compile the core a second time.
+        self._table.setflags(write=False)
 
     # --- scenario ------------------------------------------------------------------------------
     def _set_scenario(self, scenario: str | Path | ScenarioConfig) -> None:
+        if not isinstance(scenario, str | Path | ScenarioConfig):
+            raise ConfigError(f"scenario: expected a name, a YAML path or a ScenarioConfig, got {scenario!r}")
         cfg = scenario if isinstance(scenario, ScenarioConfig) else load_scenario(scenario)
+        check_episode_steps(cfg.duration, self.scene.timestep, cfg.name)
         self.scenario = cfg
         self.reference = ScenarioReference(cfg, self.scene.grasp_points_object(), self.scene.wall.stiffness)
 
@@ -229,8 +261,10 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
         ``options={"scenario": NAME}`` switches scenario. The actual object pose is the commanded
         one plus the scenario's initial offset (fixed part plus seeded random part); the arms are
-        put on their grasps by IK (elbow-down), velocities zero, welds unstrained, and held in static
-        equilibrium (:meth:`CoopPhysics.hold_static`: the object's weight shared through G^+).
+        put on their grasps by IK (elbow-down), velocities zero, and held in static equilibrium
+        (:meth:`CoopPhysics.hold_static`: the object's weight shared through G^+). With ``rest_reset``
+        (default) the welds are then settled into their rest deformation (:meth:`CoopPhysics.settle`),
+        so nothing accelerates at t = 0; without it (v0) they start unstrained.
         """
         super().reset(seed=seed)
         options = dict(options or {})
@@ -243,26 +277,10 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         dp, drv = self.reference.initial_offset(rng)
         p_o = self._refs.p + dp
         r_o = rotvec_to_matrix(drv) @ self._refs.R
-        frames = grasp_frames(self.scene, p_o, r_o)
         ph = self.physics
         ph.reset()
         mjwarnings.take()  # drop warnings of the previous episode
-        if self.scene.arm_model != "ideal":
-            q = np.array(
-                [
-                    solve_ik(arm, p, r, seed_for(self.scene.base_positions[i], self.scene.arm_model))
-                    for i, (arm, (p, r)) in enumerate(zip(self._ik_arms, frames, strict=True))
-                ]
-            )
-            ph.set_state(q, p_o, matrix_to_quat(r_o))
-        else:
-            ph.set_state(None, p_o, matrix_to_quat(r_o))
-            ph.set_ideal_ee_poses(np.array([f[0] for f in frames]), np.array([matrix_to_quat(f[1]) for f in frames]))
-        # Static equilibrium: the object's weight shared through G^+ (no internal wrench), so the
-        # first observation is the state the episode starts from, not one of unactuated arms.
-        weight = np.zeros(6)
-        weight[:3] = self.scene.object.mass * np.asarray(self.scene.gravity)
-        ph.hold_static(-(grasp_pinv(grasp_matrix(ph.grasp_points() - p_o)) @ weight).reshape(self.n_arms, 6))
+        place_at_grasps(ph, self.scene, self._ik_arms, p_o, r_o, self.rest_reset)
         noise = self.sensor_noise
         self._bias[:] = np.tile(np.concatenate([noise.force_bias, noise.torque_bias]), self.n_arms)
         if noise.random_bias_std > 0:
@@ -280,13 +298,17 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             observation.mocap_noise(self)
             if noise.delay_steps:
                 self._delay_measured(self._obs32)
-            return self._obs32.copy(), self._info_fast(0, False)
+            return self._obs32.copy(), observation.reset_info(self._info_fast(0, False))
         h = self.physics.ee_wrenches().ravel().copy()
         f_ext = self.physics.wall_force()
         obs = observation.observe(self, h, f_ext)
         self._h_int_sensors[:] = self._refs.h_int
         info = observation.info_reference(self, np.zeros(self.action_space.shape), 0, False, h, f_ext)
-        return obs, info
+        return obs, observation.reset_info(info)
+
+
+    def _validate_action(self, action: Any) -> Array:
+        return as_action(action, self.action_space.shape)
 
     def step(
         self, action: NDArray[np.float32]
@@ -296,7 +318,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             raise ResetNeeded("Cannot call env.step() before calling env.reset()")
         if self.fast:
             return self._step_fast(action)
-        a = validate_action(self, action)
+        a = self._validate_action(action)
         clipped = int(np.count_nonzero(np.abs(a) > 1.0))
         a = np.clip(a, -1.0, 1.0)
         # self._refs holds the references at the current time (filled by the last _observe). After the
@@ -326,11 +348,13 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     ) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
         """``step`` through the compiled core: the same results as the reference path, bit for bit."""
         try:
-            a = np.asarray(action, dtype=float)
+            a = np.asarray(action)
         except (TypeError, ValueError):
-            a = validate_action(self, action)  # raises with the reference path's message
-        if a.shape != self.action_space.shape:
-            validate_action(self, action)
+            a = self._validate_action(action)  # raises with the reference path's message
+        if a.dtype.kind not in ACTION_KINDS or a.shape != self.action_space.shape:
+            self._validate_action(action)
+        if a.dtype != np.float64:
+            a = a.astype(np.float64)
         ph = self.physics
         t = ph.data.time
         addr = mj_step_address()
@@ -339,12 +363,12 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
                                            self._views, self._backup, self._table, self._row, self._noise, False,
                                            self._h, self._obs32, self._act, self._info_buf, self._work)
             if clipped < 0:
-                validate_action(self, action)
+                self._validate_action(action)
         else:  # the same steps, with the white noise drawn after the action is validated
             clipped = core.pre_step(a, self._ii, self._pp, self._views, self._table, self._row, self._act,
                                     self._backup)
             if clipped < 0:
-                validate_action(self, action)
+                self._validate_action(action)
             mujoco.mj_step(ph.model, ph.data)
             self._draw_noise()
             code = self._post(True, self._row + 1, self._row)  # sensors still at the previous instant
@@ -429,3 +453,23 @@ def _ring_bases(n: int) -> tuple[tuple[float, float, float], ...]:
 def _ik_arms(scene: SceneParams) -> list[ArmModel]:
     """The plant's true arm kinematics (Pinocchio), used only to place the arms at their grasps at reset."""
     return scene_arm_models(scene) if scene.arm_model != "ideal" else []
+
+
+def _scene_of(scene: SceneParams | str | Path | None, scene_overrides: Mapping[str, Any] | None, n_arms: int | None,
+              arm_model: str | None) -> SceneParams:
+    """The env's scene from its constructor arguments: ``scene`` with ``scene_overrides``; ``n_arms`` and
+    ``arm_model`` as shortcuts (a URDF arm takes its default base layout, N arms spread on a ring)."""
+    params = scene if isinstance(scene, SceneParams) else load_scene(scene)
+    overrides = dict(scene_overrides or {})
+    if n_arms is not None:
+        overrides["n_arms"] = n_arms
+    if arm_model is not None:
+        overrides["arm_model"] = arm_model
+    if overrides.get("arm_model") in URDF_ARMS and "base_positions" not in overrides:
+        n_layout = int(overrides.get("n_arms", params.n_arms))
+        overrides = layout_overrides(overrides["arm_model"], n_layout) | overrides
+    if "n_arms" in overrides and "grasp_directions" not in overrides:
+        overrides["grasp_directions"] = _ring_directions(int(overrides["n_arms"]))
+        if params.arm_model == "philips" and overrides.get("arm_model", params.arm_model) == "philips":
+            overrides.setdefault("base_positions", _ring_bases(int(overrides["n_arms"])))
+    return replace_nested(params, overrides, "scene_overrides")

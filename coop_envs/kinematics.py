@@ -7,14 +7,19 @@ step on the 6-D pose error, started from the elbow-down seed of the arm's side (
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from numpy.typing import NDArray
 
 from coop_envs.arm_model import ArmModel
 from coop_envs.errors import CoopEnvsError
-from coop_envs.geometry import orientation_error
+from coop_envs.geometry import grasp_matrix, grasp_pinv, matrix_to_quat, orientation_error
 from coop_envs.params import SceneParams
 from coop_envs.scene import grasp_rotation
+
+if TYPE_CHECKING:
+    from coop_envs.physics import CoopPhysics
 
 Array = NDArray[np.float64]
 
@@ -75,3 +80,31 @@ def seed_for(base_position: tuple[float, float, float], arm_model: str = "philip
 def manipulability(jac: Array) -> float:
     """Yoshikawa's manipulability sqrt(det(J J^T)) of a 6 x nj geometric Jacobian."""
     return float(np.sqrt(max(np.linalg.det(jac @ jac.T), 0.0)))
+
+
+def place_at_grasps(ph: CoopPhysics, scene: SceneParams, ik_arms: list[ArmModel], p_o: Array, r_o: Array,
+                    rest: bool) -> None:
+    """Put the arms on their grasps of the object pose (p_o, r_o) (IK, elbow-down seeds; ideal EEs directly),
+    velocities zero, and hold the object in static equilibrium (CoopImpedanceEnv.reset): with ``rest`` the
+    welds then settle into their rest deformation (:meth:`CoopPhysics.settle`), else they start unstrained."""
+    frames = grasp_frames(scene, p_o, r_o)
+    if scene.arm_model != "ideal":
+        q = np.array(
+            [
+                solve_ik(arm, p, r, seed_for(scene.base_positions[i], scene.arm_model))
+                for i, (arm, (p, r)) in enumerate(zip(ik_arms, frames, strict=True))
+            ]
+        )
+        ph.set_state(q, p_o, matrix_to_quat(r_o))
+    else:
+        ph.set_state(None, p_o, matrix_to_quat(r_o))
+        ph.set_ideal_ee_poses(np.array([f[0] for f in frames]), np.array([matrix_to_quat(f[1]) for f in frames]))
+    # Static equilibrium: the object's weight shared through G^+ (no internal wrench), so the
+    # first observation is the state the episode starts from, not one of unactuated arms.
+    weight = np.zeros(6)
+    weight[:3] = scene.object.mass * np.asarray(scene.gravity)
+    hold = -(grasp_pinv(grasp_matrix(ph.grasp_points() - p_o)) @ weight).reshape(scene.n_arms, 6)
+    if rest:
+        ph.settle(hold)  # the welds' rest deformation: no acceleration at t = 0
+    else:
+        ph.hold_static(hold)

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from coop_envs import core
+from coop_envs import core, mjwarnings
 from coop_envs.geometry import (
     matrix_to_quat,
     quat_to_matrix,
@@ -110,12 +110,18 @@ def observe(env: CoopImpedanceEnv, h: Array, f_ext: Array) -> NDArray[np.float32
     if ph.ideal:
         d = ph.data
         for i, b in enumerate(ph.ee_bodies):
-            obs[lay["ee_pos"]][3 * i : 3 * i + 3] = d.xpos[b]
-            obs[lay["ee_quat"]][4 * i : 4 * i + 4] = d.xquat[b]
             jnt = ph.model.body_jntadr[b]
             v = d.qvel[ph.model.jnt_dofadr[jnt] : ph.model.jnt_dofadr[jnt] + 6]
+            if env.same_instant_ee:  # qpos's instant, as the object's pose and twist
+                adr = ph.model.jnt_qposadr[jnt]
+                pos, quat = d.qpos[adr : adr + 3], d.qpos[adr + 3 : adr + 7]
+                rot = np.array(core.quat_to_rot(quat)).reshape(3, 3)
+            else:  # v0: the pose of the last mj_forward (one step older than qpos after mj_step)
+                pos, quat, rot = d.xpos[b], d.xquat[b], d.xmat[b].reshape(3, 3)
+            obs[lay["ee_pos"]][3 * i : 3 * i + 3] = pos
+            obs[lay["ee_quat"]][4 * i : 4 * i + 4] = quat
             obs[lay["ee_twist"]][6 * i : 6 * i + 3] = v[:3]
-            obs[lay["ee_twist"]][6 * i + 3 : 6 * i + 6] = d.xmat[b].reshape(3, 3) @ v[3:]
+            obs[lay["ee_twist"]][6 * i + 3 : 6 * i + 6] = rot @ v[3:]
     else:
         obs[lay["q"]] = ph.arm_q().ravel()
         obs[lay["qd"]] = ph.arm_qd().ravel()
@@ -252,3 +258,11 @@ def current_references(env: CoopImpedanceEnv) -> References:
             active,
         )
     return env._refs
+
+
+def reset_info(info: dict[str, Any]) -> dict[str, Any]:
+    """``reset``'s info: ``step``'s keys, the episode not ending (``termination_reason`` "") and the
+    MuJoCo warnings raised while placing the arms."""
+    info["termination_reason"] = ""
+    info["mujoco_warnings"] = mjwarnings.take()
+    return info

@@ -13,8 +13,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from coop_envs import core
-from coop_envs.config import non_negative, positive
-from coop_envs.errors import ConfigError, InvalidActionError
+from coop_envs.config import check_finite, non_negative, positive
+from coop_envs.errors import ConfigError
 
 if TYPE_CHECKING:
     from coop_envs.env import CoopImpedanceEnv
@@ -63,6 +63,10 @@ class TerminationLimits:
             positive(name, getattr(self, name))
 
 
+# The longest sensor delay [physics steps] (10 s at 1 kHz): the env keeps that many observations.
+MAX_DELAY_STEPS = 10_000
+
+
 @dataclass(frozen=True)
 class SensorNoise:
     """Measurement noise added by the env (MuJoCo's sensor noise attribute does not act).
@@ -86,8 +90,10 @@ class SensorNoise:
     def __post_init__(self) -> None:
         for name in ("force_std", "torque_std", "random_bias_std", "mocap_position_std", "mocap_rotation_std"):
             non_negative(name, getattr(self, name))
-        if isinstance(self.delay_steps, bool) or not isinstance(self.delay_steps, int) or self.delay_steps < 0:
-            raise ConfigError(f"delay_steps: expected an integer >= 0, got {self.delay_steps!r}")
+        check_finite(self)
+        if (isinstance(self.delay_steps, bool) or not isinstance(self.delay_steps, int)
+                or not 0 <= self.delay_steps <= MAX_DELAY_STEPS):
+            raise ConfigError(f"delay_steps: expected an integer from 0 to {MAX_DELAY_STEPS}, got {self.delay_steps!r}")
         if len(self.force_bias) != 3 or len(self.torque_bias) != 3:
             raise ConfigError("force_bias/torque_bias: expected 3 numbers each")
 
@@ -142,7 +148,7 @@ def damage(limits: TerminationLimits, h_int: Array) -> bool:
                                   limits.max_internal_moment))
 
 
-# --- the env's termination rule and action check ---
+# --- the env's termination rule ---
 def termination_reason(env: CoopImpedanceEnv, diverged: bool, info: dict[str, Any]) -> str:
     """Why the episode terminates at this step, "" if it goes on: the first limit crossed, in the
     order of the termination rule (diverged, damage, position_error, rotation_error)."""
@@ -155,18 +161,3 @@ def termination_reason(env: CoopImpedanceEnv, diverged: bool, info: dict[str, An
     if info["rotation_error"] > env.limits.max_rotation_error:
         return "rotation_error"
     return ""
-
-
-def validate_action(env: CoopImpedanceEnv, action: Any) -> Array:
-    try:
-        a = np.asarray(action, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidActionError(
-            f"action: expected a numeric array of shape {env.action_space.shape}, got {type(action).__name__}"
-        ) from exc
-    if a.shape != env.action_space.shape:
-        raise InvalidActionError(f"action: expected shape {env.action_space.shape}, got {a.shape}")
-    bad = np.flatnonzero(~np.isfinite(a))
-    if bad.size:
-        raise InvalidActionError(f"action: expected finite values, got {a[bad].tolist()} at entries {bad.tolist()}")
-    return a

@@ -88,12 +88,18 @@ def _existing_run(tmp_path: Path) -> Path:
 
 BAD_INPUTS = [
     (["evaluate", "--episodes", "0"],
-     "coop-envs evaluate: error: argument --episodes: expected a positive integer, got '0'"),
-    (["bench", "--steps", "0"], "coop-envs bench: error: argument --steps: expected a positive integer, got '0'"),
+     "coop-envs evaluate: error: argument --episodes: expected an integer from 1 to 1000000, got '0'"),
+    (["evaluate", "--episodes", "99999999999999999999"],
+     "coop-envs evaluate: error: argument --episodes: expected an integer from 1 to 1000000, got "
+     "'99999999999999999999'"),
+    (["bench", "--steps", "0"],
+     "coop-envs bench: error: argument --steps: expected an integer from 1 to 1000000, got '0'"),
+    (["bench", "--steps", "99999999999999999999999"],
+     "coop-envs bench: error: argument --steps: expected an integer from 1 to 1000000, got '99999999999999999999999'"),
     (["render", "--scenario", "wall_all_loops", "--out", "{tmp}/x.png", "--duration", "-1"],
      "coop-envs render: error: argument --duration: expected a positive finite number, got '-1'"),
     (["render", "--scenario", "wall_all_loops", "--out", "{tmp}/x.png", "--width", "0"],
-     "coop-envs render: error: argument --width: expected a positive integer, got '0'"),
+     "coop-envs render: error: argument --width: expected an integer from 1 to 16384, got '0'"),
     (["render", "--scenario", "wall_all_loops", "--out", "{tmp}/x.png", "--width", "5000"],
      "coop-envs render: error: width: expected an integer from 1 to 640 px (the scene's offscreen buffer), got 5000"),
     (["train", "--config", "scratch_ppo", "--out", "{tmp}/r", "--resume", "/nonexistent.zip"],

@@ -14,13 +14,19 @@ from coop_envs.baselines.ideal import IdealImpedanceConfig, IdealImpedancePolicy
 from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-import coop_envs  # noqa: F401 - registers CoopImpedance-v0
+import coop_envs  # noqa: F401 - registers CoopImpedance-v1
 from coop_envs.errors import ConfigError
 
 
 def _tight_solver_rollout(n_arms: int, approach: str, horizon: float) -> tuple[np.ndarray, np.ndarray]:
-    """Object positions (T, 3) and internal wrenches (T, 6N) with MuJoCo's solver tolerance at 1e-12."""
-    env = gym.make("CoopImpedance-v0", n_arms=n_arms, arm_model="ideal", scenario="report_translation").unwrapped
+    """Object positions (T, 3) and internal wrenches (T, 6N) with MuJoCo's solver tolerance at 1e-12.
+
+    From the v0 reset (unstrained welds, ``rest_reset=False``), where these residuals were measured.
+    From the settled (v1) reset the N = 2 internal wrenches of the two approaches agree to 6e-12 N
+    until 0.52 s and then differ by 2.4e-7 N (f_x of both arms; positions still agree to 3e-16 m):
+    measured, cause not isolated (issue 25 report)."""
+    env = gym.make("CoopImpedance-v1", n_arms=n_arms, arm_model="ideal", scenario="report_translation",
+                   rest_reset=False).unwrapped
     env.physics.model.opt.tolerance = 1e-12
     env.physics.model.opt.iterations = 1000
     policy = IdealImpedancePolicy(load_ideal_config(f"ideal_{approach}"), n_arms)
@@ -77,7 +83,7 @@ def test_ideal_env_passes_check_env(n_arms: int) -> None:
     """N = 3 and N = 4 ideal envs pass Gymnasium's check_env (warnings as errors) and SB3's check_env."""
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        env = gym.make("CoopImpedance-v0", n_arms=n_arms, arm_model="ideal", scenario="report_rotation_step")
+        env = gym.make("CoopImpedance-v1", n_arms=n_arms, arm_model="ideal", scenario="report_rotation_step")
         # Rendering needs an OpenGL backend: tested headless in a subprocess by test_env.py.
         check_env(env.unwrapped, skip_render_check=True)
         sb3_check_env(env.unwrapped, warn=True)
@@ -86,7 +92,7 @@ def test_ideal_env_passes_check_env(n_arms: int) -> None:
 
 def test_predict_batch_matches_act() -> None:
     """predict on a batch of two equal observations gives the clipped act() action for each."""
-    env = gym.make("CoopImpedance-v0", n_arms=4, arm_model="ideal", scenario="report_rotation_step").unwrapped
+    env = gym.make("CoopImpedance-v1", n_arms=4, arm_model="ideal", scenario="report_rotation_step").unwrapped
     obs, _ = env.reset(seed=0)
     policy = IdealImpedancePolicy(IdealImpedanceConfig(approach="allocator"), 4)
     single = np.clip(policy.act(obs), -1.0, 1.0)
@@ -186,3 +192,29 @@ def test_compiled_step_matches_numpy_controller(ee_state: str) -> None:
             u, u_ref = compiled.controller.compute(obs).copy(), reference.controller.compute(obs)
             assert np.abs(u - u_ref).max() <= 1e-12 * np.abs(u_ref).max()
             obs, *_ = env.step((u / compiled._scale).astype(np.float32))
+
+
+@pytest.mark.parametrize("fast", [False, True])
+def test_ideal_observation_is_one_instant(fast: bool) -> None:
+    """The ideal arms' EE poses and twists are of qpos/qvel's instant, the object's (issue 25, item 6):
+    after mj_step they equal the EE free joints' qpos (float32), and the EE-to-object offset is the
+    captured grasp up to the welds' compliance. ``same_instant_ee=False`` keeps the v0 observation (EE
+    pose of the previous mj_forward, up to 0.13 mm older)."""
+    from coop_envs.env import CoopImpedanceEnv
+
+    old_gap = 0.0
+    for same in (True, False):
+        env = CoopImpedanceEnv(arm_model="ideal", scenario="report_rotation_step", fast=fast, same_instant_ee=same)
+        policy = IdealImpedancePolicy(load_ideal_config("ideal_nullspace"), 2)
+        obs, _ = env.reset(seed=0)
+        ph, lay = env.physics, env.obs_layout
+        adr = [ph.model.jnt_qposadr[ph.model.body_jntadr[b]] for b in ph.ee_bodies]
+        for _ in range(200):
+            obs, *_ = env.step(policy.act(obs))
+            qpos_pose = np.concatenate([ph.data.qpos[a:a + 3] for a in adr]).astype(np.float32)
+            gap = np.abs(lay.get(obs, "ee_pos") - qpos_pose).max()
+            if same:
+                assert gap == 0.0
+            else:
+                old_gap = max(old_gap, float(gap))
+    assert old_gap > 1e-5  # the v0 observation mixed instants

@@ -21,6 +21,9 @@ KNOWN_CYCLES = {
     # train's do-no-harm callback validates with evaluate's Validator; evaluate reads runs through
     # train's TrainConfig. Breaking it moves the rollout helpers out of evaluate.py (left to its owners).
     frozenset({"coop_envs.agents.evaluate", "coop_envs.agents.train"}),
+    # experiments' CLI dispatches to isolation (a deferred import), which builds on experiments' cases:
+    # breaking it moves the shared cases into their own module (left to their owner).
+    frozenset({"coop_envs.baselines.experiments", "coop_envs.baselines.isolation"}),
 }
 MAX_CLASS_LINES = 350
 # Classes above the limit, to be split (the residual env is left to the agents' owners this round).

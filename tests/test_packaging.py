@@ -78,9 +78,9 @@ def test_each_package_imports_with_the_higher_ones_absent(layer: int) -> None:
 
 
 def test_help_imports_nothing_heavy() -> None:
-    """`coop-envs --help` and every subcommand's --help import none of NumPy, Gymnasium, MuJoCo, Numba,
-    Pinocchio, torch, SB3, Ray, SciPy or Matplotlib (they are imported inside the commands; the envs are
-    registered when Gymnasium is imported)."""
+    """`coop-envs --help` and every subcommand's --help import none of MuJoCo, Numba, Pinocchio, torch,
+    SB3, Ray, SciPy or Matplotlib (they are imported inside the commands). Gymnasium and NumPy are: the
+    package registers its env ids with Gymnasium's ``register`` at import."""
     script = (
         "import sys\nfrom coop_envs.cli import main\n"
         "for argv in (['--help'], ['evaluate', '--help'], ['train', '--help'], ['study', 'allocator', '--help']):\n"
@@ -88,7 +88,7 @@ def test_help_imports_nothing_heavy() -> None:
         f"print(sorted(m for m in {HEAVY!r} if m in sys.modules))\n"
     )
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True)
-    assert result.stdout.strip().splitlines()[-1] == "[]"
+    assert result.stdout.strip().splitlines()[-1] == "['gymnasium', 'numpy']"
 
 
 @pytest.fixture(scope="module")
@@ -104,8 +104,8 @@ def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_envs_register_whichever_is_imported_first() -> None:
     """gym.make finds both env ids whether coop_envs or gymnasium is imported first, and via "coop_envs:ID"."""
     for script in ("import coop_envs\nimport gymnasium as gym", "import gymnasium as gym\nimport coop_envs",
-                   "import gymnasium as gym\ngym.make('coop_envs:CoopImpedance-v0')"):
-        check = script + "\nprint(all(i in gym.registry for i in ('CoopImpedance-v0', 'CoopImpedanceResidual-v0')))"
+                   "import gymnasium as gym\ngym.make('coop_envs:CoopImpedance-v1')"):
+        check = script + "\nprint(all(i in gym.registry for i in ('CoopImpedance-v1', 'CoopImpedanceResidual-v1')))"
         out = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True, timeout=300, check=True)
         assert out.stdout.strip() == "True", script
 

@@ -91,7 +91,18 @@ def _registry() -> dict[str, Experiment]:
          _baselines("orderings")),
         ("measured-form", "controller", "the object impedance's measured-force form against model and corrected",
          _baselines("measured-form")),
+        ("thesis-outcomes", "controller", "which thesis statements hold, on how many seeds (--seeds N, --out PAGE)",
+         _baselines("thesis-outcomes")),
     ]
+    isolation = {  # coop_envs.baselines.isolation, through coop_envs.baselines.experiments (its ISOLATION)
+        "decay": "free_motion_motion_only run for 8 s: whether its internal force decays",
+        "motion-factors": "the motion-only internal force against each suspected factor alone",
+        "wall-shortfall": "the wall scenarios at dt 0.25 ms: the contact-force shortfall against dt",
+        "ramp": "wall_all_loops with each controller and contact ramp, the ramp duration varied alone",
+        "first-step": "the peak internal moment and when it happens (free_motion_internal, _stiff)",
+        "reset": "the v0 and v1 reset: acceleration and internal moment at t = 0, the settle's cost",
+    }
+    rows += [(name, "controller", summary, _baselines(name)) for name, summary in isolation.items()]
     heldout = {
         "types": "base controllers on each single held-out mismatch type and both mixes",
         "attribution": "held-out draws that end early, re-run with one mismatch group removed at a time",
