@@ -71,7 +71,7 @@ nav:
   - Residual RL:
       - Residual RL: residual_rl.md
       - Evaluation statistics: statistics.md
-      - The plant-aware oracle: oracle.md
+      - The oracle (upper bound): oracle.md
       - Datasets (Minari): datasets.md
       - rl-zoo3: zoo.md
   - N arms and the allocator:
