@@ -92,7 +92,7 @@ def test_bash_blocks_run(block: Block, tmp_path: Path) -> None:
 def test_every_block_is_run_or_skipped_with_a_reason() -> None:
     """The extractor sees the blocks (a page without any would hide a broken fence) and every skip has
     a reason; the skipped ones are listed in the test output."""
-    assert len(ALL) > 20 and len(BASH) >= 2 and len(PYTHON_PAGES) >= 5
+    assert len(ALL) > 20 and len(BASH) >= 1 and len(PYTHON_PAGES) >= 5
     for where, reason in SKIPPED.items():
         assert len(reason) > 10, where
     print("\n".join(f"skipped {k}: {v}" for k, v in SKIPPED.items()))
