@@ -593,6 +593,9 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         self._twin: CoopImpedanceResidualEnv | None = None
         self._base_terms = np.zeros((self.decisions_per_episode, len(TRACKING_TERMS)))
         self._base_scale = np.ones((2, len(TRACKING_TERMS)))
+        # As a twin: per-decision reward-term sums and contact flags of its compiled episode (_twin_episode).
+        self._twin_sums = np.zeros((self.decisions_per_episode, len(RESIDUAL_TERMS)))
+        self._twin_flags = np.zeros(self.decisions_per_episode, dtype=np.bool_)
         self._ref_contact_z = self.inner.obs_layout.slices["ref_contact_force"].start + 2  # f_c (z) in the inner obs
         self._reward_vector = reward_weight_vector(cfg.reward)  # the reward weights as the fused decision takes them
         wall = self.controller_config.environment
@@ -703,17 +706,12 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             self._twin.mismatch = twin_mismatch
         twin = self._twin
         twin.reset(seed=inner_seed)
-        zero = np.zeros(twin.action_space.shape, np.float32)
         terms = self._base_terms
-        phase = np.zeros(len(terms), dtype=int)
-        k = 0
-        while k < len(terms):
-            _, _, terminated, truncated, info = twin.step(zero)
-            terms[k] = [info["reward_terms"][t] for t in TRACKING_TERMS]
-            phase[k] = int(twin._contact)
-            k += 1
-            if terminated or truncated:
-                break
+        if twin._loop is not None and twin._loop.available(twin.inner):
+            k = twin._twin_episode(terms)
+            phase = twin._twin_flags.astype(int)
+        else:
+            k, phase = twin._stepped_twin_episode(terms)
         floor = np.asarray(cfg.reward_floor)
         for p in (0, 1):
             sel = phase[:k] == p
@@ -721,6 +719,34 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             self._base_scale[p] = np.maximum(mean, floor)
         for j in range(k, len(terms)):  # the base ended early: its phase scale stands in
             terms[j] = -self._base_scale[phase[k - 1]]
+
+    def _twin_episode(self, terms: Array) -> int:
+        """This env's episode (just reset, zero action, as twin) in one compiled call
+        (:meth:`coop_envs.baselines.fused.FusedLoop.episode_sums`): its per-decision tracking terms into
+        ``terms`` and contact-phase flags into ``_twin_flags``; returns the decisions taken. The same
+        bits as :meth:`_stepped_twin_episode` (tests/test_residual.py)."""
+        assert self._loop is not None
+        sums, flags = self._twin_sums, self._twin_flags
+        k = self._loop.episode_sums(self.inner, self.steps_per_decision, self._base, self._reward_vector,
+                                    self._ref_contact_z, sums, flags)
+        self._needs_reset = True
+        terms[:k] = sums[:k, : len(TRACKING_TERMS)] / self.steps_per_decision
+        return k
+
+    def _stepped_twin_episode(self, terms: Array) -> tuple[int, NDArray[np.int_]]:
+        """:meth:`_twin_episode` by ``step`` calls with a zero action (the reference, and the path where
+        the fused loop is not available): (decisions taken, contact-phase flag per decision)."""
+        zero = np.zeros(self.action_space.shape, np.float32)
+        phase = np.zeros(len(terms), dtype=int)
+        k = 0
+        while k < len(terms):
+            _, _, terminated, truncated, info = self.step(zero)
+            terms[k] = [info["reward_terms"][t] for t in TRACKING_TERMS]
+            phase[k] = int(self._contact)
+            k += 1
+            if terminated or truncated:
+                break
+        return k, phase
 
     def _base_action(self, obs: NDArray[np.float32]) -> Array:
         """The cascade's normalised action for ``obs``, exactly as CascadePolicy.act gives it."""

@@ -171,12 +171,60 @@ def record_state(row: np.ndarray, obs: np.ndarray, qpos: np.ndarray) -> None:
         row[m + j] = qpos[j]
 
 
+@njit(cache=True)
+def run_decisions(
+    step_addr: int, m_addr: int, d_addr: int,
+    ii: np.ndarray, pp: np.ndarray, views: tuple, backup: tuple, table: np.ndarray, row0: int,
+    noise_all: np.ndarray, noise: np.ndarray, use_noise: bool, h: np.ndarray, obs: np.ndarray, act: np.ndarray,
+    info: np.ndarray, work: tuple,
+    controller: int, st: tuple, prm: tuple, cascade_st: tuple, cascade_prm: tuple, mod: np.ndarray, tau: np.ndarray,
+    ctrl_scale: np.ndarray, base: np.ndarray, residual: np.ndarray, wrench: np.ndarray, limit: np.ndarray,
+    jac: np.ndarray, action: np.ndarray, weights: np.ndarray, effort_action: np.ndarray, sums: np.ndarray,
+    per: int, steps_done: int, max_steps: int, rec: np.ndarray, clipped_out: np.ndarray,
+    measured: np.ndarray, delay_buf: np.ndarray, delay_pos: np.ndarray, states: np.ndarray,
+    flag_at: int, sums_out: np.ndarray, flag_out: np.ndarray,
+) -> tuple[int, int, int]:
+    """Decisions of ``per`` physics steps each (:func:`run_steps` with the residual ``residual`` held,
+    no records) until the episode ends or ``sums_out``'s rows are filled; returns (decisions finished,
+    steps taken, code of the last :func:`run_steps`).
+
+    Row d of ``sums_out`` gets decision d's reward-term sums (4), ``flag_out[d]`` whether the
+    observation's entry ``flag_at`` is > 0 at its end. ``noise_all`` (steps, 6n): the white noise of
+    every step from ``steps_done`` on, copied into ``noise`` (per, 6n) per decision. On DIVERGED the
+    decision being run is not finished (its partial sums are in ``sums``; see :func:`run_steps`)."""
+    row = row0
+    taken = 0
+    code = RUNNING
+    for d in range(sums_out.shape[0]):
+        for j in range(4):
+            sums[j] = 0.0
+        if use_noise:
+            for r in range(per):
+                for j in range(noise.shape[1]):
+                    noise[r, j] = noise_all[taken + r, j]
+        k, code = run_steps(step_addr, m_addr, d_addr, ii, pp, views, backup, table, row, noise, use_noise, h, obs,
+                            act, info, work, controller, st, prm, cascade_st, cascade_prm, mod, tau, ctrl_scale,
+                            base, residual, 0, wrench, limit, jac, action, weights, effort_action, sums, per,
+                            steps_done + taken, max_steps, rec, False, clipped_out, measured, delay_buf, delay_pos,
+                            states, False)
+        row += k
+        taken += k
+        if code == DIVERGED:
+            return d, taken, code
+        for j in range(4):
+            sums_out[d, j] = sums[j]
+        flag_out[d] = obs[flag_at] > 0.0
+        if code != RUNNING:
+            return d + 1, taken, code
+    return sums_out.shape[0], taken, code
+
+
 def record_state_width(env: CoopImpedanceEnv) -> int:
     """Columns of a state record row of ``env``: its observation size plus nq."""
     return env.obs_layout.size + env.physics.model.nq
 
 
-for _fn in (_record, run_steps):
+for _fn in (_record, run_steps, run_decisions):
     cache_depends_on(_fn, core, mjcall, kernel, chain, linalg, nullspace, ideal_kernel)
 
 RESIDUAL_TERMS = ("internal_wrench", "contact_force", "pose", "residual")
@@ -236,6 +284,7 @@ class FusedLoop:
         self._jacobians = (self.controller.jacobians if isinstance(self.controller, CascadeController)
                            else np.zeros((n_arms, 6, 0)))
         nu = self.ctrl_scale.size
+        self.n_arms = n_arms
         self.n6 = 6 * n_arms
         self._zero_noise = np.zeros((max_steps, self.n6))
         self._action = np.zeros(nu)
@@ -300,15 +349,8 @@ class FusedLoop:
         env._steps += k
         env._row += k
         diverged = code == DIVERGED
-        if diverged:  # finish the diverged step as env.step does: restore, observe at the old row
-            env._steps += 1
-            ph.restore(float(env._table[env._row, -1]))
-            env._noise[:] = noise[k]
-            env._post(False, env._row)
-            if env.sensor_noise.delay_steps:
-                env._delay_measured(env._obs32)
-            reward = core.accumulate_terms(weights, env._info_buf, effort_action, self.n_arms, self._sums,
-                                           self._terms)
+        if diverged:
+            reward = self._finish_diverged(env, noise[k], weights, effort_action)
             if record is not None:
                 _record(rec, k, env._info_buf, env._table[env._row], ph.data.qpos, env._ii[core.I_OBJ_QPOS],
                         self.n_arms, reward, int(self._clipped[0]))
@@ -321,6 +363,64 @@ class FusedLoop:
         if code != RUNNING:
             env._needs_reset = True
         return k, code, env._info_fast(int(self._clipped[0]), diverged)
+
+    def _finish_diverged(self, env: CoopImpedanceEnv, noise_row: Array, weights: Array, effort_action: Array) -> float:
+        """Finish a step :func:`run_steps` left DIVERGED as env.step does (restore, observe at the old
+        reference row with the step's noise ``noise_row``); adds its reward terms to ``self.sums`` and
+        returns their sum."""
+        env._steps += 1
+        env.physics.restore(float(env._table[env._row, -1]))
+        env._noise[:] = noise_row
+        env._post(False, env._row)
+        if env.sensor_noise.delay_steps:
+            env._delay_measured(env._obs32)
+        return core.accumulate_terms(weights, env._info_buf, effort_action, self.n_arms, self._sums, self._terms)
+
+    def episode_sums(self, env: CoopImpedanceEnv, per: int, base: Array, weights: Array, flag_at: int,
+                     sums_out: Array, flag_out: NDArray[np.bool_]) -> int:
+        """The rest of ``env``'s episode with the controller alone (zero residual), in decisions of
+        ``per`` physics steps, in one compiled call (:func:`run_decisions`): row d of ``sums_out``
+        (decisions, 4) gets decision d's reward-term sums with ``weights`` (zero effort action),
+        ``flag_out[d]`` whether observation entry ``flag_at`` is > 0 at its end; returns the decisions
+        taken. The same steps, sums and flags as :meth:`run` called per decision, bit for bit
+        (tests/test_fused.py): the white noise of all the steps is drawn up front (the generator
+        rewound to the steps taken), a diverged step is finished in Python as :meth:`run` does.
+        ``base`` is updated in place as in :meth:`run`."""
+        ph = env.physics
+        rng, white = env.np_random, env._white_noise
+        total = per * sums_out.shape[0]
+        if white:
+            state = rng.bit_generator.state
+            noise_all = rng.normal(0.0, 1.0, (total, self.n6))
+        else:
+            noise_all = self._zero_noise
+        self._delay_pos[0] = env._delay_pos
+        self._residual[:] = 0.0
+        _fn, st, prm, mod, tau = self.controller.kernel_args()
+        d, k, code = run_decisions(
+            mj_step_address(), ph.model._address, ph.data._address,
+            env._ii, env._pp, env._views, env._backup, env._table, env._row,
+            noise_all, self._zero_noise[:per] if not white else np.empty((per, self.n6)), white,
+            env._h, env._obs32, env._act, env._info_buf, env._work,
+            self._kind, st, prm, *self._cascade_args, mod, tau, self.ctrl_scale,
+            base, self._residual, self._wrench, env.action_scale, self._jacobians, self._action,
+            weights, self._residual, self._sums, per, env._steps, env._max_steps, self._no_record, self._clipped,
+            env._measured, env._delay_buffer, self._delay_pos, self._no_states, flag_at, sums_out, flag_out,
+        )
+        env._delay_pos = int(self._delay_pos[0])
+        env._steps += k
+        env._row += k
+        if code == DIVERGED:
+            self._finish_diverged(env, noise_all[k] if white else self._zero_noise[0], weights, self._residual)
+            sums_out[d] = self._sums
+            flag_out[d] = env._obs32[flag_at] > 0.0
+            d, k = d + 1, k + 1
+        if white and k < total:
+            rng.bit_generator.state = state
+            rng.normal(0.0, 1.0, (k, self.n6))
+        if code != RUNNING:
+            env._needs_reset = True
+        return d
 
     @property
     def sums(self) -> Array:

@@ -284,3 +284,30 @@ def test_counterfactual_twin_reused_across_plants_equals_a_fresh_twin(fast: bool
         env.close()
     for (o1, *r1), (o2, *r2) in zip(*runs, strict=True):
         assert np.array_equal(o1, o2) and r1 == r2
+
+
+@pytest.mark.parametrize(("mismatch", "max_position_error"),
+                         [("sensor_noise_bias", 0.1), ("sensor_delay", 0.1), ("nominal", 0.003)])
+def test_compiled_twin_episode_equals_the_stepped_twin(mismatch: str, max_position_error: float) -> None:
+    """The counterfactual twin's episode in one compiled call (FusedLoop.episode_sums) gives the same
+    per-decision tracking terms, contact flags, final plant observation and noise generator state bit
+    for bit as the twin stepped decision by decision: with white F/T noise (drawn up front), a sensor
+    delay, and an episode that ends at its first decision (position limit)."""
+    from coop_envs.task import TerminationLimits
+
+    cfg = ResidualEnvConfig(residual="joint_torque", reward_baseline="none", history=0, features=False,
+                            limits=TerminationLimits(max_position_error=max_position_error))
+    a, b = (CoopImpedanceResidualEnv(cfg, mismatch=mismatch) for _ in range(2))
+    a.reset(seed=5)
+    b.reset(seed=5)
+    ta, tb = np.zeros((a.decisions_per_episode, 3)), np.zeros((b.decisions_per_episode, 3))
+    ka = a._twin_episode(ta)
+    kb, phase = b._stepped_twin_episode(tb)
+    assert ka == kb and np.array_equal(ta, tb) and np.array_equal(a._twin_flags[:ka].astype(int), phase[:kb])
+    assert np.array_equal(a.inner._obs32, b.inner._obs32)
+    assert a.inner.np_random.bit_generator.state == b.inner.np_random.bit_generator.state
+    if max_position_error < 0.1:
+        assert ka == 1  # terminated early
+    else:
+        assert ka == a.decisions_per_episode and 0 < phase.sum() < ka  # both phases seen
+        assert np.all(np.isfinite(ta)) and np.all(ta <= 0.0) and np.any(ta < 0.0)
