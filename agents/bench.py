@@ -10,10 +10,21 @@ Rows (per physics step, µs, unless stated):
 - ``act_step``: the cascade's ``policy.act(obs)`` then ``env.step`` through the Gym API;
 - ``residual``: ``gym.make("CoopImpedanceResidual-v0")`` with a zero residual, per physics step
   (one decision = ``steps_per_decision`` physics steps), and its decisions per second;
-- ``controller_p50`` / ``controller_p99``: one ``policy.act`` call, percentiles over the steps of ``act_step``.
+- ``controller_p50`` / ``controller_p99``: one ``policy.act`` call, percentiles over the steps of ``act_step``;
+- ``residual_with_resets``: what a learner gets: whole episodes of the residual env with a zero
+  residual and a fresh seed per episode, ``reset`` included (its counterfactual twin, the base
+  controller's episode on the same plant and seed, runs there), per physics step of the learner's
+  env and as decisions/s; ``reset_us`` is one reset, ``reset_fraction_of_episode`` the resets'
+  share of the time.
 
 Both paths are measured: ``fast`` (the default, compiled) and ``reference`` (``fast=False``, the plain
-Python implementation). Resets are not timed.
+Python implementation). Resets are timed only in ``residual_with_resets``.
+
+With ``--train-decisions D`` (> 0) each repeat also runs a short ``coop-envs train`` of
+``--train-config`` (default the committed agent's, :data:`TRAIN_CONFIG`) for D decisions in its own
+process, once with its do-no-harm validation and once without (``eval_every`` 0), and reports the
+decisions/s and gradient steps/s of the whole run in thread CPU time (env construction,
+validation, checkpoints and PPO updates included; torch on one thread as the config says).
 """
 
 from __future__ import annotations
@@ -31,7 +42,9 @@ import gymnasium as gym
 import numpy as np
 
 PATHS = ("fast", "reference")
-ROWS = ("mj_step_us", "env_step_us", "act_step_us", "residual_step_us", "controller_p50_us", "controller_p99_us")
+ROWS = ("mj_step_us", "env_step_us", "act_step_us", "residual_step_us", "controller_p50_us", "controller_p99_us",
+        "residual_with_resets_step_us", "reset_us")
+TRAIN_CONFIG = "residual_mfid_ppo_fallback"  # the committed agent's training config
 
 
 def _raw_mj_step(steps: int, arm_model: str | None = None) -> float:
@@ -125,6 +138,32 @@ def _residual(fast: bool, steps: int, arm_model: str | None = None) -> float:
     return 1e6 * total / physics_steps
 
 
+def _residual_with_resets(fast: bool, steps: int, arm_model: str | None = None) -> tuple[float, float, float]:
+    """Whole episodes of the residual env (zero residual, seeds 1, 2, ...) until at least ``steps``
+    physics steps: (mean thread CPU µs per physics step with the resets included, mean µs of one
+    reset, the resets' fraction of the total)."""
+    env = gym.make("CoopImpedanceResidual-v0", fast=fast, arm_model=arm_model)
+    per = env.unwrapped.steps_per_decision
+    zero = np.zeros(env.action_space.shape, np.float32)
+    env.reset(seed=0)
+    env.step(zero)  # warm-up
+    reset_s, total, physics_steps, resets, seed = 0.0, 0.0, 0, 0, 0
+    while physics_steps < steps:
+        seed += 1
+        t0 = time.thread_time()
+        env.reset(seed=seed)
+        t1 = time.thread_time()
+        reset_s += t1 - t0
+        resets += 1
+        term = trunc = False
+        while not (term or trunc):
+            _, _, term, trunc, _ = env.step(zero)
+            physics_steps += per
+        total += time.thread_time() - t0
+    env.close()
+    return 1e6 * total / physics_steps, 1e6 * reset_s / resets, reset_s / total
+
+
 def measure(path: str, steps: int, arm_model: str | None = None) -> dict[str, float]:
     """One repeat of every row for ``path`` ("fast" or "reference"), in this process; ``arm_model`` (panda,
     ur5) times that pair instead of the default scene's."""
@@ -135,6 +174,7 @@ def measure(path: str, steps: int, arm_model: str | None = None) -> dict[str, fl
     env_us = _env_zero(fast, steps, arm_model)
     act_us, p50, p99 = _act_step(fast, steps, arm_model)
     res_us = _residual(fast, steps, arm_model)
+    resets_us, reset_us, reset_fraction = _residual_with_resets(fast, steps, arm_model)
     raw_after = _raw_mj_step(steps, arm_model)
     raw = min(raw, raw_after)  # the same scene before and after: the less disturbed figure
     return {
@@ -148,7 +188,32 @@ def measure(path: str, steps: int, arm_model: str | None = None) -> dict[str, fl
         "ratio_controller_plus_env_to_mj_step": act_us / raw,
         "ratio_residual_env_to_mj_step": res_us / raw,
         "residual_decisions_per_s": 1e6 / (res_us * _steps_per_decision()),
+        "residual_with_resets_step_us": resets_us,
+        "ratio_residual_env_with_resets_to_mj_step": resets_us / raw,
+        "residual_with_resets_decisions_per_s": 1e6 / (resets_us * _steps_per_decision()),
+        "reset_us": reset_us,
+        "reset_fraction_of_episode": reset_fraction,
     }
+
+
+def train_throughput(config_name: str, decisions: int, validation: bool) -> dict[str, float]:
+    """A short training run of ``config_name`` for ``decisions`` decisions into a temporary directory,
+    with its do-no-harm validation or without (``eval_every`` 0), timed on this thread's CPU clock:
+    decisions/s and gradient steps/s of the whole run (see the module docstring)."""
+    import dataclasses
+    import tempfile
+
+    from coop_envs.agents.train import load_train_config, train
+
+    config = dataclasses.replace(load_train_config(config_name), total_timesteps=decisions, time_limit_s=None,
+                                 progress_bar=False, **({} if validation else {"eval_every": 0}))
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.thread_time()
+        train(config, Path(tmp))
+        cpu = time.thread_time() - t0
+        run = json.loads((Path(tmp) / "run.json").read_text())
+    return {"train_decisions_per_s": run["env_decisions"] / cpu, "train_gradient_steps_per_s": run["gradient_steps"] / cpu,
+            "train_cpu_s": cpu, "train_decisions": run["env_decisions"]}
 
 
 def _steps_per_decision() -> int:
@@ -158,20 +223,35 @@ def _steps_per_decision() -> int:
     return round(1.0 / (cfg.decision_hz * 1e-3))
 
 
+def _worker(call: str) -> dict[str, float]:
+    """Run ``coop_envs.agents.bench.CALL`` in a new process; its printed JSON dict."""
+    cmd = [sys.executable, "-c", f"import json; from coop_envs.agents import bench; print(json.dumps(bench.{call}))"]
+    res = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if res.returncode != 0:
+        raise RuntimeError(f"bench worker ({call}) failed:\n{res.stderr[-2000:]}")
+    out: dict[str, float] = json.loads(res.stdout.strip().splitlines()[-1])
+    return out
+
+
+TRAIN_ROWS = ("train_with_validation", "train_without_validation")
+
+
 def run(
-    paths: tuple[str, ...], steps: int, repeats: int, arm_model: str | None = None
+    paths: tuple[str, ...], steps: int, repeats: int, arm_model: str | None = None, train_decisions: int = 0,
+    train_config: str = TRAIN_CONFIG,
 ) -> dict[str, list[dict[str, float]]]:
-    """``repeats`` separate processes per path; each returns :func:`measure`'s dict."""
+    """``repeats`` separate processes per path; each returns :func:`measure`'s dict; with
+    ``train_decisions`` > 0 also per repeat the two :func:`train_throughput` runs (own processes)."""
     out: dict[str, list[dict[str, float]]] = {p: [] for p in paths}
+    if train_decisions > 0:
+        out |= {r: [] for r in TRAIN_ROWS}
     for _ in range(repeats):
         for p in paths:
-            cmd = [sys.executable, "-c",
-                   "import json, sys; from coop_envs.agents.bench import measure; "
-                   f"print(json.dumps(measure({p!r}, {steps}, {arm_model!r})))"]
-            res = subprocess.run(cmd, capture_output=True, text=True, check=False)
-            if res.returncode != 0:
-                raise RuntimeError(f"bench worker ({p}) failed:\n{res.stderr[-2000:]}")
-            out[p].append(json.loads(res.stdout.strip().splitlines()[-1]))
+            out[p].append(_worker(f"measure({p!r}, {steps}, {arm_model!r})"))
+        if train_decisions > 0:
+            for row in TRAIN_ROWS:
+                out[row].append(_worker(f"train_throughput({train_config!r}, {train_decisions}, "
+                                        f"{row == 'train_with_validation'})"))
     return out
 
 
@@ -182,6 +262,9 @@ _LABELS = {
     "residual_step_us": ("residual env, per physics step", "ratio_residual_env_to_mj_step"),
     "controller_p50_us": ("controller p50", None),
     "controller_p99_us": ("controller p99", None),
+    "residual_with_resets_step_us": ("residual env with resets, per physics step",
+                                     "ratio_residual_env_with_resets_to_mj_step"),
+    "reset_us": ("residual env reset (one)", None),
 }
 
 
@@ -190,6 +273,8 @@ def table(results: dict[str, list[dict[str, float]]]) -> str:
     lines = ["| path | per physics step | µs min | µs median | × mj_step min | × mj_step median |",
              "|---|---|---|---|---|---|"]
     for path, reps in results.items():
+        if path in TRAIN_ROWS:
+            continue
         for key, (label, ratio) in _LABELS.items():
             vals = [r[key] for r in reps]
             rs = [r[ratio] for r in reps] if ratio else [r[key] / r["mj_step_us"] for r in reps]
@@ -197,6 +282,17 @@ def table(results: dict[str, list[dict[str, float]]]) -> str:
                          f"{min(rs):.2f} | {statistics.median(rs):.2f} |")
         dps = [r["residual_decisions_per_s"] for r in reps]
         lines.append(f"| {path} | residual env decisions/s | {min(dps):.0f} | {statistics.median(dps):.0f} | | |")
+        for key, label in (("residual_with_resets_decisions_per_s", "residual env decisions/s, resets included"),
+                           ("reset_fraction_of_episode", "resets' share of the episode time")):
+            vals = [r[key] for r in reps]
+            lines.append(f"| {path} | {label} | {min(vals):.3g} | {statistics.median(vals):.3g} | | |")
+    for row in TRAIN_ROWS:
+        if row not in results:
+            continue
+        for key in ("train_decisions_per_s", "train_gradient_steps_per_s"):
+            vals = [r[key] for r in results[row]]
+            lines.append(f"| {row} | {key.removeprefix('train_')} (min, median) | {min(vals):.1f} | "
+                         f"{statistics.median(vals):.1f} | | |")
     return "\n".join(lines)
 
 
@@ -204,6 +300,7 @@ def flat(results: dict[str, list[dict[str, float]]]) -> dict[str, Any]:
     """Flat JSON: the default path's medians under the plain keys, every path's under ``PATH_KEY``."""
     out: dict[str, Any] = {}
     default = "fast" if "fast" in results else next(iter(results))
+    out["repeats"] = len(results[default])
     for path, reps in results.items():
         for key in reps[0]:
             vals = [r[key] for r in reps]
@@ -212,14 +309,13 @@ def flat(results: dict[str, list[dict[str, float]]]) -> dict[str, Any]:
             if path == default:
                 out[key] = statistics.median(vals)
     out["default_path"] = default
-    out["repeats"] = len(next(iter(results.values())))
     return out
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
     """Run the benchmark, print the table and write the flat JSON."""
     paths = PATHS if args.path == "both" else (args.path,)
-    results = run(paths, args.steps, args.repeats, args.arm_model)
+    results = run(paths, args.steps, args.repeats, args.arm_model, args.train_decisions, args.train_config)
     print(table(results))
     doc = flat(results)
     if args.json:

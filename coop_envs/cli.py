@@ -429,6 +429,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="time this arm pair (default: the default scene's)")
     p.add_argument("--path", choices=("both", "fast", "reference"), default="both",
                    help="which env path(s) to time: the compiled fast path, the reference, or both (default both)")
+    p.add_argument("--train-decisions", type=non_negative_int, default=0, metavar="D",
+                   help="also time short training runs of D decisions, with and without validation (default 0: off)")
+    p.add_argument("--train-config", default="residual_mfid_ppo_fallback", metavar="NAME|YAML",
+                   help="the training config of those runs (default %(default)s, the committed agent's)")
     p.add_argument("--json", default=None, metavar="FILE", help="also write the flat results to this JSON file")
     p.set_defaults(func=_cmd_bench)
 
