@@ -33,7 +33,9 @@ mean improvement on ``eval_mismatch`` (the initial, zero-residual policy when no
 wall time, metrics and score). With ``fallback_sigma`` the validation runs the policy as it is
 deployed, with the fallback to the base outside the training envelope (:mod:`coop_envs.agents.fallback`;
 the envelope is the VecNormalize statistics at that moment); the actions training collects are the
-policy's own.
+policy's own. With ``eval_process`` the validation runs in a spawned process on snapshots of the policy
+(:mod:`coop_envs.agents.selection`): training does not wait for it, the curve and the selection are
+the same.
 """
 
 from __future__ import annotations
@@ -70,7 +72,7 @@ PACKAGES = ("coop-envs", "stable-baselines3", "torch", "gymnasium", "mujoco", "p
 TRAIN_CONFIG_DIR = CONFIG_ROOT / "train"
 RUN_ENTRIES = ("config.yaml", "run.json", "model.zip", "checkpoints", "tb")  # what a run directory holds
 # Fields a resumed run may change; every other field must equal the run's config.yaml.
-RESUMABLE_CHANGES = frozenset({"total_timesteps", "time_limit_s", "progress_bar", "description"})
+RESUMABLE_CHANGES = frozenset({"total_timesteps", "time_limit_s", "progress_bar", "description", "eval_process"})
 
 
 @dataclass(frozen=True)
@@ -120,6 +122,7 @@ class TrainConfig:
     eval_episodes: int = 3  # per plant (nominal, eval_mismatch) and evaluation
     eval_mismatch: str = "randomized"  # training distribution used for the selection score
     harm_tolerance: float = 0.02  # admissible: nominal errors <= (1 + tol) x the base's
+    eval_process: bool = False  # run the do-no-harm validation in another process (agents.selection)
     privileged_critic: bool = False  # PPO: the critic also sees the plant's parameters (agents.policies)
     fallback_sigma: float | None = None  # [std devs] base alone outside the training envelope (agents.fallback)
 
@@ -382,18 +385,19 @@ def save_model(model: Any, path: Path) -> None:
 
 def _do_no_harm_callback(config: TrainConfig, out_dir: Path) -> Any:
     """The SB3 callback of the do-no-harm selection (module docstring): evaluates every
-    ``eval_every`` decisions, keeps the best admissible policy as ``model.zip``, writes ``eval.json``."""
-    from coop_envs.agents.evaluate import Validator, policy_act
+    ``eval_every`` decisions, keeps the best admissible policy as ``model.zip``, writes ``eval.json``;
+    with ``eval_process`` in another process (:mod:`coop_envs.agents.selection`). Its ``evaluate()``
+    takes the current policy as a candidate, its ``close()`` waits for the pending validations."""
+    from coop_envs.agents.evaluate import policy_act
+    from coop_envs.agents.selection import Selection, SelectionProcess
     from stable_baselines3.common.callbacks import BaseCallback
 
     envs = tuple(dict.fromkeys(worker_env_config(config, k) for k in range(config.n_envs)))
-    validator = Validator(envs, config.eval_mismatch, config.eval_episodes, config.harm_tolerance)
+    selection = SelectionProcess(config, envs, out_dir) if config.eval_process else Selection(config, envs, out_dir)
 
     class DoNoHarm(BaseCallback):
         def _on_training_start(self) -> None:
             self.t0 = time.perf_counter()
-            self.curve: list[dict[str, Any]] = []
-            self.best: float | None = None
             self.evaluate()  # the initial (zero-residual) policy is the first candidate
             self.next_eval = self.num_timesteps + config.eval_every
 
@@ -404,18 +408,17 @@ def _do_no_harm_callback(config: TrainConfig, out_dir: Path) -> Any:
             return True
 
         def evaluate(self) -> None:
-            model = self.model
-            act, _ = policy_act(model, _vec_normalize(self.training_env), config.fallback_sigma)  # as deployed
-            t_eval = time.perf_counter()
-            res = validator.run(act)
-            res |= {"decisions": int(self.num_timesteps), "wall_time_s": t_eval - self.t0,
-                    "eval_time_s": time.perf_counter() - t_eval}
-            if res["admissible"] and (self.best is None or res["score"] > self.best):
-                self.best = res["score"]
-                save_model(model, out_dir / "model.zip")
-                res["selected"] = True
-            self.curve.append(res)
-            atomic_write_text(out_dir / "eval.json", json.dumps(self.curve, indent=2, allow_nan=True))
+            model, vn = self.model, _vec_normalize(self.training_env)
+            decisions, wall = int(self.num_timesteps), time.perf_counter() - self.t0
+            if isinstance(selection, SelectionProcess):
+                selection.submit(model, vn, decisions, wall)
+                return
+            act, _ = policy_act(model, vn, config.fallback_sigma)  # as deployed
+            selection.evaluate(act, decisions, wall, lambda path: save_model(model, path))
+
+        def close(self) -> None:
+            if isinstance(selection, SelectionProcess):
+                selection.close()
 
     return DoNoHarm()
 
@@ -624,6 +627,7 @@ def train(config: TrainConfig, out_dir: Path, resume: Path | None = None, callba
         else:
             save_model(model, out_dir / "final_model.zip")
             selector.evaluate()  # the last policy is a candidate too
+            selector.close()
         env.close()
         decisions = model.num_timesteps - start_steps
         updates = _gradient_steps(model, config) - start_updates

@@ -311,3 +311,26 @@ def test_compiled_twin_episode_equals_the_stepped_twin(mismatch: str, max_positi
     else:
         assert ka == a.decisions_per_episode and 0 < phase.sum() < ka  # both phases seen
         assert np.all(np.isfinite(ta)) and np.all(ta <= 0.0) and np.any(ta < 0.0)
+
+
+def test_validation_in_another_process_selects_as_in_process(tmp_path: Path) -> None:
+    """eval_process: the do-no-harm validation on policy snapshots in a spawned process gives the same
+    curve (every evaluation's decisions, metrics, admissibility, score, selection) and the same selected
+    model.zip and statistics as the validation in the training process."""
+    import zipfile
+
+    cfg = TrainConfig(
+        name="dnh", algorithm="PPO", env=ResidualEnvConfig(mismatch="randomized"), total_timesteps=128, n_envs=2,
+        n_steps=32, batch_size=32, n_epochs=1, net_arch=(16,), normalize=True, eval_every=64, eval_episodes=1,
+        checkpoint_every=64, progress_bar=False, fallback_sigma=6.0,
+    )
+    curves, models = [], []
+    for eval_process in (False, True):
+        out = tmp_path / str(eval_process)
+        train(dataclasses.replace(cfg, eval_process=eval_process), out)
+        curve = json.loads((out / "eval.json").read_text())
+        curves.append([{k: v for k, v in r.items() if not k.endswith("time_s")} for r in curve])
+        with zipfile.ZipFile(out / "model.zip") as z:
+            models.append((z.read("policy.pth"), (out / "model_vecnormalize.pkl").read_bytes()))
+    assert len(curves[0]) == 4 and curves[0] == curves[1]
+    assert models[0] == models[1]
