@@ -22,9 +22,10 @@ Python implementation). Resets are timed only in ``residual_with_resets``.
 
 With ``--train-decisions D`` (> 0) each repeat also runs a short ``coop-envs train`` of
 ``--train-config`` (default the committed agent's, :data:`TRAIN_CONFIG`) for D decisions in its own
-process, once with its do-no-harm validation and once without (``eval_every`` 0), and reports the
-decisions/s and gradient steps/s of the whole run in thread CPU time (env construction,
-validation, checkpoints and PPO updates included; torch on one thread as the config says).
+process, with its do-no-harm validation in the training process, in another process
+(``eval_process``) and without (``eval_every`` 0), and reports the decisions/s and gradient steps/s
+of the whole run in the training thread's CPU time (env construction, validation in that thread,
+checkpoints and PPO updates included; torch on one thread as the config says).
 """
 
 from __future__ import annotations
@@ -196,17 +197,22 @@ def measure(path: str, steps: int, arm_model: str | None = None) -> dict[str, fl
     }
 
 
-def train_throughput(config_name: str, decisions: int, validation: bool) -> dict[str, float]:
+VALIDATION_MODES = {"inline": {"eval_process": False}, "process": {"eval_process": True}, "none": {"eval_every": 0}}
+
+
+def train_throughput(config_name: str, decisions: int, validation: str) -> dict[str, float]:
     """A short training run of ``config_name`` for ``decisions`` decisions into a temporary directory,
-    with its do-no-harm validation or without (``eval_every`` 0), timed on this thread's CPU clock:
-    decisions/s and gradient steps/s of the whole run (see the module docstring)."""
+    with its do-no-harm validation in the training process (``validation`` "inline"), in another
+    process ("process", ``eval_process``; its CPU is not this thread's) or without ("none",
+    ``eval_every`` 0), timed on this thread's CPU clock: decisions/s and gradient steps/s of the whole
+    run (see the module docstring)."""
     import dataclasses
     import tempfile
 
     from coop_envs.agents.train import load_train_config, train
 
     config = dataclasses.replace(load_train_config(config_name), total_timesteps=decisions, time_limit_s=None,
-                                 progress_bar=False, **({} if validation else {"eval_every": 0}))
+                                 progress_bar=False, **VALIDATION_MODES[validation])
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.thread_time()
         train(config, Path(tmp))
@@ -233,7 +239,8 @@ def _worker(call: str) -> dict[str, float]:
     return out
 
 
-TRAIN_ROWS = ("train_with_validation", "train_without_validation")
+TRAIN_ROWS = {"train_with_validation": "inline", "train_with_validation_process": "process",
+              "train_without_validation": "none"}
 
 
 def run(
@@ -251,7 +258,7 @@ def run(
         if train_decisions > 0:
             for row in TRAIN_ROWS:
                 out[row].append(_worker(f"train_throughput({train_config!r}, {train_decisions}, "
-                                        f"{row == 'train_with_validation'})"))
+                                        f"{TRAIN_ROWS[row]!r})"))
     return out
 
 

@@ -591,6 +591,13 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         self._model_arms = [ArmModel(cc.arm, np.asarray(b), g, cc.arm_model, cc.base_rotvec(i))
                             for i, b in enumerate(cc.base_positions[:n])]
         self._twin: CoopImpedanceResidualEnv | None = None
+        # The fast path runs the twin lazily: at the first decision whose action can move the plant
+        # (_twin_pending until then; the seed it needs in _twin_seed). With only the gated wall channels
+        # the action is inert until contact is commanded: until then the plant is the base's own, bit for bit.
+        self._twin_pending = False
+        self._twin_seed = 0
+        self._inert_until_contact = (cfg.residual == "setpoint" and cfg.gating and not cfg.torque_channel
+                                     and set(cfg.setpoint_channels) == {"wall"})
         self._base_terms = np.zeros((self.decisions_per_episode, len(TRACKING_TERMS)))
         self._base_scale = np.ones((2, len(TRACKING_TERMS)))
         # As a twin: per-decision reward-term sums and contact flags of its compiled episode (_twin_episode).
@@ -657,7 +664,10 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
 
         The plant env is reset with ``seed`` when given, otherwise with a seed drawn from this
         env's generator, so that a seeded sequence of episodes is reproducible. With the
-        counterfactual reward the base controller alone is first run on the same plant and seed.
+        counterfactual reward the base controller alone is run on the same plant and seed: here on
+        the reference path (``fast=False``); on the fast path at the first decision whose action can
+        move the plant (the first with contact commanded when only the gated wall channels act, so
+        never in a scenario without contact), with the same rewards bit for bit (tests).
         """
         super().reset(seed=seed)
         if options:
@@ -673,7 +683,10 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             self.plant = plant
         inner_seed = seed if seed is not None else int(self.np_random.integers(2**31 - 1))
         if self.config.counterfactual:
-            self._run_counterfactual(inner_seed)
+            if self.fast:
+                self._twin_pending, self._twin_seed = True, inner_seed
+            else:
+                self._run_counterfactual(inner_seed)
         obs, _ = self.inner.reset(seed=inner_seed)
         self._inner_obs = obs
         if self.config.privileged:
@@ -829,6 +842,9 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         if a.shape != self.action_space.shape or not np.isfinite(a).all():
             raise InvalidActionError(f"action: expected finite values of shape {self.action_space.shape}, got {a!r}")
         np.minimum(np.maximum(a, -1.0, out=self._residual), 1.0, out=self._residual)  # clip (a is finite)
+        if self._twin_pending and (self._contact or not self._inert_until_contact):
+            self._twin_pending = False
+            self._run_counterfactual(self._twin_seed)
         if self.config.residual == "setpoint" and self._policy is not None:
             self._apply_setpoint()
         trace: dict[str, list[Any]] = {}
@@ -873,7 +889,14 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         return "time_limit" if truncated else ""
     def _improvement_terms(self, terms: dict[str, float]) -> None:
         """Replace the tracking terms of the decision just taken by their improvement over the
-        counterfactual base rollout, normalised by the base's phase scale (module docstring)."""
+        counterfactual base rollout, normalised by the base's phase scale (module docstring).
+
+        While the twin is pending (fast path) the plant has run the base's own steps so far, so every
+        improvement is (x - x) / scale = 0.0, the value the twin's terms would give, bit for bit."""
+        if self._twin_pending:
+            for name in TRACKING_TERMS:
+                terms[name] = 0.0
+            return
         k = min(self._decisions - 1, len(self._base_terms) - 1)
         contact_end = float(self._inner_obs[self._ref_contact_z]) > 0.0
         scale = self._base_scale[int(contact_end)].tolist()  # Python floats: the same IEEE arithmetic, faster

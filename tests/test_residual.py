@@ -270,7 +270,6 @@ def test_counterfactual_twin_reused_across_plants_equals_a_fresh_twin(fast: bool
                 env._twin.close()
                 env._twin = None
             obs, info = env.reset(seed=21 if episode == 0 else None)
-            twins.append(env._twin)
             plants.add(info["plant"])
             steps.append((obs, 0.0, False, False))
             for _ in range(10):
@@ -279,6 +278,7 @@ def test_counterfactual_twin_reused_across_plants_equals_a_fresh_twin(fast: bool
                 steps.append((obs, reward, term, trunc))
                 if term or trunc:
                     break
+            twins.append(env._twin)  # the fast path builds it at the first decision, the reference at reset
         assert len({id(t) for t in twins}) == (4 if fresh else 1) and len(plants) > 1
         runs.append(steps)
         env.close()
@@ -334,3 +334,34 @@ def test_validation_in_another_process_selects_as_in_process(tmp_path: Path) -> 
             models.append((z.read("policy.pth"), (out / "model_vecnormalize.pkl").read_bytes()))
     assert len(curves[0]) == 4 and curves[0] == curves[1]
     assert models[0] == models[1]
+
+
+@pytest.mark.parametrize("scenario", ["wall_all_loops", "free_motion_internal"])
+def test_lazy_twin_gives_the_eager_twins_rewards(scenario: str) -> None:
+    """The fast path runs the counterfactual twin only at the first decision whose action can move the
+    plant (gated wall channels: once contact is commanded; never without contact): observations,
+    rewards, reward terms and flags equal the reference path's (twin at every reset) bit for bit under
+    random actions on randomized plants, and the twin is never built in the scenario without contact."""
+    cfg = ResidualEnvConfig(scenario=scenario, mismatch="randomized", base="cascade", setpoint_channels=("wall",),
+                            reward_floor=(0.001, 0.01, 0.001), action_penalty=70.0)
+    runs = []
+    for fast in (True, False):
+        env = CoopImpedanceResidualEnv(cfg, fast=fast)
+        rng = np.random.default_rng(4)
+        steps = []
+        for episode in range(2):
+            obs, _ = env.reset(seed=31 if episode == 0 else None)
+            steps.append((obs, None))
+            done = False
+            while not done:
+                obs, reward, term, trunc, info = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
+                steps.append((obs, (reward, info["reward_terms"], term, trunc)))
+                done = term or trunc
+        if fast:
+            assert (env._twin is None) == (scenario == "free_motion_internal")
+        runs.append(steps)
+    assert len(runs[0]) == len(runs[1]) > 40
+    for (o1, r1), (o2, r2) in zip(*runs, strict=True):
+        assert np.array_equal(o1, o2) and r1 == r2
+    if scenario == "wall_all_loops":  # the contact phase's terms are the twin's, not zero
+        assert any(r[1]["contact_force"] != 0.0 for _, r in runs[0][1:])
