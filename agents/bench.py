@@ -9,7 +9,8 @@ Rows (per physics step, µs, unless stated):
 - ``env_step``: ``env.step`` with a zero action on ``gym.make("CoopImpedance-v0")``;
 - ``act_step``: the cascade's ``policy.act(obs)`` then ``env.step`` through the Gym API;
 - ``residual``: ``gym.make("CoopImpedanceResidual-v0")`` with a zero residual, per physics step
-  (one decision = ``steps_per_decision`` physics steps), and its decisions per second;
+  (one decision = ``steps_per_decision`` physics steps), and its decisions per second, resets and the
+  counterfactual twin excluded (the raw reward);
 - ``controller_p50`` / ``controller_p99``: one ``policy.act`` call, percentiles over the steps of ``act_step``;
 - ``residual_with_resets``: what a learner gets: whole episodes of the residual env with a zero
   residual and a fresh seed per episode, ``reset`` included (its counterfactual twin, the base
@@ -119,8 +120,9 @@ def _act_step(fast: bool, steps: int, arm_model: str | None = None) -> tuple[flo
 
 def _residual(fast: bool, steps: int, arm_model: str | None = None) -> float:
     """Mean thread CPU time (µs) per physics step of the residual env (default arms, or ``arm_model``'s)
-    with a zero residual."""
-    env = gym.make("CoopImpedanceResidual-v0", fast=fast, arm_model=arm_model)
+    with a zero residual, its counterfactual twin excluded (the raw reward: the fast path runs the twin
+    in an episode's first step, which this row does not time; ``residual_with_resets`` does)."""
+    env = gym.make("CoopImpedanceResidual-v0", fast=fast, arm_model=arm_model, config={"reward_baseline": "none"})
     per = env.unwrapped.steps_per_decision
     zero = np.zeros(env.action_space.shape, np.float32)
     env.reset(seed=0)
@@ -209,6 +211,8 @@ def train_throughput(config_name: str, decisions: int, validation: str) -> dict[
     import dataclasses
     import tempfile
 
+    import stable_baselines3  # noqa: F401  (imported before the clock starts, as torch)
+    import torch  # noqa: F401
     from coop_envs.agents.train import load_train_config, train
 
     config = dataclasses.replace(load_train_config(config_name), total_timesteps=decisions, time_limit_s=None,
@@ -266,7 +270,7 @@ _LABELS = {
     "mj_step_us": ("raw mj_step", None),
     "env_step_us": ("env.step, zero action (gym.make)", "ratio_env_step_to_mj_step"),
     "act_step_us": ("cascade act + env.step (Gym API)", "ratio_controller_plus_env_to_mj_step"),
-    "residual_step_us": ("residual env, per physics step", "ratio_residual_env_to_mj_step"),
+    "residual_step_us": ("residual env, per physics step (no resets, no twin)", "ratio_residual_env_to_mj_step"),
     "controller_p50_us": ("controller p50", None),
     "controller_p99_us": ("controller p99", None),
     "residual_with_resets_step_us": ("residual env with resets, per physics step",

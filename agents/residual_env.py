@@ -50,7 +50,9 @@ force, pose; the effort term on the action ``a``, named ``residual``) averaged o
 physics steps, plus ``termination`` = -termination_penalty per decision left when the inner env
 terminates. With ``reward_baseline="counterfactual"`` the three tracking terms are instead the
 **improvement over the base controller alone** on the same plant and seed (a counterfactual base
-rollout run at reset): (term_agent - term_base) / scale, per decision, with scale the base's mean
+rollout, the twin: run at reset on the reference path; on the fast path in one compiled call at the first
+decision whose action can move the plant, see :meth:`CoopImpedanceResidualEnv.reset`):
+(term_agent - term_base) / scale, per decision, with scale the base's mean
 |term| over the same phase (before / after the contact command) of that episode, at least
 ``reward_floor``; so 1 per term and decision means the base's error removed, 0 the base's
 behaviour, and the sum over terms is comparable across plants; a negative (harmful) term is
