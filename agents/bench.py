@@ -222,7 +222,8 @@ def train_throughput(config_name: str, decisions: int, validation: str) -> dict[
         train(config, Path(tmp))
         cpu = time.thread_time() - t0
         run = json.loads((Path(tmp) / "run.json").read_text())
-    return {"train_decisions_per_s": run["env_decisions"] / cpu, "train_gradient_steps_per_s": run["gradient_steps"] / cpu,
+    return {"train_decisions_per_s": run["env_decisions"] / cpu,
+            "train_gradient_steps_per_s": run["gradient_steps"] / cpu,
             "train_cpu_s": cpu, "train_decisions": run["env_decisions"]}
 
 

@@ -17,6 +17,7 @@ import io
 import json
 import multiprocessing
 import pickle
+import queue
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -74,9 +75,9 @@ def _save_snapshot(model_bytes: bytes, vn_bytes: bytes | None, path: Path) -> No
         Path(tmp).write_bytes(model_bytes)
 
 
-def _worker(conn: Any, config: TrainConfig, envs: tuple[ResidualEnvConfig, ...], out_dir: str) -> None:
-    """The selection process: builds the :class:`Selection` once, then validates each snapshot
-    message (model bytes, VecNormalize bytes, decisions, wall time) until None; replies "done"."""
+def _worker(jobs: Any, replies: Any, config: TrainConfig, envs: tuple[ResidualEnvConfig, ...], out_dir: str) -> None:
+    """The selection process: builds the :class:`Selection` once, then validates each snapshot job
+    (model bytes, VecNormalize bytes, decisions, wall time) until None; then replies "done"."""
     import signal
 
     import torch
@@ -85,44 +86,43 @@ def _worker(conn: Any, config: TrainConfig, envs: tuple[ResidualEnvConfig, ...],
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a terminal's Ctrl-C is for the training process (it stops, saves)
     torch.set_num_threads(config.torch_threads)
     selection = Selection(config, envs, Path(out_dir))
-    conn.send("ready")
-    while (msg := conn.recv()) is not None:
-        model_bytes, vn_bytes, decisions, wall = msg
+    while (job := jobs.get()) is not None:
+        model_bytes, vn_bytes, decisions, wall = job
         model = model_class(config).load(io.BytesIO(model_bytes), device="cpu")
         vn = pickle.loads(vn_bytes) if vn_bytes is not None else None
         act, _ = policy_act(model, vn, config.fallback_sigma)
         selection.evaluate(act, decisions, wall,
                            lambda path, m=model_bytes, v=vn_bytes: _save_snapshot(m, v, path))  # type: ignore[misc]
-    conn.send("done")
+    replies.put("done")
 
 
 class SelectionProcess:
-    """:class:`Selection` in a spawned process (module docstring): :meth:`submit` a snapshot,
-    :meth:`close` waits until every submitted one is validated."""
+    """:class:`Selection` in a spawned process (module docstring): :meth:`submit` a snapshot (queued,
+    training does not wait), :meth:`close` waits until every submitted one is validated."""
 
     def __init__(self, config: TrainConfig, envs: tuple[ResidualEnvConfig, ...], out_dir: Path) -> None:
         ctx = multiprocessing.get_context("spawn")
-        self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_worker, args=(child, config, envs, str(out_dir)), daemon=True)
+        self._jobs, self._replies = ctx.Queue(), ctx.Queue()
+        self._proc = ctx.Process(target=_worker, args=(self._jobs, self._replies, config, envs, str(out_dir)),
+                                 daemon=True)
         self._proc.start()
-        child.close()
-        self._expect("ready")
 
-    def _expect(self, word: str) -> None:
-        try:
-            got = self._conn.recv()
-        except EOFError:
-            got = None
-        if got != word:
-            self._proc.join(5.0)
-            raise RuntimeError(f"validation process: expected {word!r}, got {got!r} (exit code {self._proc.exitcode})")
+    def _check_alive(self) -> None:
+        if not self._proc.is_alive():
+            raise RuntimeError(f"validation process: expected it running, got exit code {self._proc.exitcode}")
 
     def submit(self, model: Any, vn: Any, decisions: int, wall_time_s: float) -> None:
-        """Send the policy as it is now (:func:`snapshot`) for validation."""
-        self._conn.send((*snapshot(model, vn), decisions, wall_time_s))
+        """Queue the policy as it is now (:func:`snapshot`) for validation."""
+        self._check_alive()
+        self._jobs.put((*snapshot(model, vn), decisions, wall_time_s))
 
     def close(self) -> None:
         """Wait for the validation of everything submitted, then end the process."""
-        self._conn.send(None)
-        self._expect("done")
+        self._jobs.put(None)
+        while True:
+            try:
+                self._replies.get(timeout=5.0)
+                break
+            except queue.Empty:
+                self._check_alive()
         self._proc.join()
