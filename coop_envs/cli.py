@@ -244,6 +244,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if args.controller is not None:
         _check_controller(args.controller)
     if args.policy == "residual":
+        if args.variant is not None:
+            raise CoopEnvsError("--variant: only used with --policy cascade (an agent's base is its run's config)")
         from coop_envs.agents.evaluate import (
             ZERO_RESIDUAL,
             agent_env_config,
@@ -272,8 +274,29 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         raise CoopEnvsError("--fallback-sigma: only used with --policy residual")
     from coop_envs.baselines.commands import cmd_evaluate
 
+    args.variant = args.variant or "robust"
     args.out = output_dir(args.out)
     return cmd_evaluate(args)
+
+
+def _cmd_oracle(args: argparse.Namespace) -> int:
+    """``oracle``: the best constant residual per held-out draw (coop_envs.agents.oracle)."""
+    if args.scenario is not None:
+        _check_scenario(args.scenario)
+    try:
+        import cma  # noqa: F401 - the oracle's CMA-ES
+    except ImportError as exc:
+        raise CoopEnvsError("the oracle needs the cma package: pip install 'coop-envs[oracle]'") from exc
+    from coop_envs.agents.evaluate import ZERO_RESIDUAL, agent_env_config, check_mismatches, resolve_model
+
+    if args.model != ZERO_RESIDUAL:
+        args.model = str(resolve_model(args.model))
+    agent_env_config(args.model)
+    check_mismatches(args.mismatch)
+    args.out = output_dir(args.out)
+    from coop_envs.agents.oracle import cmd_oracle
+
+    return cmd_oracle(args)
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
@@ -283,8 +306,20 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         _check_controller(c)
     from coop_envs.baselines.commands import cmd_compare
 
+    args.variant = args.variant or "robust"
     args.out = output_dir(args.out)
     return cmd_compare(args)
+
+
+def _cmd_robustness(args: argparse.Namespace) -> int:
+    """``robustness``: torque margins and friction dose of the cascade variants."""
+    _check_scenario(args.scenario)
+    if args.controller is not None:
+        _check_controller(args.controller)
+    from coop_envs.baselines.robustness import cmd_robustness
+
+    args.out = output_dir(args.out)
+    return cmd_robustness(args)
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -321,6 +356,13 @@ def _cmd_study(args: argparse.Namespace) -> int:
 
 
 # --- the parser -------------------------------------------------------------------------------------
+def _add_variant(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--variant", choices=("robust", "thesis"), default=None,
+                   help="the cascade's variant: robust (default; log-map orientation error, joint-space floor, "
+                        "bounded internal reference) or thesis (the thesis-literal loops); not with --policy residual "
+                        "(an agent's base is its run's)")
+
+
 def _add_seed(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument("--seed", type=non_negative_int, default=0, help=f"{what} (default %(default)s)")
 
@@ -373,8 +415,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="run the cascade baseline (or a trained agent) on a scenario, print and save metrics",
         description=(
             "Evaluate the cascade on a scenario (metrics table, metrics.json, timeseries.npz, figure.png), "
-            "or with --policy residual a trained agent against the cascade alone on held-out episodes of "
-            "each --mismatch (evaluation.json, one figure per mismatch)."
+            "or with --policy residual a trained agent against the classical baselines on the same held-out "
+            "episodes of each --mismatch: per metric the interquartile mean and the mean with 95% bootstrap "
+            "CIs, the probability of improvement on paired episodes, early-end and settling rates "
+            "(evaluation.json, one figure per mismatch; docs/statistics.md)."
         ),
     )
     p.add_argument("--scenario", default=None,
@@ -395,14 +439,51 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", default=None,
                    help="controller config name or YAML path (default: the scenario's; residual: the agent's base)")
     p.add_argument("--episodes", type=positive_int, default=1, help="episodes (per mismatch; default %(default)s)")
-    _add_seed(p, "first episode's reset seed; episode k uses seed + k")
+    _add_seed(p, "cascade: the episode's reset seed; residual: episode k uses the held-out reset seed "
+                 "100000 + seed + k (training never uses seeds that high)")
     p.add_argument("--out", default="out/evaluate", metavar="DIR", help="output directory (default %(default)s)")
     p.add_argument("--arm-model", choices=ARM_MODELS_WITH_JOINTS, default=None,
                    help="the arms (default: the scene's, Philips); panda and ur5 need the [robots] extra")
     p.add_argument("--fallback-sigma", type=sigma_or_off, default=None, metavar="SIGMA|off",
                    help="residual: the base alone at decisions whose observation leaves SIGMA standard deviations "
                         "of the training statistics (default: the run's fallback_sigma; off: never)")
+    _add_variant(p)
     p.set_defaults(func=_cmd_evaluate)
+
+    p = sub.add_parser(
+        "oracle",
+        help="upper bound of a residual action space: the best constant residual per held-out draw",
+        description=(
+            "For each held-out draw of each --mismatch (the plants of `coop-envs evaluate --policy residual` "
+            "with the same --seed), search the residual action space of --model for the constant action with "
+            "the lowest whole-episode contact-force + internal-wrench error (or --segments piecewise-constant "
+            "schedule; CMA-ES, --budget episodes per draw, "
+            "the zero residual first); beside it the per-draw best classical baseline. Prints a table per "
+            "mismatch type and writes oracle.json (coop_envs.agents.oracle). Needs the [oracle] extra."
+        ),
+    )
+    p.add_argument("--model", default="residual_mfid_ppo_fallback", metavar="NAME_OR_PATH",
+                   help="the agent whose action space (its run's env config) is searched: a shipped agent's name, "
+                        "a model.zip, or 'zero' (the default residual env) (default %(default)s)")
+    p.add_argument("--mismatch", nargs="+", default=["randomized_heldout"], metavar="NAME",
+                   help="mismatch config name(s) or YAML path(s) (default %(default)s)")
+    p.add_argument("--episodes", type=positive_int, default=6, help="draws per mismatch (default %(default)s)")
+    _add_seed(p, "draw k is the plant of held-out reset seed 100000 + seed + k, as in evaluate")
+    p.add_argument("--budget", type=positive_int, default=24,
+                   help="episodes per draw, the zero residual included (default %(default)s)")
+    p.add_argument("--sigma0", type=positive_float, default=0.3,
+                   help="CMA-ES initial step (actions in [-1, 1]; default %(default)s)")
+    p.add_argument("--segments", type=positive_int, default=1,
+                   help="a piecewise-constant schedule: this many equal time segments, one action each "
+                        "(default %(default)s: a constant action)")
+    p.add_argument("--scenario", default=None, help="scenario name or YAML path (default: the agent's)")
+    p.add_argument("--setpoint-channels", nargs="+", default=None, metavar="CHANNEL",
+                   choices=("pose", "internal", "gains", "wall", "friction"),
+                   help="widen / change the action space: these setpoint channels (default: the agent's)")
+    p.add_argument("--no-gating", action="store_true",
+                   help="the wall channels act from the first decision (default: the agent's gating)")
+    p.add_argument("--out", default="out/oracle", metavar="DIR", help="output directory (default %(default)s)")
+    p.set_defaults(func=_cmd_oracle)
 
     p = sub.add_parser("compare", help="overlay controller configs on one scenario",
                        description="Run several controller configs on one scenario; compare.json and compare.png.")
@@ -414,7 +495,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/compare", metavar="DIR", help="output directory (default %(default)s)")
     p.add_argument("--arm-model", choices=ARM_MODELS_WITH_JOINTS, default=None,
                    help="the arms (default: the scene's, Philips); panda and ur5 need the [robots] extra")
+    _add_variant(p)
     p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser(
+        "robustness",
+        help="the cascade's margins against unmodelled joint torques and friction (thesis vs robust)",
+        description=(
+            "Per joint of every arm, the largest constant unmodelled torque (both signs) the cascade survives "
+            "on a scenario, and the plant joint friction at which it breaks, by bisection; for the "
+            "thesis-literal and the robust variant (coop_envs.baselines.robustness). Writes robustness.json."
+        ),
+    )
+    p.add_argument("--scenario", default="wall_all_loops", help="scenario name or YAML path (default %(default)s)")
+    p.add_argument("--controller", default=None, help="controller config (default: the scenario's)")
+    p.add_argument("--variant", nargs="+", choices=("thesis", "robust", "robust-no-log", "robust-no-floor",
+                                                      "robust-no-bound"), default=["thesis", "robust"],
+                   help="controller variants: thesis, robust, or robust with one option returned to the thesis's "
+                        "(robust-no-log, robust-no-floor, robust-no-bound) (default: thesis robust)")
+    p.add_argument("--max-torque", type=positive_float, default=5.0, metavar="NM",
+                   help="largest torque tried [N m] (default %(default)s)")
+    p.add_argument("--max-damping", type=positive_float, default=2.0, metavar="B",
+                   help="largest joint friction tried [N m s/rad] (default %(default)s)")
+    p.add_argument("--tol", type=positive_float, default=0.01, help="bisection tolerance (default %(default)s)")
+    _add_seed(p, "reset seed")
+    p.add_argument("--arm-model", choices=ARM_MODELS_WITH_JOINTS, default=None,
+                   help="the arms (default: the scene's, Philips); panda and ur5 need the [robots] extra")
+    p.add_argument("--out", default="out/robustness", metavar="DIR", help="output directory (default %(default)s)")
+    p.set_defaults(func=_cmd_robustness)
 
     p = sub.add_parser(
         "bench",
