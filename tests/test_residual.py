@@ -270,7 +270,6 @@ def test_counterfactual_twin_reused_across_plants_equals_a_fresh_twin(fast: bool
                 env._twin.close()
                 env._twin = None
             obs, info = env.reset(seed=21 if episode == 0 else None)
-            twins.append(env._twin)
             plants.add(info["plant"])
             steps.append((obs, 0.0, False, False))
             for _ in range(10):
@@ -279,8 +278,90 @@ def test_counterfactual_twin_reused_across_plants_equals_a_fresh_twin(fast: bool
                 steps.append((obs, reward, term, trunc))
                 if term or trunc:
                     break
+            twins.append(env._twin)  # the fast path builds it at the first decision, the reference at reset
         assert len({id(t) for t in twins}) == (4 if fresh else 1) and len(plants) > 1
         runs.append(steps)
         env.close()
     for (o1, *r1), (o2, *r2) in zip(*runs, strict=True):
         assert np.array_equal(o1, o2) and r1 == r2
+
+
+@pytest.mark.parametrize(("mismatch", "max_position_error"),
+                         [("sensor_noise_bias", 0.1), ("sensor_delay", 0.1), ("nominal", 0.003)])
+def test_compiled_twin_episode_equals_the_stepped_twin(mismatch: str, max_position_error: float) -> None:
+    """The counterfactual twin's episode in one compiled call (FusedLoop.episode_sums) gives the same
+    per-decision tracking terms, contact flags, final plant observation and noise generator state bit
+    for bit as the twin stepped decision by decision: with white F/T noise (drawn up front), a sensor
+    delay, and an episode that ends at its first decision (position limit)."""
+    from coop_envs.task import TerminationLimits
+
+    cfg = ResidualEnvConfig(residual="joint_torque", reward_baseline="none", history=0, features=False,
+                            limits=TerminationLimits(max_position_error=max_position_error))
+    a, b = (CoopImpedanceResidualEnv(cfg, mismatch=mismatch) for _ in range(2))
+    a.reset(seed=5)
+    b.reset(seed=5)
+    ta, tb = np.zeros((a.decisions_per_episode, 3)), np.zeros((b.decisions_per_episode, 3))
+    ka = a._twin_episode(ta)
+    kb, phase = b._stepped_twin_episode(tb)
+    assert ka == kb and np.array_equal(ta, tb) and np.array_equal(a._twin_flags[:ka].astype(int), phase[:kb])
+    assert np.array_equal(a.inner._obs32, b.inner._obs32)
+    assert a.inner.np_random.bit_generator.state == b.inner.np_random.bit_generator.state
+    if max_position_error < 0.1:
+        assert ka == 1  # terminated early
+    else:
+        assert ka == a.decisions_per_episode and 0 < phase.sum() < ka  # both phases seen
+        assert np.all(np.isfinite(ta)) and np.all(ta <= 0.0) and np.any(ta < 0.0)
+
+
+def test_validation_in_another_process_selects_as_in_process(tmp_path: Path) -> None:
+    """eval_process: the do-no-harm validation on policy snapshots in a spawned process gives the same
+    curve (every evaluation's decisions, metrics, admissibility, score, selection) and the same selected
+    model.zip and statistics as the validation in the training process."""
+    import zipfile
+
+    cfg = TrainConfig(
+        name="dnh", algorithm="PPO", env=ResidualEnvConfig(mismatch="randomized"), total_timesteps=128, n_envs=2,
+        n_steps=32, batch_size=32, n_epochs=1, net_arch=(16,), normalize=True, eval_every=64, eval_episodes=1,
+        checkpoint_every=64, progress_bar=False, fallback_sigma=6.0,
+    )
+    curves, models = [], []
+    for eval_process in (False, True):
+        out = tmp_path / str(eval_process)
+        train(dataclasses.replace(cfg, eval_process=eval_process), out)
+        curve = json.loads((out / "eval.json").read_text())
+        curves.append([{k: v for k, v in r.items() if not k.endswith("time_s")} for r in curve])
+        with zipfile.ZipFile(out / "model.zip") as z:
+            models.append((z.read("policy.pth"), (out / "model_vecnormalize.pkl").read_bytes()))
+    assert len(curves[0]) == 4 and curves[0] == curves[1]
+    assert models[0] == models[1]
+
+
+@pytest.mark.parametrize("scenario", ["wall_all_loops", "free_motion_internal"])
+def test_lazy_twin_gives_the_eager_twins_rewards(scenario: str) -> None:
+    """The fast path runs the counterfactual twin only at the first decision whose action can move the
+    plant (gated wall channels: once contact is commanded; never without contact): observations,
+    rewards, reward terms and flags equal the reference path's (twin at every reset) bit for bit under
+    random actions on randomized plants, and the twin is never built in the scenario without contact."""
+    cfg = ResidualEnvConfig(scenario=scenario, mismatch="randomized", base="cascade", setpoint_channels=("wall",),
+                            reward_floor=(0.001, 0.01, 0.001), action_penalty=70.0)
+    runs = []
+    for fast in (True, False):
+        env = CoopImpedanceResidualEnv(cfg, fast=fast)
+        rng = np.random.default_rng(4)
+        steps = []
+        for episode in range(2):
+            obs, _ = env.reset(seed=31 if episode == 0 else None)
+            steps.append((obs, None))
+            done = False
+            while not done:
+                obs, reward, term, trunc, info = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
+                steps.append((obs, (reward, info["reward_terms"], term, trunc)))
+                done = term or trunc
+        if fast:
+            assert (env._twin is None) == (scenario == "free_motion_internal")
+        runs.append(steps)
+    assert len(runs[0]) == len(runs[1]) > 40
+    for (o1, r1), (o2, r2) in zip(*runs, strict=True):
+        assert np.array_equal(o1, o2) and r1 == r2
+    if scenario == "wall_all_loops":  # the contact phase's terms are the twin's, not zero
+        assert any(r[1]["contact_force"] != 0.0 for _, r in runs[0][1:])
