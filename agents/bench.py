@@ -145,7 +145,7 @@ def _residual_with_resets(fast: bool, steps: int, arm_model: str | None = None) 
     """Whole episodes of the residual env (zero residual, seeds 1, 2, ...) until at least ``steps``
     physics steps: (mean thread CPU µs per physics step with the resets included, mean µs of one
     reset, the resets' fraction of the total)."""
-    env = gym.make("CoopImpedanceResidual-v0", fast=fast, arm_model=arm_model)
+    env = gym.make("CoopImpedanceResidual-v1", fast=fast, arm_model=arm_model)
     per = env.unwrapped.steps_per_decision
     zero = np.zeros(env.action_space.shape, np.float32)
     env.reset(seed=0)
