@@ -50,7 +50,9 @@ force, pose; the effort term on the action ``a``, named ``residual``) averaged o
 physics steps, plus ``termination`` = -termination_penalty per decision left when the inner env
 terminates. With ``reward_baseline="counterfactual"`` the three tracking terms are instead the
 **improvement over the base controller alone** on the same plant and seed (a counterfactual base
-rollout run at reset): (term_agent - term_base) / scale, per decision, with scale the base's mean
+rollout, the twin: run at reset on the reference path; on the fast path in one compiled call at the first
+decision whose action can move the plant, see :meth:`CoopImpedanceResidualEnv.reset`):
+(term_agent - term_base) / scale, per decision, with scale the base's mean
 |term| over the same phase (before / after the contact command) of that episode, at least
 ``reward_floor``; so 1 per term and decision means the base's error removed, 0 the base's
 behaviour, and the sum over terms is comparable across plants; a negative (harmful) term is
@@ -602,8 +604,18 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         self._model_arms = [ArmModel(cc.arm, np.asarray(b), g, cc.arm_model, cc.base_rotvec(i))
                             for i, b in enumerate(cc.base_positions[:n])]
         self._twin: CoopImpedanceResidualEnv | None = None
+        # The fast path runs the twin lazily: at the first decision whose action can move the plant
+        # (_twin_pending until then; the seed it needs in _twin_seed). With only the gated wall channels
+        # the action is inert until contact is commanded: until then the plant is the base's own, bit for bit.
+        self._twin_pending = False
+        self._twin_seed = 0
+        self._inert_until_contact = (cfg.residual == "setpoint" and cfg.gating and not cfg.torque_channel
+                                     and set(cfg.setpoint_channels) == {"wall"})
         self._base_terms = np.zeros((self.decisions_per_episode, len(TRACKING_TERMS)))
         self._base_scale = np.ones((2, len(TRACKING_TERMS)))
+        # As a twin: per-decision reward-term sums and contact flags of its compiled episode (_twin_episode).
+        self._twin_sums = np.zeros((self.decisions_per_episode, len(RESIDUAL_TERMS)))
+        self._twin_flags = np.zeros(self.decisions_per_episode, dtype=np.bool_)
         self._ref_contact_z = self.inner.obs_layout.slices["ref_contact_force"].start + 2  # f_c (z) in the inner obs
         self._reward_vector = reward_weight_vector(cfg.reward)  # the reward weights as the fused decision takes them
         wall = self.controller_config.environment
@@ -666,7 +678,10 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
 
         The plant env is reset with ``seed`` when given, otherwise with a seed drawn from this
         env's generator, so that a seeded sequence of episodes is reproducible. With the
-        counterfactual reward the base controller alone is first run on the same plant and seed.
+        counterfactual reward the base controller alone is run on the same plant and seed: here on
+        the reference path (``fast=False``); on the fast path at the first decision whose action can
+        move the plant (the first with contact commanded when only the gated wall channels act, so
+        never in a scenario without contact), with the same rewards bit for bit (tests).
         """
         super().reset(seed=seed)
         if options:
@@ -682,7 +697,10 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             self.plant = plant
         inner_seed = seed if seed is not None else int(self.np_random.integers(2**31 - 1))
         if self.config.counterfactual:
-            self._run_counterfactual(inner_seed)
+            if self.fast:
+                self._twin_pending, self._twin_seed = True, inner_seed
+            else:
+                self._run_counterfactual(inner_seed)
         obs, inner_info = self.inner.reset(seed=inner_seed)
         self._inner_obs = obs
         if self.config.privileged:
@@ -736,17 +754,12 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             self._twin.mismatch = twin_mismatch
         twin = self._twin
         twin.reset(seed=inner_seed)
-        zero = np.zeros(twin.action_space.shape, np.float32)
         terms = self._base_terms
-        phase = np.zeros(len(terms), dtype=int)
-        k = 0
-        while k < len(terms):
-            _, _, terminated, truncated, info = twin.step(zero)
-            terms[k] = [info["reward_terms"][t] for t in TRACKING_TERMS]
-            phase[k] = int(twin._contact)
-            k += 1
-            if terminated or truncated:
-                break
+        if twin._loop is not None and twin._loop.available(twin.inner):
+            k = twin._twin_episode(terms)
+            phase = twin._twin_flags.astype(int)
+        else:
+            k, phase = twin._stepped_twin_episode(terms)
         floor = np.asarray(cfg.reward_floor)
         for p in (0, 1):
             sel = phase[:k] == p
@@ -754,6 +767,34 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             self._base_scale[p] = np.maximum(mean, floor)
         for j in range(k, len(terms)):  # the base ended early: its phase scale stands in
             terms[j] = -self._base_scale[phase[k - 1]]
+
+    def _twin_episode(self, terms: Array) -> int:
+        """This env's episode (just reset, zero action, as twin) in one compiled call
+        (:meth:`coop_envs.baselines.fused.FusedLoop.episode_sums`): its per-decision tracking terms into
+        ``terms`` and contact-phase flags into ``_twin_flags``; returns the decisions taken. The same
+        bits as :meth:`_stepped_twin_episode` (tests/test_residual.py)."""
+        assert self._loop is not None
+        sums, flags = self._twin_sums, self._twin_flags
+        k = self._loop.episode_sums(self.inner, self.steps_per_decision, self._base, self._reward_vector,
+                                    self._ref_contact_z, sums, flags)
+        self._needs_reset = True
+        terms[:k] = sums[:k, : len(TRACKING_TERMS)] / self.steps_per_decision
+        return k
+
+    def _stepped_twin_episode(self, terms: Array) -> tuple[int, NDArray[np.int_]]:
+        """:meth:`_twin_episode` by ``step`` calls with a zero action (the reference, and the path where
+        the fused loop is not available): (decisions taken, contact-phase flag per decision)."""
+        zero = np.zeros(self.action_space.shape, np.float32)
+        phase = np.zeros(len(terms), dtype=int)
+        k = 0
+        while k < len(terms):
+            _, _, terminated, truncated, info = self.step(zero)
+            terms[k] = [info["reward_terms"][t] for t in TRACKING_TERMS]
+            phase[k] = int(self._contact)
+            k += 1
+            if terminated or truncated:
+                break
+        return k, phase
 
     def _base_action(self, obs: NDArray[np.float32]) -> Array:
         """The cascade's normalised action for ``obs``, exactly as CascadePolicy.act gives it."""
@@ -834,6 +875,9 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             raise ResetNeeded("Cannot call env.step() before calling env.reset()")
         a = as_action(action, self.action_space.shape)
         np.minimum(np.maximum(a, -1.0, out=self._residual), 1.0, out=self._residual)  # clip (a is finite)
+        if self._twin_pending and (self._contact or not self._inert_until_contact):
+            self._twin_pending = False
+            self._run_counterfactual(self._twin_seed)
         if self.config.residual == "setpoint" and self._policy is not None:
             self._apply_setpoint()
         trace: dict[str, list[Any]] = {}
@@ -868,7 +912,14 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         return "time_limit" if truncated else ""
     def _improvement_terms(self, terms: dict[str, float]) -> None:
         """Replace the tracking terms of the decision just taken by their improvement over the
-        counterfactual base rollout, normalised by the base's phase scale (module docstring)."""
+        counterfactual base rollout, normalised by the base's phase scale (module docstring).
+
+        While the twin is pending (fast path) the plant has run the base's own steps so far, so every
+        improvement is (x - x) / scale = 0.0, the value the twin's terms would give, bit for bit."""
+        if self._twin_pending:
+            for name in TRACKING_TERMS:
+                terms[name] = 0.0
+            return
         k = min(self._decisions - 1, len(self._base_terms) - 1)
         contact_end = float(self._inner_obs[self._ref_contact_z]) > 0.0
         scale = self._base_scale[int(contact_end)].tolist()  # Python floats: the same IEEE arithmetic, faster

@@ -21,7 +21,7 @@ GROUPS = {
     "heldout": "why held-out episodes end early, and the classical fixes",
     "learner": "what a residual learner can buy, and where it hurts",
     "robots": "the Panda and UR5 pairs",
-    "training": "training runs and evaluations: pooling, curves, throughput",
+    "training": "evaluations of trained agents: pooling seed sets",
 }
 
 
@@ -129,10 +129,6 @@ def _registry() -> dict[str, Experiment]:
          _module_main("model_crosscheck")),
         ("pool", "training", "pool several `evaluate --policy residual` runs: agent vs every baseline, 95% CIs",
          _module_main("pool")),
-        ("curves", "training", "the do-no-harm training curves (eval.json) of runs, one row per run",
-         _module_main("curves")),
-        ("train-throughput", "training", "decisions/s and gradient steps/s, PPO and SAC, one and two workers",
-         _module_main("train_throughput")),
     ]
     return {name: Experiment(name, group, summary, run) for name, group, summary, run in rows}
 
