@@ -18,9 +18,9 @@ PACKAGES = {"coop_envs": "coop_envs", "baselines": "coop_envs.baselines", "agent
 # Known cycles still to remove, each with its reason; the test fails on any other cycle (and on a listed
 # one that has gone, so the list stays true).
 KNOWN_CYCLES = {
-    # train's do-no-harm callback validates with evaluate's Validator; evaluate reads runs through
-    # train's TrainConfig. Breaking it moves the rollout helpers out of evaluate.py (left to its owners).
-    frozenset({"coop_envs.agents.evaluate", "coop_envs.agents.train"}),
+    # train's do-no-harm validation (selection, evaluate's Validator) and evaluate read runs through train's
+    # TrainConfig. Breaking it moves the rollout helpers out of evaluate.py (left to their owners).
+    frozenset({"coop_envs.agents.evaluate", "coop_envs.agents.selection", "coop_envs.agents.train"}),
     # experiments' CLI dispatches to isolation (a deferred import), which builds on experiments' cases:
     # breaking it moves the shared cases into their own module (left to their owner).
     frozenset({"coop_envs.baselines.experiments", "coop_envs.baselines.isolation"}),
