@@ -16,7 +16,7 @@ from coop_envs.agents.mismatch import MISMATCH_DIR, list_mismatches, load_mismat
 from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig, residual_scenario
 from coop_envs.agents.train import HELD_OUT_SEED_BASE, TrainConfig, algorithm_class, build_model, make_vec_env, train
 from coop_envs.baselines.cascade import CascadePolicy
-from coop_envs.baselines.config import load_controller_config
+from coop_envs.baselines.config import controller_variant, load_controller_config
 from coop_envs.baselines.evaluate import rollout
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
@@ -45,12 +45,12 @@ TINY = TrainConfig(
 
 @pytest.mark.parametrize("residual", ["ee_wrench", "joint_torque"])
 def test_zero_residual_equals_cascade(residual: str) -> None:
-    """A zero residual gives exactly the cascade's rollout on CoopImpedance-v1 (torques, wrenches, forces)."""
+    """A zero residual gives exactly the (robust) cascade's rollout on CoopImpedance-v1 (torques, wrenches, forces)."""
     config = ResidualEnvConfig(residual=residual)
     env = CoopImpedanceResidualEnv(config, record=True)
     ours = episode(env, lambda obs: np.zeros(env.action_space.shape, np.float32), 7)
     plant = CoopImpedanceEnv(scenario=residual_scenario(config))
-    theirs = rollout(plant, CascadePolicy(load_controller_config("all_loops")), 7)
+    theirs = rollout(plant, CascadePolicy(controller_variant(load_controller_config("all_loops"), "robust")), 7)
     for name in ("torque", "internal_wrench", "contact_force", "object_position_error", "time"):
         assert np.array_equal(getattr(ours, name), getattr(theirs, name)), name
     assert ours.terminated == theirs.terminated

@@ -383,18 +383,20 @@ def test_z_up_gravity_scene_matches_pinocchio() -> None:
 @pytest.mark.parametrize(("arm_model", "residual"), [("panda", "joint_torque"), ("panda", "ee_wrench"),
                                                      ("panda", "setpoint"), ("ur5", "joint_torque")])
 def test_zero_residual_equals_the_cascade_on_the_plain_env(arm_model: str, residual: str) -> None:
-    """A zero action of every action space on the URDF arms' residual env is bit-identical to the cascade alone."""
+    """A zero action of every action space on the URDF arms' residual env is bit-identical to the (robust)
+    cascade alone."""
     from coop_envs.agents.evaluate import episode
     from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig, residual_scenario
     from coop_envs.baselines.cascade import CascadePolicy
-    from coop_envs.baselines.config import load_controller_config
+    from coop_envs.baselines.config import controller_variant, load_controller_config
     from coop_envs.baselines.evaluate import rollout
 
     config = ResidualEnvConfig(arm_model=arm_model, residual=residual)
     env = CoopImpedanceResidualEnv(config, record=True)
     ours = episode(env, lambda obs: np.zeros(env.action_space.shape, np.float32), 7)
     plant = CoopImpedanceEnv(scenario=residual_scenario(config), arm_model=arm_model)
-    theirs = rollout(plant, CascadePolicy(load_controller_config("all_loops").for_scene(plant.scene), 2), 7)
+    cascade = controller_variant(load_controller_config("all_loops"), "robust")
+    theirs = rollout(plant, CascadePolicy(cascade.for_scene(plant.scene), 2), 7)
     assert ours.torque.shape[1] == 2 * robots.joint_count(arm_model)
     for name in ("torque", "internal_wrench", "contact_force", "object_position_error", "time"):
         assert np.array_equal(getattr(ours, name), getattr(theirs, name)), name
