@@ -196,7 +196,7 @@ def test_nonfinite_action_rejected(env: CoopImpedanceEnv, bad: float) -> None:
 
 @pytest.mark.parametrize(
     ("action", "given"),
-    [(np.zeros(11), r"\(11,\)"), (np.zeros((2, 6)), r"\(2, 6\)"), (None, r"\(\)"), ("abc", "str")],
+    [(np.zeros(11), r"\(11,\)"), (np.zeros((2, 6)), r"\(2, 6\)"), (None, r"object \(NoneType\)"), ("abc", "str")],
 )
 def test_malformed_action_rejected(env: CoopImpedanceEnv, action: Any, given: str) -> None:
     """A wrong shape or non-numeric action raises ValueError with the expected and the given shape/type."""

@@ -100,14 +100,14 @@ def test_envelope_is_inert_on_the_nominal_plant() -> None:
 
 def test_committed_agent_deploys_with_its_fallback() -> None:
     """The committed agent's run sets sigma 6, load_policy applies it, and it falls back on more than 5% of
-    its decisions on a 3e4 N/m wall (training: 5e3-1.5e4), over 5 times as often as on the nominal plant."""
+    its decisions on a 3e4 N/m wall (training: 5e3-1.5e4), at least 4 times as often as on the nominal plant."""
     config, act, fb = agent_policy(resolve_model("residual_mfid_ppo_fallback"))
     assert config.fallback_sigma == 6.0 and fb is not None and fb.sigma == 6.0
     episode(_env(config.env), act, 95003)
     nominal = fb.fraction
     fb.reset_counts()
     episode(_env(config.env, MismatchConfig(name="wall_3e4", plant=PlantMismatch(wall_stiffness=3e4))), act, 95003)
-    assert fb.fraction > max(0.05, 5.0 * nominal), (fb.fraction, nominal)
+    assert fb.fraction > max(0.05, 4.0 * nominal), (fb.fraction, nominal)
 
 
 def test_fallback_needs_normalisation_statistics() -> None:

@@ -68,7 +68,7 @@ def test_oracle_cli(short_wall_scenario: str, tmp_path: Path, capsys: pytest.Cap
     with pytest.raises(SystemExit) as exc:
         main(["oracle", "--budget", "0"])
     assert exc.value.code == 2
-    assert "argument --budget: expected a positive integer, got '0'" in capsys.readouterr().err
+    assert "argument --budget: expected an integer from 1 to 1000000, got '0'" in capsys.readouterr().err
     for args, message in ((["--sigma0", "2"], "sigma0: expected a step in (0, 1], got 2.0"),
                           (["--setpoint-channels", "wall", "pose"], "setpoint_channels: 'wall' is part of 'pose'")):
         assert main(["oracle", *args, "--out", str(tmp_path / "bad")]) == 2

@@ -83,10 +83,10 @@ def test_wall_channels_hold_only_the_gated_wall_set_points() -> None:
 
 
 def test_friction_channel_stops_the_joint_friction_damage() -> None:
-    """setpoint_channels ['friction'] on joint_friction: the zero action is the cascade and ends the
-    episode in "damage"; the constant action that compensates the plant's friction (0.05 N m s/rad,
-    0.005 N m) runs to the time limit (docs/residual_rl.md, compensation); negative a decodes to 0."""
-    cfg = ResidualEnvConfig(base="cascade", setpoint_channels=("friction",), reward_baseline="none")
+    """setpoint_channels ['friction'] on joint_friction over the thesis-literal cascade: the zero action is
+    that cascade and ends the episode in "damage"; the constant action that compensates the plant's
+    friction (0.05 N m s/rad, 0.005 N m) runs to the time limit; negative a decodes to 0."""
+    cfg = ResidualEnvConfig(base="cascade", setpoint_channels=("friction",), reward_baseline="none", variant="thesis")
     env = CoopImpedanceResidualEnv(cfg, mismatch="joint_friction")
     assert env.action_space.shape == (2,)
     env.reset(seed=0)
@@ -234,10 +234,11 @@ def test_do_no_harm_training_with_vecnormalize(tmp_path: Path) -> None:
 def test_horizon_metrics_score_early_ends_over_the_whole_scenario() -> None:
     """commanded_force_profile equals the recorded commanded force of a full episode bit for bit, and
     there the *_rms_horizon metrics equal the run RMS; an episode that ends in "damage" before contact
-    has run contact-force RMS 0 but the horizon RMS of its commanded force over the steps it missed."""
+    has run contact-force RMS 0 but the horizon RMS of its commanded force over the steps it missed
+    (the thesis-literal cascade on joint_friction, which ends such episodes)."""
     from coop_envs.agents.evaluate import commanded_force_profile, episode_with_info, tracking_metrics
 
-    cfg = ResidualEnvConfig(base="cascade", setpoint_channels=("wall",), reward_baseline="none")
+    cfg = ResidualEnvConfig(base="cascade", setpoint_channels=("wall",), reward_baseline="none", variant="thesis")
     env = CoopImpedanceResidualEnv(cfg, mismatch="joint_friction", record=True)
     horizon, start = commanded_force_profile(env), env.scenario.contact.ramp.start
     zero = np.zeros(env.action_space.shape, np.float32)
