@@ -298,6 +298,15 @@ class FusedLoop:
         self._decision_record = np.zeros((max_steps, record_width(n_arms, nu)))
         self._no_states = np.zeros((1, 1))
 
+    def _draw_noise(self, env: CoopImpedanceEnv, steps: int) -> tuple[Any, NDArray[np.float64]]:
+        """The generator's state and the white sensor noise of ``steps`` steps drawn up front (the env's
+        generator, as its steps draw it), or (None, zeros) without white noise."""
+        if not env._white_noise:
+            return None, self._zero_noise
+        rng = env.np_random
+        state = rng.bit_generator.state
+        return state, rng.normal(0.0, 1.0, (steps, self.n6))
+
     def available(self, env: CoopImpedanceEnv) -> bool:
         """True when ``env`` can run compiled: fast path, no motion-capture noise, mj_step callable, and
         the controller's step is one this loop calls (``controller_step`` or ``ideal_step``)."""
@@ -318,13 +327,8 @@ class FusedLoop:
         generator rewound to the steps taken) and episode flags are brought up to date.
         """
         ph = env.physics
-        rng = env.np_random
-        white = env._white_noise
-        if white:
-            state = rng.bit_generator.state
-            noise = rng.normal(0.0, 1.0, (n, self.n6))
-        else:
-            noise = self._zero_noise
+        rng, white = env.np_random, env._white_noise
+        state, noise = self._draw_noise(env, n)
         self._delay_pos[0] = env._delay_pos
         mode = 0
         if wrench is not None:
@@ -389,11 +393,7 @@ class FusedLoop:
         ph = env.physics
         rng, white = env.np_random, env._white_noise
         total = per * sums_out.shape[0]
-        if white:
-            state = rng.bit_generator.state
-            noise_all = rng.normal(0.0, 1.0, (total, self.n6))
-        else:
-            noise_all = self._zero_noise
+        state, noise_all = self._draw_noise(env, total)
         self._delay_pos[0] = env._delay_pos
         self._residual[:] = 0.0
         _fn, st, prm, mod, tau = self.controller.kernel_args()
