@@ -72,8 +72,7 @@ from coop_envs.agents.residual_env import (
     residual_observation_layout,
     with_adaptation,
 )
-from coop_envs.agents.stats import as_rate, compare_all, location, paired_comparison, strata_indices
-from coop_envs.agents.train import (
+from coop_envs.agents.run_config import (
     HELD_OUT_SEED_BASE,
     VALIDATION_SEED_BASE,
     TrainConfig,
@@ -81,6 +80,7 @@ from coop_envs.agents.train import (
     model_class,
     vecnormalize_path,
 )
+from coop_envs.agents.stats import as_rate, compare_all, location, paired_comparison, strata_indices
 from coop_envs.baselines.config import CascadeConfig, load_controller_config
 from coop_envs.baselines.evaluate import Rollout, plot_rollouts
 from numpy.typing import NDArray

@@ -29,7 +29,7 @@ from coop_envs.agents.residual_env import ResidualEnvConfig
 from coop_envs.paths import atomic_path, atomic_write_text
 
 if TYPE_CHECKING:
-    from coop_envs.agents.train import TrainConfig
+    from coop_envs.agents.run_config import TrainConfig
 
 
 class Selection:
@@ -66,7 +66,7 @@ def snapshot(model: Any, vn: Any) -> tuple[bytes, bytes | None]:
 
 def _save_snapshot(model_bytes: bytes, vn_bytes: bytes | None, path: Path) -> None:
     """A snapshot as train.save_model writes a model: the statistics beside it first, each atomically."""
-    from coop_envs.agents.train import vecnormalize_path
+    from coop_envs.agents.run_config import vecnormalize_path
 
     if vn_bytes is not None:
         with atomic_path(vecnormalize_path(path)) as tmp:
@@ -81,7 +81,7 @@ def _worker(jobs: Any, replies: Any, config: TrainConfig, envs: tuple[ResidualEn
     import signal
 
     import torch
-    from coop_envs.agents.train import model_class
+    from coop_envs.agents.run_config import model_class
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a terminal's Ctrl-C is for the training process (it stops, saves)
     torch.set_num_threads(config.torch_threads)

@@ -15,7 +15,8 @@ Each experiment varies the suspected cause and prints a Markdown table; run one 
 - ``measured-form``: the object impedance's measured-force form (positive feedback of gain
   S_env/S_o, varied through S_o - S_env) against the model and corrected forms.
 - ``decay``, ``motion-factors``, ``wall-shortfall``, ``ramp``, ``first-step``, ``reset``: the experiments of
-  :mod:`coop_envs.baselines.isolation` (one factor varied per row; docs/scenarios.md).
+  :mod:`coop_envs.baselines.isolation` (one factor varied per row; docs/scenarios.md; run through
+  ``coop-envs experiment NAME``).
 - ``thesis-outcomes --seeds N [--out PATH]``: which thesis statements hold, on how many of seeds
   0..N-1 (:mod:`coop_envs.baselines.thesis_outcomes`; the page docs/thesis_outcomes.md).
 
@@ -430,12 +431,6 @@ def _with_duration(sc: ScenarioConfig, duration: float) -> ScenarioConfig:
 
 
 
-# Subcommands of coop_envs.baselines.isolation (name -> its table function).
-ISOLATION = {"decay": "motion_only_decay_table", "motion-factors": "motion_only_factors_table",
-             "wall-shortfall": "wall_shortfall_table", "ramp": "ramp_table", "first-step": "first_step_table",
-             "reset": "reset_table"}
-
-
 def thesis_runs(seeds: int) -> list[dict[str, tuple[dict[str, Any], Rollout]]]:
     """Every thesis scenario with its own controller on seeds 0..seeds-1: per seed, {scenario: (metrics, rollout)}."""
     return [{name: run(Case(name), seed)[:2] for name in THESIS_SCENARIOS} for seed in range(seeds)]
@@ -447,7 +442,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="name", required=True)
     sub.add_parser("results").add_argument("dir", type=Path)
-    for name in ("internal-frame", "eigen-band", "motion-only", "orderings", "measured-form", *ISOLATION):
+    for name in ("internal-frame", "eigen-band", "motion-only", "orderings", "measured-form"):
         sub.add_parser(name)
     t = sub.add_parser("thesis-outcomes", help="which thesis statements hold, on how many seeds")
     t.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1 (default 5)")
@@ -464,10 +459,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(page, end="")
         else:
             args.out.write_text(page)
-    elif args.name in ISOLATION:
-        from coop_envs.baselines import isolation  # it builds on this module
-
-        print(getattr(isolation, ISOLATION[args.name])())
     elif args.name == "results":
         print(results_table(args.dir))
     elif args.name == "internal-frame":

@@ -227,3 +227,9 @@ def reset_table() -> str:
         mu1 = float(np.linalg.norm(info["internal_wrench"].reshape(-1, 6)[:, 3:], axis=1).max())
         lines.append(f"| {label} | {_fmt(acc[0])} | {_fmt(acc[1])} | {_fmt(mu0)} | {_fmt(mu1)} | {1e3 * cpu:.3g} |")
     return "\n".join(lines)
+
+
+# The experiments of this module (``coop-envs experiment NAME``): name -> its table function.
+ISOLATION = {"decay": motion_only_decay_table, "motion-factors": motion_only_factors_table,
+             "wall-shortfall": wall_shortfall_table, "ramp": ramp_table, "first-step": first_step_table,
+             "reset": reset_table}

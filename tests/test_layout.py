@@ -16,15 +16,8 @@ REPO = Path(__file__).resolve().parent.parent
 PACKAGES = {"coop_envs": "coop_envs", "baselines": "coop_envs.baselines", "agents": "coop_envs.agents",
             "configs": "coop_envs.configs"}
 # Known cycles still to remove, each with its reason; the test fails on any other cycle (and on a listed
-# one that has gone, so the list stays true).
-KNOWN_CYCLES = {
-    # train's do-no-harm validation (selection, evaluate's Validator) and evaluate read runs through train's
-    # TrainConfig. Breaking it moves the rollout helpers out of evaluate.py (left to their owners).
-    frozenset({"coop_envs.agents.evaluate", "coop_envs.agents.selection", "coop_envs.agents.train"}),
-    # experiments' CLI dispatches to isolation (a deferred import), which builds on experiments' cases:
-    # breaking it moves the shared cases into their own module (left to their owner).
-    frozenset({"coop_envs.baselines.experiments", "coop_envs.baselines.isolation"}),
-}
+# one that has gone, so the list stays true). None is left.
+KNOWN_CYCLES: set[frozenset[str]] = set()
 MAX_CLASS_LINES = 350
 # Classes above the limit, to be split (the residual env is left to the agents' owners this round).
 KNOWN_LARGE_CLASSES = {"coop_envs.agents.residual_env.CoopImpedanceResidualEnv"}

@@ -45,6 +45,20 @@ def _baselines(name: str) -> Callable[[Sequence[str]], int]:
     return run
 
 
+def _isolation(name: str) -> Callable[[Sequence[str]], int]:
+    """An experiment of :mod:`coop_envs.baselines.isolation` (no options: it prints its table)."""
+
+    def run(argv: Sequence[str]) -> int:
+        argparse.ArgumentParser(prog=f"coop-envs experiment {name}", description=EXPERIMENTS[name].summary).parse_args(
+            list(argv))
+        from coop_envs.baselines.isolation import ISOLATION
+
+        print(ISOLATION[name]())
+        return 0
+
+    return run
+
+
 def _module_main(module: str) -> Callable[[Sequence[str]], int]:
     def run(argv: Sequence[str]) -> int:
         importlib.import_module(f"coop_envs.agents.experiments.{module}").main(list(argv))
@@ -94,7 +108,7 @@ def _registry() -> dict[str, Experiment]:
         ("thesis-outcomes", "controller", "which thesis statements hold, on how many seeds (--seeds N, --out PAGE)",
          _baselines("thesis-outcomes")),
     ]
-    isolation = {  # coop_envs.baselines.isolation, through coop_envs.baselines.experiments (its ISOLATION)
+    isolation = {  # coop_envs.baselines.isolation (its ISOLATION)
         "decay": "free_motion_motion_only run for 8 s: whether its internal force decays",
         "motion-factors": "the motion-only internal force against each suspected factor alone",
         "wall-shortfall": "the wall scenarios at dt 0.25 ms: the contact-force shortfall against dt",
@@ -102,7 +116,7 @@ def _registry() -> dict[str, Experiment]:
         "first-step": "the peak internal moment and when it happens (free_motion_internal, _stiff)",
         "reset": "the v0 and v1 reset: acceleration and internal moment at t = 0, the settle's cost",
     }
-    rows += [(name, "controller", summary, _baselines(name)) for name, summary in isolation.items()]
+    rows += [(name, "controller", summary, _isolation(name)) for name, summary in isolation.items()]
     heldout = {
         "types": "base controllers on each single held-out mismatch type and both mixes",
         "attribution": "held-out draws that end early, re-run with one mismatch group removed at a time",
