@@ -17,8 +17,10 @@ with the feedback delayed by 0, 1, 2 steps.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,7 +67,7 @@ def _episode(env: CoopImpedanceEnv, config: CascadeConfig, dof: int | None, torq
         data.qfrc_applied[:] = 0.0
 
 
-def _bisect(survives, hi: float, tol: float) -> float:
+def _bisect(survives: Callable[[float], bool], hi: float, tol: float) -> float:
     """The largest level in [0, hi] at which ``survives`` holds (to ``tol``), assuming it holds below;
     ``hi`` when it holds there."""
     if survives(hi):
@@ -186,7 +188,7 @@ def robustness_table(variants: dict[str, CascadeConfig], scenario: str, arm_mode
     return out
 
 
-def cmd_robustness(args) -> int:
+def cmd_robustness(args: argparse.Namespace) -> int:
     """``coop-envs robustness``: print the table, write robustness.json."""
     import json
     from pathlib import Path
