@@ -94,16 +94,20 @@ def test_ideal_object_impedance_follows_its_second_order_response() -> None:
 V_STEP = 0.01  # [m/s] commanded velocity step along y
 
 
+def _at_rest(scenario: str, controller: str, dt: float) -> tuple[CoopImpedanceEnv, CascadeController, dict, np.ndarray]:
+    """The env of ``scenario`` at control period dt after reset, the controller ``controller`` for it, the
+    observation layout and the reset observation as float64 (the open-loop tests edit it)."""
+    env = CoopImpedanceEnv(scenario=scenario, scene_overrides={"timestep": dt})
+    obs0, _ = env.reset(seed=0)
+    ctrl = CascadeController(dataclasses.replace(load_controller_config(controller), timestep=dt), env.n_arms)
+    return env, ctrl, env.obs_layout.slices, obs0.astype(float)
+
+
 def _object_loop(dt: float, duration: float = 0.2) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
     """The cascade's object impedance (motion_object) at control period dt, fed observations of a
     commanded velocity step V_STEP along y at t_s = dt/2 (between samples; no contact). Returns
     x_od,y(t_k) and x_oc,y(t_k) for k >= 1, and the y gains D_o, B_o, S_o."""
-    env = CoopImpedanceEnv(scenario="free_motion_motion_only", scene_overrides={"timestep": dt})
-    obs0, _ = env.reset(seed=0)
-    cfg = dataclasses.replace(load_controller_config("motion_object"), timestep=dt)
-    ctrl = CascadeController(cfg, env.n_arms)
-    lay = env.obs_layout.slices
-    obs = obs0.astype(float)
+    _, ctrl, lay, obs = _at_rest("free_motion_motion_only", "motion_object", dt)
     p0 = obs[lay["ref_pos"]].copy()
     obs[lay["ref_vel"]] = obs[lay["ref_acc"]] = 0.0
     od = ctrl.views["tp"][SLOT_OD]
@@ -115,7 +119,7 @@ def _object_loop(dt: float, duration: float = 0.2) -> tuple[np.ndarray, np.ndarr
             x_od.append(od[1])  # x_od(t_k): the previous step ends by integrating it to t_k
             x_oc.append(obs[lay["ref_pos"]][1])
         ctrl.compute(obs)
-    gains = {"D": cfg.object.inertia[1], "B": float(cfg.b_o()[1]), "S": float(cfg.s_o()[1])}
+    gains = {"D": ctrl.config.object.inertia[1], "B": float(ctrl.config.b_o()[1]), "S": float(ctrl.config.s_o()[1])}
     return np.array(x_od), np.array(x_oc), gains
 
 
@@ -152,12 +156,7 @@ def _internal_loop(dt: float, squeeze: float = 0.05, duration: float = 0.3) -> t
     ``squeeze`` N along the grasp axis. Returns e_k = x_ir - x_id of arm 0 (position; orientation
     error e(R_id, R_ir)) at t_k, k >= 1 (T, 6), and the tuned D_i^-1, B_i, S_i and the internal force
     error dh = h_Id - h_I (6,)."""
-    env = CoopImpedanceEnv(scenario="free_motion_internal", scene_overrides={"timestep": dt})
-    obs0, _ = env.reset(seed=0)
-    cfg = dataclasses.replace(load_controller_config("motion_internal"), timestep=dt)
-    ctrl = CascadeController(cfg, env.n_arms)
-    lay = env.obs_layout.slices
-    obs = obs0.astype(float)
+    env, ctrl, lay, obs = _at_rest("free_motion_internal", "motion_internal", dt)
     obs[lay["wrench"]][1] -= squeeze  # arm 0 at +y pushes the object towards -y
     obs[lay["wrench"]][7] += squeeze
     v = ctrl.views
