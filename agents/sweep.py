@@ -51,7 +51,7 @@ from typing import Any, Literal
 import numpy as np
 import yaml
 from coop_envs.agents.mismatch import load_mismatch
-from coop_envs.agents.train import TrainConfig
+from coop_envs.agents.train import TrainConfig, save_model, vecnormalize_path
 
 from coop_envs.config import CONFIG_ROOT, load_named, non_negative, positive, replace_nested, to_dict
 from coop_envs.errors import ConfigError, CoopEnvsError
@@ -299,7 +299,7 @@ def _report_callback(every: int, checkpoint_dir: Path, save_replay_buffer: bool,
             shutil.rmtree(checkpoint_dir, ignore_errors=True)
             checkpoint_dir.mkdir(parents=True)
             n = self.num_timesteps
-            self.model.save(checkpoint_dir / f"model_{n}_steps.zip")
+            save_model(self.model, checkpoint_dir / f"model_{n}_steps.zip")  # with its VecNormalize statistics
             if save_replay_buffer and hasattr(self.model, "replay_buffer"):
                 self.model.save_replay_buffer(checkpoint_dir / f"model_replay_buffer_{n}_steps.pkl")
             tune.report(metrics, checkpoint=tune.Checkpoint.from_directory(str(checkpoint_dir)))
@@ -398,6 +398,8 @@ def run_trial(params: dict[str, Any], sweep: SweepConfig, base: TrainConfig, exp
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir()
     shutil.copy2(model, staging / "model.zip")
+    if vecnormalize_path(model).exists():
+        shutil.copy2(vecnormalize_path(model), vecnormalize_path(staging / "model.zip"))
     shutil.copy2(run_dir / "config.yaml", staging / "config.yaml")
     tune.report(metrics, checkpoint=tune.Checkpoint.from_directory(str(staging)))
 
