@@ -76,6 +76,18 @@ TABLES = {
 }
 
 
+def on_config(config: Any, **kwargs: Any) -> Any:
+    """Fail at once, in one line, when the package the tables come from is not importable."""
+    import importlib.util
+
+    if importlib.util.find_spec("coop_envs") is None:
+        from mkdocs.exceptions import PluginError
+
+        raise PluginError("generated tables: expected coop_envs importable (pip install -e \".[docs]\" and run "
+                          "mkdocs from that environment), got no module coop_envs")
+    return config
+
+
 def on_page_markdown(markdown: str, **kwargs: Any) -> str:
     def table(match: re.Match[str]) -> str:
         name = match.group(1)
