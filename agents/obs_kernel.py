@@ -1,8 +1,8 @@
 """The residual learner's observation (CoopImpedanceResidual-v1) as one Numba-compiled call.
 
 :func:`observe` computes, from the plant env's float32 observation, what the reference
-``CoopImpedanceResidualEnv._observe_reference`` computes with NumPy (the parts of
-:func:`coop_envs.agents.residual_env.residual_observation_layout`), writing the float32 observation
+``ResidualObservation.observe_reference`` computes with NumPy (the parts of
+:func:`coop_envs.agents.residual_observation.residual_observation_layout`), writing the float32 observation
 into a preallocated buffer and updating the error integrals and the history window in place, without
 allocating. Elementwise arithmetic (differences, the integrals' ``error / decision_hz``, the scaling,
 clipping and float32 rounding) is done with the same IEEE operations in the same order as NumPy, so
@@ -14,7 +14,7 @@ projection, the gravity torques), whose summation order (and use of FMA) cannot 
 paths call the same compiled primitives instead: :func:`object_terms`, :func:`project_internal`,
 :func:`gain_factors_into` and :func:`gravity_into`. :func:`decode_setpoint_into` is the fast path's
 decoding of a ``setpoint`` action into the cascade's modulation inputs (reference:
-``CoopImpedanceResidualEnv.decode_setpoint``).
+``SetpointDecoder.decode``).
 
 Conventions: world axes, SI units (m, rad, N, N m, s); wrenches [force; moment] EE on object;
 rotation matrices body to world, row-major 9-vectors.
@@ -128,7 +128,7 @@ def decode_setpoint_into(a: Array, channels: NDArray[np.intp], full: Array, dead
     """A ``setpoint`` action ``a`` (the channels ``channels`` of the full modulation, in [-1, 1]) decoded
     into the cascade's modulation vector ``mod`` [d_pose (6) | d_h_int (6n) | gain factors (4) |
     tau_res (nj n) | friction (2)] (CascadeController.set_modulation's layout), exactly as
-    ``CoopImpedanceResidualEnv.decode_setpoint`` (the NumPy reference) with the torque channel off:
+    ``SetpointDecoder.decode`` (the NumPy reference) with the torque channel off:
     the dead band; d_pose = pose_scale a (m, rad); d_h_int = the internal projection
     (:func:`project_internal`, at the measured ``quat``) of internal_scale a (N, N m); gain factors
     2^(gain_log2 a) (:func:`gain_factors_into`); friction = friction_scale max(a, 0) (N m s/rad, N m);

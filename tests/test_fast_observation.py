@@ -38,12 +38,12 @@ def _episodes(fast: bool, amplitude: float, seed: int, episodes: int = 2,
     for episode in range(episodes):
         obs, info = env.reset(seed=seed) if episode == 0 else env.reset()
         out.append((obs, 0.0, False, False, {"plant": info["plant"]}))
-        states.append(np.concatenate([env._integral, env._history.ravel()]))
+        states.append(np.concatenate([env._observation.integral, env._observation.history.ravel()]))
         while True:
             a = (amplitude * rng.uniform(-1.0, 1.0, env.action_space.shape)).astype(np.float32)
             res = env.step(a)
             out.append(res)
-            states.append(np.concatenate([env._integral, env._history.ravel()]))
+            states.append(np.concatenate([env._observation.integral, env._observation.history.ravel()]))
             if res[2] or res[3]:
                 break
     env.close()
@@ -104,7 +104,7 @@ def test_shared_primitives_match_numpy_and_pinocchio(arm_model: str) -> None:
     """The primitives both paths call: the rotation error and measured internal wrench equal the NumPy
     geometry (quaternion renormalised) and g(q) Pinocchio's computeGeneralizedGravity, to 1e-12."""
     env = CoopImpedanceResidualEnv(config={"arm_model": arm_model})
-    kernel: ObservationKernel = env._obs_kernel
+    kernel: ObservationKernel = env._observation.kernel
     rng = np.random.default_rng(12)
     for _ in range(20):
         quat = rng.normal(size=4)

@@ -19,8 +19,9 @@ PACKAGES = {"coop_envs": "coop_envs", "baselines": "coop_envs.baselines", "agent
 # one that has gone, so the list stays true). None is left.
 KNOWN_CYCLES: set[frozenset[str]] = set()
 MAX_CLASS_LINES = 350
-# Classes above the limit, to be split (the residual env is left to the agents' owners this round).
-KNOWN_LARGE_CLASSES = {"coop_envs.agents.residual_env.CoopImpedanceResidualEnv"}
+# Classes above the limit still to split; the test fails on any other (and on a listed one that has shrunk,
+# so the list stays true). None is left: the residual env was split in issue 24.
+KNOWN_LARGE_CLASSES: set[str] = set()
 
 
 def _modules() -> dict[str, Path]:
@@ -145,3 +146,4 @@ def test_no_class_much_beyond_350_lines() -> None:
                 sizes[f"{name}.{node.name}"] = node.end_lineno - node.lineno + 1
     large = {k for k, v in sizes.items() if v > MAX_CLASS_LINES}
     assert large <= KNOWN_LARGE_CLASSES, {k: sizes[k] for k in large - KNOWN_LARGE_CLASSES}
+    assert large == KNOWN_LARGE_CLASSES, f"a known large class has shrunk; remove it: {KNOWN_LARGE_CLASSES - large}"

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from coop_envs.agents.counterfactual import stepped_twin_episode, twin_episode
 from coop_envs.agents.evaluate import Validator, load_policy
 from coop_envs.agents.mismatch import GROUPS, PlantMismatch, load_mismatch
 from coop_envs.agents.residual_env import (
@@ -20,6 +21,7 @@ from coop_envs.agents.residual_env import (
     residual_observation_layout,
 )
 from coop_envs.agents.train import TrainConfig, train
+from coop_envs.baselines.fused import RESIDUAL_TERMS
 
 from coop_envs.errors import ConfigError
 from coop_envs.params import load_scene
@@ -141,7 +143,7 @@ def test_layout_sizes_follow_the_documented_formula() -> None:
 def test_history_window_shifts_by_one_decision() -> None:
     """The window's newest entry becomes the second newest at the next decision (oldest dropped)."""
     env = CoopImpedanceResidualEnv(ResidualEnvConfig(reward_baseline="none"))
-    lay, e = env.obs_layout, env._entry_size
+    lay, e = env.obs_layout, env._observation.entry_size
     obs = [o for o, _ in _rollout(env, 1, 6, np.full(env.action_space.shape, 0.1, np.float32))]
     for prev, cur in itertools.pairwise(obs[1:]):
         h0, h1 = lay.get(prev, "history"), lay.get(cur, "history")
@@ -154,7 +156,7 @@ def test_integrals_restart_when_contact_is_commanded() -> None:
     """At the first decision with contact commanded each integral equals that decision's error / decision_hz."""
     env = CoopImpedanceResidualEnv(ResidualEnvConfig(reward_baseline="none"))
     lay = env.obs_layout
-    s = env._obs_scale
+    s = env._observation.scale
     seen = False
     for obs, _ in _rollout(env, 2, 40)[1:]:
         if lay.get(obs, "contact_phase")[0] == 1.0:
@@ -267,9 +269,9 @@ def test_counterfactual_twin_reused_across_plants_equals_a_fresh_twin(fast: bool
         rng = np.random.default_rng(3)
         steps, twins, plants = [], [], set()  # the twins themselves: a closed one's id could be reused
         for episode in range(4):
-            if fresh and env._twin is not None:
-                env._twin.close()
-                env._twin = None
+            if fresh and env._counterfactual.twin is not None:
+                env._counterfactual.twin.close()
+                env._counterfactual.twin = None
             obs, info = env.reset(seed=21 if episode == 0 else None)
             plants.add(info["plant"])
             steps.append((obs, 0.0, False, False))
@@ -279,7 +281,7 @@ def test_counterfactual_twin_reused_across_plants_equals_a_fresh_twin(fast: bool
                 steps.append((obs, reward, term, trunc))
                 if term or trunc:
                     break
-            twins.append(env._twin)  # the fast path builds it at the first decision, the reference at reset
+            twins.append(env._counterfactual.twin)  # fast path: built at the first decision; reference: at reset
         assert len({id(t) for t in twins}) == (4 if fresh else 1) and len(plants) > 1
         runs.append(steps)
         env.close()
@@ -302,9 +304,10 @@ def test_compiled_twin_episode_equals_the_stepped_twin(mismatch: str, max_positi
     a.reset(seed=5)
     b.reset(seed=5)
     ta, tb = np.zeros((a.decisions_per_episode, 3)), np.zeros((b.decisions_per_episode, 3))
-    ka = a._twin_episode(ta)
-    kb, phase = b._stepped_twin_episode(tb)
-    assert ka == kb and np.array_equal(ta, tb) and np.array_equal(a._twin_flags[:ka].astype(int), phase[:kb])
+    sums, flags = np.zeros((a.decisions_per_episode, len(RESIDUAL_TERMS))), np.zeros(a.decisions_per_episode, bool)
+    ka = twin_episode(a, ta, sums, flags)
+    kb, phase = stepped_twin_episode(b, tb)
+    assert ka == kb and np.array_equal(ta, tb) and np.array_equal(flags[:ka].astype(int), phase[:kb])
     assert np.array_equal(a.inner._obs32, b.inner._obs32)
     assert a.inner.np_random.bit_generator.state == b.inner.np_random.bit_generator.state
     if max_position_error < 0.1:
@@ -359,7 +362,7 @@ def test_lazy_twin_gives_the_eager_twins_rewards(scenario: str) -> None:
                 steps.append((obs, (reward, info["reward_terms"], term, trunc)))
                 done = term or trunc
         if fast:
-            assert (env._twin is None) == (scenario == "free_motion_internal")
+            assert (env._counterfactual.twin is None) == (scenario == "free_motion_internal")
         runs.append(steps)
     assert len(runs[0]) == len(runs[1]) > 40
     for (o1, r1), (o2, r2) in zip(*runs, strict=True):

@@ -14,10 +14,14 @@ MOUNTS = ("baselines", "agents")
 
 
 class MountSubpackages(griffe.Extension):
-    """Attach ``baselines`` and ``agents`` (loaded from the repository root) as members of ``coop_envs``."""
+    """Attach ``baselines`` and ``agents`` (loaded from the repository root) as members of ``coop_envs``,
+    in the same modules collection (a re-export such as ``coop_envs.agents.residual_env.ResidualEnvConfig``
+    resolves to its owning module's object)."""
 
     def on_package(self, *, pkg: griffe.Module, loader: griffe.GriffeLoader, **kwargs: Any) -> None:
         if pkg.name != "coop_envs":
             return
         for name in MOUNTS:
-            pkg.set_member(name, griffe.load(name, search_paths=[str(REPO)], docstring_parser=loader.docstring_parser))
+            # The loader's own collection, so that an alias (a re-export) resolves across the mount.
+            pkg.set_member(name, griffe.load(name, search_paths=[str(REPO)], docstring_parser=loader.docstring_parser,
+                                             modules_collection=loader.modules_collection))
