@@ -108,7 +108,6 @@ from coop_envs.agents.residual_config import (  # noqa: F401 (re-exported)
 from coop_envs.agents.residual_observation import (  # noqa: F401 (re-exported)
     PRIVILEGED_SCALES,
     ResidualObservation,
-    per_arm,
     privileged_features,
     privileged_size,
     residual_observation_layout,
