@@ -476,22 +476,25 @@ def log_jacobian3(e: tuple) -> tuple:
     """L = J_r^-1(e) for the log-map error e: d/dt e = L^T w_b - L w_a (L^T = J_l^-1(e)), the same form
     as the thesis's L of T3.16, so that every loop's equations keep their structure."""
     th = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
-    c = _log_c(th)[0]
     s = _skew3(e)
-    s2 = mm3(s, s)
+    return _log_jacobian(s, mm3(s, s), _log_c(th)[0])
+
+
+@njit(cache=True, inline="always")
+def _log_jacobian(s: tuple, s2: tuple, c: float) -> tuple:
+    """:func:`log_jacobian3` from S(e), S(e)^2 and c(theta)."""
     return (1.0 + 0.5 * s[0] + c * s2[0], 0.5 * s[1] + c * s2[1], 0.5 * s[2] + c * s2[2],
             0.5 * s[3] + c * s2[3], 1.0 + 0.5 * s[4] + c * s2[4], 0.5 * s[5] + c * s2[5],
             0.5 * s[6] + c * s2[6], 0.5 * s[7] + c * s2[7], 1.0 + 0.5 * s[8] + c * s2[8])
 
 
-@njit(cache=True)
-def log_jacobian_dot3(e: tuple, ed: tuple) -> tuple:
-    """d/dt J_r^-1(e) along d/dt e = ed: S(ed) / 2 + c' theta_dot S(e)^2 + c (S(ed) S(e) + S(e) S(ed))."""
-    th = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
-    c, dc = _log_c(th)
+@njit(cache=True, inline="always")
+def _log_jacobian_dot(e: tuple, ed: tuple, th: float, c: float, dc: float, s: tuple, s2: tuple) -> tuple:
+    """d/dt J_r^-1(e) along d/dt e = ed: S(ed) / 2 + c' theta_dot S(e)^2 + c (S(ed) S(e) + S(e) S(ed)),
+    with theta = |e|, (c, c') = :func:`_log_c` (theta), S(e) and S(e)^2 those of :func:`log_jacobian3`."""
     thd = (e[0] * ed[0] + e[1] * ed[1] + e[2] * ed[2]) / th if th > 1e-12 else 0.0
-    s, sd = _skew3(e), _skew3(ed)
-    s2, a, b = mm3(s, s), mm3(sd, s), mm3(s, sd)
+    sd = _skew3(ed)
+    a, b = mm3(sd, s), mm3(s, sd)
     k = dc * thd
     return (0.5 * sd[0] + k * s2[0] + c * (a[0] + b[0]), 0.5 * sd[1] + k * s2[1] + c * (a[1] + b[1]),
             0.5 * sd[2] + k * s2[2] + c * (a[2] + b[2]), 0.5 * sd[3] + k * s2[3] + c * (a[3] + b[3]),
@@ -504,12 +507,17 @@ def log_jacobian_dot3(e: tuple, ed: tuple) -> tuple:
 def orientation_terms(log: bool, r_a: tuple, r_b: tuple, w_a: tuple, w_b: tuple) -> tuple:
     """(e, L, L_dot, e_dot) of the orientation error from R_a to R_b with d/dt e = L^T w_b - L w_a:
     the log map (``log``, valid over [0, pi]) or the thesis's sin(theta) axis form (T3.13/T3.16,
-    valid below pi/2)."""
+    valid below pi/2). The log map's theta = |e|, c(theta), S(e) and S(e)^2 are computed once for
+    L and L_dot (theta is not the log error's own 2 atan2(|v|, w), which can differ in the last bit)."""
     if log:
         e = log_error3(r_a, r_b)
-        lm = log_jacobian3(e)
+        th = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+        c, dc = _log_c(th)
+        s = _skew3(e)
+        s2 = mm3(s, s)
+        lm = _log_jacobian(s, s2, c)
         ed = sub3(mtv3(lm, w_b), mv3(lm, w_a))
-        return e, lm, log_jacobian_dot3(e, ed), ed
+        return e, lm, _log_jacobian_dot(e, ed, th, c, dc, s, s2), ed
     lm = error_jacobian3(r_a, r_b)
     return (orientation_error3(r_a, r_b), lm, error_jacobian_dot3(r_a, r_b, w_a, w_b),
             sub3(mtv3(lm, w_b), mv3(lm, w_a)))
