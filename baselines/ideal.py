@@ -44,8 +44,9 @@ from numpy.typing import NDArray
 
 from coop_envs.allocator import allocate, geometric_stiffness_wrench, nullspace_command
 from coop_envs.config import load_named, non_negative, positive
+from coop_envs.errors import ConfigError
 from coop_envs.env import ObservationLayout, observation_layout
-from coop_envs.geometry import grasp_matrix, grasp_pinv, quat_to_matrix
+from coop_envs.geometry import grasp_matrix, grasp_pinv, matrix_to_rotvec, quat_to_matrix
 
 Array = NDArray[np.float64]
 
@@ -64,6 +65,10 @@ class IdealImpedanceConfig:
     description: str = ""
     approach: Literal["nullspace", "allocator"] = "nullspace"
     ee_state: Literal["rigid_grasp", "measured"] = "rigid_grasp"
+    orientation_error: Literal["thesis", "log"] = "thesis"
+    """The stiffness moment's orientation error e(R_d, R): "thesis" = sin(theta) axis (T3.13, valid below
+    pi/2; the report's and thesis's form), "log" = theta axis (the log map, valid over [0, pi]), as
+    CascadeConfig.orientation_error."""
     stiffness_translation: float = 1000.0
     """K_t (N/m)."""
     stiffness_rotation: float = 50.0
@@ -88,6 +93,8 @@ class IdealImpedanceConfig:
     """Moment (N m) of action 1.0 (the env's SceneParams.ideal_moment_limit)."""
 
     def __post_init__(self) -> None:
+        if self.orientation_error not in ("thesis", "log"):
+            raise ConfigError(f"orientation_error: expected 'thesis' or 'log', got {self.orientation_error!r}")
         for name in (
             "stiffness_translation",
             "stiffness_rotation",
@@ -146,6 +153,7 @@ class IdealImpedanceController:
         ip[ideal_kernel.II_N] = n_arms
         ip[ideal_kernel.II_ALLOCATOR] = config.approach == "allocator"
         ip[ideal_kernel.II_MEASURED] = config.ee_state == "measured"
+        ip[ideal_kernel.II_LOG] = config.orientation_error == "log"
         for k, name in ideal_kernel.OBS_OFFSETS.items():
             ip[k] = self.layout.slices[name].start
         fp = np.array([config.stiffness_translation, config.stiffness_rotation, config.damping_translation,
@@ -205,6 +213,8 @@ class IdealImpedanceController:
             h_k = geometric_stiffness_wrench(
                 p[i], r[i], p_d[i], r_d[i], cfg.stiffness_translation, cfg.stiffness_rotation
             )
+            if cfg.orientation_error == "log":  # theta axis of R R_d^T in place of sin(theta) axis
+                h_k[3:] = cfg.stiffness_rotation * matrix_to_rotvec(r[i] @ r_d[i].T)
             h_x[i] = self._m_diag * acc_d[i] - self._d_diag * (twist[i] - twist_d[i]) - h_k
         if cfg.object_mass > 0:
             w_ff = np.concatenate([cfg.object_mass * (a_c - self._g), cfg.object_inertia * dw_c])

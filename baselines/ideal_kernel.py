@@ -9,7 +9,9 @@
     u_i = h_i^Sigma - M_i g,  h^Sigma = h^x + h^w,
     h_i^x = M_i xdd_i^d - D_i (xd_i - xd_i^d) - h_i^K(x_i, x_i^d) + (G^+ [m_o (a_c - g); I_o dw_c])_i,
 
-with h^K the geometric stiffness wrench [K_t (p - p_d); K_r e(R_d, R)] (T3.13), and h^w = h^int,d
+with h^K the geometric stiffness wrench [K_t (p - p_d); K_r e(R_d, R)], e the thesis's sin(theta) axis
+(T3.13, valid below pi/2; default) or the log map theta axis (``orientation_error: log``, valid over
+[0, pi]; the cascade's :func:`coop_envs.baselines.kernel.log_error3`), and h^w = h^int,d
 (``nullspace``) or the allocator R32, h^w = Abar^T (Abar M^-1 Abar^T)^-1 (bbar - Abar M^-1 (h^x - h^int,d))
 (``allocator``; Abar of R28, bbar its velocity-product term, solved by Cholesky). Conventions: world
 axes, SI units, wrenches [force; moment] at the grasp points, rotation matrices body to world.
@@ -24,6 +26,7 @@ from coop_envs.baselines.kernel import (
     add3,
     cross3,
     grasp_gram,
+    log_error3,
     mm3,
     mtm3,
     mtv3,
@@ -46,7 +49,8 @@ Array = NDArray[np.float64]
 II_N, II_ALLOCATOR, II_MEASURED = 0, 1, 2
 II_OBJ_POS, II_OBJ_QUAT, II_OBJ_VEL, II_OBJ_ANGVEL, II_EE_POS, II_EE_QUAT, II_EE_TWIST = 3, 4, 5, 6, 7, 8, 9
 II_REF_POS, II_REF_ROT, II_REF_VEL, II_REF_ANGVEL, II_REF_ACC, II_REF_ANGACC, II_REF_HINT = 10, 11, 12, 13, 14, 15, 16
-II_SIZE = 17
+II_LOG = 17  # 1: the log-map orientation error (kernel.log_error3), 0: the thesis's sin(theta) axis (T3.13)
+II_SIZE = 18
 OBS_OFFSETS = {
     II_OBJ_POS: "object_pos", II_OBJ_QUAT: "object_quat", II_OBJ_VEL: "object_vel", II_OBJ_ANGVEL: "object_angvel",
     II_EE_POS: "ee_pos", II_EE_QUAT: "ee_quat", II_EE_TWIST: "ee_twist", II_REF_POS: "ref_pos",
@@ -187,6 +191,7 @@ def ideal_step(obs: Array, state: tuple, params: tuple, mod: Array, tau: Array) 
     a_c, dw_c = _vec3(ob, ip[II_REF_ACC]), _vec3(ob, ip[II_REF_ANGACC])
     kt, kr, dt_, dr, m, j = fp[IF_KT], fp[IF_KR], fp[IF_DT], fp[IF_DR], fp[IF_M], fp[IF_J]
     measured = ip[II_MEASURED] != 0
+    log = ip[II_LOG] != 0
     for i in range(n):
         gr_i = (st.grasp_r[i, 0], st.grasp_r[i, 1], st.grasp_r[i, 2])
         rot_i = (st.grasp_rot[i, 0, 0], st.grasp_rot[i, 0, 1], st.grasp_rot[i, 0, 2],
@@ -202,7 +207,7 @@ def ideal_step(obs: Array, state: tuple, params: tuple, mod: Array, tau: Array) 
         wxr = cross3(w_c, arm_d)
         p_d, r_d, v_d = add3(p_c, arm_d), mm3(r_c, rot_i), add3(v_c, wxr)
         a_d = add3(add3(a_c, cross3(dw_c, arm_d)), cross3(w_c, wxr))
-        e = orientation_error3(r_d, r)
+        e = log_error3(r_d, r) if log else orientation_error3(r_d, r)
         for k in range(3):
             st.p[i, k] = p[k]
             st.motion[6 * i + k] = m * a_d[k] - dt_ * (v[k] - v_d[k]) - kt * (p[k] - p_d[k])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import warnings
 from pathlib import Path
@@ -179,8 +180,6 @@ def test_study_fused_run_is_bit_identical_to_python_loop(approach: str) -> None:
 def test_compiled_step_matches_numpy_controller(ee_state: str) -> None:
     """On the observations of a rotating 4-arm run, the compiled ideal_step's EE wrenches equal the numpy
     implementation's to 1e-12 relative (measured <= 1.7e-15), for both approaches and EE-state feedbacks."""
-    import dataclasses
-
     from coop_envs.env import CoopImpedanceEnv
 
     env = CoopImpedanceEnv(n_arms=4, arm_model="ideal", scenario="report_rotation_timevariant")
@@ -218,3 +217,68 @@ def test_ideal_observation_is_one_instant(fast: bool) -> None:
             else:
                 old_gap = max(old_gap, float(gap))
     assert old_gap > 1e-5  # the v0 observation mixed instants
+
+
+def _rotated_object_observation(n: int, rotvec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two float64 ideal-arm observations at rest, no feedforward inputs: the first with the object on its
+    commanded pose (identity) and EEs on ±y grasps (the controller reads its grasp from it), the second
+    with the object rotated by ``rotvec`` (commanded pose unchanged)."""
+    from coop_envs.env import observation_layout
+    from coop_envs.geometry import matrix_to_quat, rotvec_to_matrix
+
+    lay = observation_layout(n, "ideal")
+    obs = np.zeros(lay.size)
+    p_o = np.array([-0.4, 0.0, 0.2])
+    grasps = np.array([[0.0, 0.1 * (1 - 2 * (i % 2)), 0.0] for i in range(n)])
+    obs[lay.slices["ref_pos"]] = p_o
+    obs[lay.slices["ref_rot"]] = np.eye(3).ravel()
+    obs[lay.slices["object_pos"]] = p_o
+    obs[lay.slices["object_quat"]] = [1.0, 0.0, 0.0, 0.0]
+    obs[lay.slices["ee_pos"]] = (p_o + grasps).ravel()
+    obs[lay.slices["ee_quat"]] = np.tile([1.0, 0.0, 0.0, 0.0], n)
+    rotated = obs.copy()
+    rotated[lay.slices["object_quat"]] = matrix_to_quat(rotvec_to_matrix(rotvec))
+    return obs, rotated
+
+
+@pytest.mark.parametrize("angle", [0.3, 2.6])
+def test_ideal_orientation_error_log_map_matches_scipy(angle: float) -> None:
+    """The ideal impedance's stiffness moment with ``orientation_error: log`` is -K_r theta axis of R R_d^T
+    (SciPy's rotation vector), on the compiled and the numpy path, also beyond pi/2 where the thesis's
+    sin(theta) axis form shrinks (and reverses its growth); the default stays the thesis's form."""
+    from scipy.spatial.transform import Rotation
+
+    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    first, rotated = _rotated_object_observation(2, angle * axis)
+    base = dataclasses.replace(load_ideal_config("ideal_nullspace"), object_mass=0.0)
+    assert base.orientation_error == "thesis"
+    rotvec = Rotation.from_rotvec(angle * axis).as_rotvec()  # of R R_d^T = R_o R_c^T, R_c = I
+    expected = {"log": -base.stiffness_rotation * rotvec,
+                "thesis": -base.stiffness_rotation * np.sin(angle) * axis}
+    for form, moment in expected.items():
+        cfg = dataclasses.replace(base, orientation_error=form)
+        for compiled in (True, False):
+            ctrl = IdealImpedancePolicy(cfg, 2, compiled=compiled).controller
+            ctrl.compute(first)
+            u = ctrl.compute(rotated).reshape(2, 6)
+            for i in range(2):
+                np.testing.assert_allclose(u[i, 3:], moment, rtol=0, atol=1e-9, err_msg=f"{form} {compiled} {i}")
+    with pytest.raises(ConfigError, match="orientation_error: expected 'thesis' or 'log', got 'quat'"):
+        dataclasses.replace(base, orientation_error="quat")
+
+
+def test_ideal_thesis_orientation_error_is_bit_identical_to_t3_13() -> None:
+    """The default (thesis) form is exactly the kernel's T3.13 error: at rest, no feedforward, the compiled
+    step's moment is -K_r orientation_error3(R_d, R) to the bit, for each arm of a 4-arm grasp."""
+    from coop_envs.baselines.kernel import mm3, orientation_error3, unit_quat_rot3
+
+    first, rotated = _rotated_object_observation(4, np.array([0.4, -0.2, 0.7]))
+    cfg = dataclasses.replace(load_ideal_config("ideal_nullspace"), object_mass=0.0)
+    ctrl = IdealImpedancePolicy(cfg, 4).controller
+    ctrl.compute(first)
+    u = ctrl.compute(rotated).reshape(4, 6)
+    r_o = unit_quat_rot3(*rotated[ctrl.layout.slices["object_quat"]])
+    for i in range(4):
+        rot_i = tuple(ctrl.grasp_rot[i].ravel())
+        r, r_d = mm3(r_o, rot_i), mm3(tuple(np.eye(3).ravel()), rot_i)  # rigid-grasp EE and desired rotations
+        assert np.array_equal(u[i, 3:], -cfg.stiffness_rotation * np.array(orientation_error3(r_d, r)))
