@@ -86,7 +86,7 @@ class Rollout:
 
 def rollout(
     scenario: str, n_arms: int, approach: str, horizon: float | None, overrides: Mapping[str, Any],
-    path: str = "fused",
+    path: str = "fused", env_options: Mapping[str, Any] | None = None,
 ) -> Rollout:
     """Run the ideal impedance controller ``ideal_<approach>`` on ``scenario`` for ``horizon`` s (None: all).
 
@@ -95,6 +95,8 @@ def rollout(
     ``python``, the Python loop of ``env.step(policy.act(obs))`` with the same compiled step (equal to
     ``fused`` bit for bit); ``numpy``, that loop with the controller's numpy implementation
     (:meth:`IdealImpedanceController.compute_numpy`, the reference; equal to round-off).
+    ``env_options``: constructor options of the env (e.g. ``{"same_instant_ee": False}``, the v0
+    observation; None: the defaults).
     """
     if path not in PATHS:
         raise ConfigError(f"path: expected one of {', '.join(PATHS)}, got {path!r}")
@@ -105,7 +107,8 @@ def rollout(
     from coop_envs.config import replace_nested
 
     config = replace_nested(load_ideal_config(f"ideal_{approach}"), dict(overrides), "config_overrides")
-    env = gym.make("CoopImpedance-v1", n_arms=n_arms, arm_model="ideal", scenario=scenario).unwrapped
+    env = gym.make("CoopImpedance-v1", n_arms=n_arms, arm_model="ideal", scenario=scenario,
+                   **dict(env_options or {})).unwrapped
     policy = IdealImpedancePolicy(config, n_arms, compiled=path != "numpy")
     duration = env.scenario.duration if horizon is None else min(horizon, env.scenario.duration)
     steps = max(round(duration / env.dt), 1)
@@ -264,12 +267,16 @@ def run_allocator_study(
     config_overrides: Mapping[str, Any] | None = None,
     path: str = "fused",
     progress: bool = False,
+    env_options: Mapping[str, Any] | None = None,
+    scenarios: tuple[str, ...] = REPORT_SCENARIOS,
 ) -> dict[str, Any]:
     """Run the study, write study.json, study.md and figures into ``out_dir``; return the JSON content.
 
     ``horizon`` (s) cuts every run short (None: each scenario's duration); ``config_overrides``
     replaces fields of both controller configs (e.g. the rotational gains); ``path``: how the runs
-    are computed (see :func:`rollout`); ``progress``: a progress bar (tqdm, stderr) over the runs.
+    are computed (see :func:`rollout`); ``progress``: a progress bar (tqdm, stderr) over the runs;
+    ``env_options``: the env's constructor options (see :func:`rollout`); ``scenarios``: a subset of
+    REPORT_SCENARIOS.
     """
     from tqdm import tqdm
 
@@ -278,15 +285,15 @@ def run_allocator_study(
     overrides = dict(config_overrides or {})
     runs: list[dict[str, Any]] = []
     series: dict[tuple[str, int, str], Rollout] = {}
-    bar = tqdm(total=len(REPORT_SCENARIOS) * len(n_arms_list) * len(APPROACHES), desc="allocator study",
+    bar = tqdm(total=len(scenarios) * len(n_arms_list) * len(APPROACHES), desc="allocator study",
                unit="run", disable=not progress)
-    for name in REPORT_SCENARIOS:
+    for name in scenarios:
         config = load_scenario(name)
         f0 = motion_frequency(config)
         for n in n_arms_list:
             for approach in APPROACHES:
                 bar.set_postfix_str(f"{name}, N = {n}, {approach}")
-                run = rollout(name, n, approach, horizon, overrides, path)
+                run = rollout(name, n, approach, horizon, overrides, path, env_options)
                 bar.update()
                 series[name, n, approach] = run
                 t_start = analysis_start(config, float(run.t[-1]))
@@ -307,12 +314,13 @@ def run_allocator_study(
                     }
                 )
     bar.close()
-    figures = [_plot_scenario(out / f"fig_{name}.png", name, n_arms_list, series) for name in REPORT_SCENARIOS]
+    figures = [_plot_scenario(out / f"fig_{name}.png", name, n_arms_list, series) for name in scenarios]
     result = {
         "horizon_s": horizon,
         "path": path,
         "n_arms": list(n_arms_list),
         "config_overrides": overrides,
+        **({"env_options": dict(env_options)} if env_options else {}),
         "runs": runs,
         "figures": [f.name for f in figures],
     }

@@ -45,6 +45,7 @@ from coop_envs.baselines.kernel import SLOT_OD
 from coop_envs.baselines.thesis_outcomes import outcomes_markdown
 
 from coop_envs.arm_model import ArmModel
+from coop_envs.config import replace_nested
 from coop_envs.env import CoopImpedanceEnv
 from coop_envs.scenarios import ScenarioConfig, load_scenario
 
@@ -68,7 +69,10 @@ class Case:
     """One closed-loop run: a scenario and controller with overrides (None = unchanged).
 
     dt [s] sets both the physics step and the control period; weld_solref [s] the welds' time
-    constant; internal / object: fields of the controller's internal / object loop to replace;
+    constant; motion / internal / object: fields of the controller's motion / internal / object loop to
+    replace;
+    model: fields replaced alike in the plant's scene and the controller's model (``gravity``,
+    ``arm``, ``base_positions``: nested mappings as ``scene_overrides``), so that the two still match;
     scenario_edit: a function of the ScenarioConfig returning the edited one.
     """
 
@@ -76,8 +80,10 @@ class Case:
     controller: str | None = None
     dt: float | None = None
     weld_solref: float | None = None
+    motion: tuple[tuple[str, Any], ...] = ()
     internal: tuple[tuple[str, Any], ...] = ()
     object: tuple[tuple[str, Any], ...] = ()
+    model: tuple[tuple[str, Any], ...] = ()
     scenario_edit: Any = None
 
 
@@ -86,16 +92,17 @@ def build(case: Case) -> tuple[CoopImpedanceEnv, CascadeConfig]:
     sc: ScenarioConfig = load_scenario(case.scenario)
     if case.scenario_edit is not None:
         sc = case.scenario_edit(sc)
-    overrides: dict[str, Any] = {}
+    overrides: dict[str, Any] = dict(case.model)
     if case.dt is not None:
         overrides["timestep"] = case.dt
     if case.weld_solref is not None:
         overrides["weld"] = {"solref": (case.weld_solref, 1.0)}
     env = CoopImpedanceEnv(scenario=sc, scene_overrides=overrides)
-    cfg = load_controller_config(case.controller or sc.controller)
+    cfg = replace_nested(load_controller_config(case.controller or sc.controller), dict(case.model), "model")
     cfg = dataclasses.replace(
         cfg,
         timestep=env.dt,
+        motion=dataclasses.replace(cfg.motion, **dict(case.motion)),
         internal=dataclasses.replace(cfg.internal, **dict(case.internal)),
         object=dataclasses.replace(cfg.object, **dict(case.object)),
     )
