@@ -128,11 +128,14 @@ def _plant_inertias(env: CoopImpedanceEnv) -> Array:
     return np.repeat(m_true[None], env.n_arms, axis=0)
 
 
-def _definition2(env: CoopImpedanceEnv, obs: Array, m_blocks: Array) -> Array:
+def _definition2(env: CoopImpedanceEnv, obs: Array, previous: Array, m_blocks: Array) -> Array:
     """Definition 2 of one observation (float64): P_M h, R29 with h^Sigma = h (the velocity-product
-    term belongs to h^Sigma, not to h), from the measured wrenches and EE positions; (n, 6)."""
+    term belongs to h^Sigma, not to h), from the measured wrenches and the EE positions of their
+    instant; (n, 6). The wrench sensors are one step old: with the same-instant observation (env v1,
+    ``same_instant_ee``) their instant's EE positions are those of the ``previous`` observation; with
+    the v0 observation (EE poses of the sensors' mj_forward) those of ``obs`` itself."""
     lay, n = env.obs_layout, env.n_arms
-    p = lay.get(obs, "ee_pos").reshape(n, 3)
+    p = lay.get(previous if env.same_instant_ee else obs, "ee_pos").reshape(n, 3)
     return internal_wrench_gauss(lay.get(obs, "wrench"), p, np.zeros(3), m_blocks).reshape(n, 6)
 
 
@@ -146,10 +149,11 @@ def _rollout_python(env: CoopImpedanceEnv, policy: IdealImpedancePolicy, steps: 
     h1, h2, hd = np.zeros((3, steps, n_arms, 6))
     info: dict[str, Any] = {}
     for k in range(steps):
+        previous = obs.astype(float)
         obs, _, terminated, truncated, info = env.step(policy.act(obs))
         t[k] = info["time"]
         h1[k] = info["internal_wrench"].reshape(n_arms, 6)
-        h2[k] = _definition2(env, obs.astype(float), m_blocks)
+        h2[k] = _definition2(env, obs.astype(float), previous, m_blocks)
         hd[k] = info["internal_wrench_desired"].reshape(n_arms, 6)
         p_obj[k] = env.physics.object_position()
         r_obj[k] = env.physics.object_rotation()
@@ -177,12 +181,14 @@ def _rollout_fused(env: CoopImpedanceEnv, policy: IdealImpedancePolicy, loop: Fu
     m_blocks = _plant_inertias(env)
     size, oq = env.obs_layout.size, env.physics.object_qpos.start
     obs_rows, qpos = states[:k, :size], states[:k, size:]
+    previous_rows = np.vstack([obs.astype(float)[None], obs_rows[:-1]])
     r_obj = np.zeros((k, 3, 3))
     for j in range(k):  # as CoopPhysics.object_rotation(), from qpos's quaternion
         core.quat_to_matrix_into(qpos[j, oq + 3 : oq + 7], r_obj[j].reshape(9))
     return Rollout(
         series["time"], series["internal_wrench"].reshape(k, n_arms, 6),
-        np.array([_definition2(env, o, m_blocks) for o in obs_rows]).reshape(k, n_arms, 6),
+        np.array([_definition2(env, o, q, m_blocks) for o, q in zip(obs_rows, previous_rows, strict=True)]
+                 ).reshape(k, n_arms, 6),
         series["internal_wrench_desired"].reshape(k, n_arms, 6), qpos[:, oq : oq + 3].copy(), r_obj,
         float(info["position_error"]), float(info["rotation_error"]),
     )

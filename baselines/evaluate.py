@@ -126,6 +126,18 @@ def _per_arm_norms(w: NDArray[np.float64], part: int) -> NDArray[np.float64]:
     return np.linalg.norm(w.reshape(len(w), -1, 2, 3)[:, :, part], axis=2).max(axis=1)
 
 
+def settling_time(t: NDArray[np.float64], f: NDArray[np.float64], target: float, start: float,
+                  band: float = 0.02) -> float:
+    """Time after ``start`` [s] from which |f - target| stays within ``band`` x target: 0 if it never
+    leaves the band, NaN if it is outside at the last sample."""
+    outside = np.flatnonzero((t >= start) & (np.abs(f - target) > band * target))
+    if outside.size == 0:
+        return 0.0
+    if outside[-1] == len(t) - 1:
+        return math.nan
+    return float(t[outside[-1] + 1] - start)
+
+
 def metrics(r: Rollout, contact_start: float | None) -> dict[str, float | bool | int]:
     """The scenario metrics of one rollout (see the module docstring)."""
     t = r.time
@@ -151,13 +163,7 @@ def metrics(r: Rollout, contact_start: float | None) -> dict[str, float | bool |
         target = fc[-1]
         after = t >= contact_start
         out["contact_force_overshoot_pct"] = float(max(0.0, 100.0 * (f[after].max() - target) / target))
-        outside = np.flatnonzero(after & (np.abs(f - target) > 0.02 * target))
-        if outside.size == 0:
-            out["contact_force_settling_time"] = 0.0
-        elif outside[-1] == len(t) - 1:
-            out["contact_force_settling_time"] = math.nan
-        else:
-            out["contact_force_settling_time"] = float(t[outside[-1] + 1] - contact_start)
+        out["contact_force_settling_time"] = settling_time(t, f, target, contact_start)
         out["contact_force_steady_state_error"] = float(np.mean(np.abs(f[settled] - target)))
     else:
         out["contact_force_overshoot_pct"] = 0.0

@@ -14,7 +14,8 @@ Each experiment varies the suspected cause and prints a Markdown table; run one 
   D.3) hold.
 - ``measured-form``: the object impedance's measured-force form (positive feedback of gain
   S_env/S_o, varied through S_o - S_env) against the model and corrected forms.
-- ``decay``, ``motion-factors``, ``wall-shortfall``, ``ramp``, ``first-step``, ``reset``: the experiments of
+- ``decay``, ``motion-factors``, ``wall-shortfall``, ``ramp``, ``first-step``, ``reset``, ``grasp-axis``,
+  ``settling-loops``: the experiments of
   :mod:`coop_envs.baselines.isolation` (one factor varied per row; docs/scenarios.md; run through
   ``coop-envs experiment NAME``).
 - ``thesis-outcomes --seeds N [--out PATH]``: which thesis statements hold, on how many of seeds
@@ -449,7 +450,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="name", required=True)
     sub.add_parser("results").add_argument("dir", type=Path)
-    for name in ("internal-frame", "eigen-band", "motion-only", "orderings", "measured-form"):
+    from coop_envs.baselines.isolation import ISOLATION  # here: isolation imports this module
+
+    for name in ("internal-frame", "eigen-band", "motion-only", "orderings", "measured-form", *ISOLATION):
         sub.add_parser(name)
     t = sub.add_parser("thesis-outcomes", help="which thesis statements hold, on how many seeds")
     t.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1 (default 5)")
@@ -476,6 +479,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(motion_only_table())
     elif args.name == "orderings":
         print("\n\n".join(orderings_table()))
+    elif args.name in ISOLATION:
+        print(ISOLATION[args.name]())
     else:
         print(measured_form_table())
     return 0

@@ -9,12 +9,17 @@ scenario's default and prints the outcome next to it (Markdown tables for docs/s
   shortfall sits (sphere, end-effectors, welds) and how the weld stiffness sets it, at a fixed dt.
 - :func:`ramp_table` (figs. 5.3, D.1, D.2, D.3, 5.5): the contact-force outcomes of each controller
   against the contact ramp's duration and, separately, its shape (which set the object-loop lag).
+- :func:`grasp_axis_table` (fig. 4.5): the motion-only internal wrench against the welds' stretch:
+  f_I along the grasp axis, the stick's length change, the EEs' relative rotation, with each suspected
+  factor (offset, trajectory, gravity, link inertias, weld, dt) varied alone.
+- :func:`settling_loops_table` (fig. D.3): critically damped against underdamped object impedance on
+  seeds 0..N-1, with the motion loop's or the object loop's speed or the settling band varied alone.
 - :func:`reset_table`: the v0 and v1 resets (acceleration and internal moment at t = 0).
 - :func:`first_step_table` (fig. 4.8): where the peak internal moment sits, with and without the
   initial offset.
 
 Run with ``python -m coop_envs.baselines.experiments NAME`` (``decay``, ``motion-factors``,
-``wall-shortfall``, ``ramp``, ``first-step``, ``reset``). Units SI; internal force = arm 1's f_I (N)
+``wall-shortfall``, ``ramp``, ``first-step``, ``reset``, ``grasp-axis``, ``settling-loops``). Units SI; internal force = arm 1's f_I (N)
 unless "max" says max over arms.
 """
 
@@ -27,11 +32,12 @@ from typing import Any
 import numpy as np
 from coop_envs.baselines.cascade import CascadePolicy
 from coop_envs.baselines.config import load_controller_config
-from coop_envs.baselines.evaluate import metrics, rollout
+from coop_envs.baselines.evaluate import metrics, rollout, settling_time
 from coop_envs.baselines.experiments import Case, build, contact_ramp, desired_object_lag, run
 from coop_envs.baselines.kernel import slot_id
 
-from coop_envs.scenarios import ScenarioConfig
+from coop_envs.params import ArmParams
+from coop_envs.scenarios import ScenarioConfig, load_scenario
 
 
 def _fmt(v: float) -> str:
@@ -229,7 +235,143 @@ def reset_table() -> str:
     return "\n".join(lines)
 
 
+def _weld_series(case: Case, seed: int = 0) -> dict[str, np.ndarray]:
+    """Arm 1's internal wrench (T, 6), the EE stick's length change L(t) - L(0) (T,) and unit vector
+    (T, 3) from EE 2 to EE 1, and the EEs' relative rotation since t = 0 (T, 3, world axes: the rotation
+    vector of R_1(0)^T R_2(0) -> R_1(t)^T R_2(t), rotated by R_1(t)), after every step of a Gym loop."""
+    from coop_envs.geometry import matrix_to_rotvec
+
+    env, cfg = build(case)
+    policy = CascadePolicy(cfg, env.n_arms)
+    obs, _ = env.reset(seed=seed)
+    policy.reset(seed)
+    ph = env.physics
+    rows: dict[str, list[np.ndarray]] = {"wrench": [], "stretch": [], "axis": [], "twist": []}
+    rel0 = length0 = None
+    while True:
+        obs, _, terminated, truncated, info = env.step(policy.act(obs))
+        p, r = ph.data.site_xpos[ph.arm_sites], ph.data.site_xmat[ph.arm_sites].reshape(-1, 3, 3)
+        d = p[0] - p[1]
+        length, rel = float(np.linalg.norm(d)), r[0].T @ r[1]
+        if rel0 is None:
+            rel0, length0 = rel.copy(), length
+        rows["wrench"].append(info["internal_wrench"][:6].copy())
+        rows["stretch"].append(np.array(length - length0))
+        rows["axis"].append(d / length)
+        rows["twist"].append(r[0] @ matrix_to_rotvec(rel0.T @ rel))
+        if terminated or truncated:
+            return {k: np.array(v) for k, v in rows.items()}
+
+
+def _r2(y: np.ndarray, x: np.ndarray) -> tuple[float, np.ndarray]:
+    """Least-squares fit y ≈ x @ k ((T, m) on (T, n)): R² over all components and k (n, m)."""
+    k = np.linalg.lstsq(x, y, rcond=None)[0]
+    res = y - x @ k
+    return 1.0 - float((res**2).sum() / ((y - y.mean(axis=0)) ** 2).sum()), k
+
+
+def grasp_axis_table() -> str:
+    """free_motion_motion_only (seed 0, random offset parts off) with one factor varied per row: arm 1's
+    f_I at its peak, its share along the grasp axis (EE 2 -> EE 1), its largest part across the axis and
+    its largest x component; R² and slope of f_I ≈ k_f ΔL u (ΔL the stick's length change, u its unit
+    vector); μ_I,1 peak, its x component, and R² of μ_I,1 ≈ K δ (δ the EEs' relative rotation, K 3×3)."""
+    base = "free_motion_motion_only"
+    light = ArmParams().scaled(0.1)
+    cases = [
+        ("fixed offset 5 mm, 0.02 rad (default, random parts off)", Case(base, scenario_edit=_offset())),
+        ("no initial offset", Case(base, scenario_edit=_offset(0.0, 0.0))),
+        ("translation only (no commanded rotation, no rotation offset)",
+         Case(base, scenario_edit=lambda sc: _offset(rotation=0.0)(_no_rotation(sc)))),
+        ("gravity 0 (plant and model)", Case(base, model=(("gravity", (0.0, 0.0, 0.0)),), scenario_edit=_offset())),
+        ("link masses and inertias ×0.1 (plant and model)", Case(base, model=(("arm", light),), scenario_edit=_offset())),
+        ("bases at y = ±0.25 m (plant and model; thesis ±0.21)",
+         Case(base, model=(("base_positions", ((0.0, 0.25, 0.0), (0.0, -0.25, 0.0))),), scenario_edit=_offset())),
+        ("weld solref 8 ms (16× softer)", Case(base, weld_solref=0.008, scenario_edit=_offset())),
+        ("dt 0.5 ms", Case(base, dt=0.0005, scenario_edit=_offset())),
+        ("dt 0.5 ms, weld solref 1 ms (4× stiffer)", Case(base, dt=0.0005, weld_solref=0.001, scenario_edit=_offset())),
+        ("dt 0.25 ms, weld solref 0.5 ms (16× stiffer)",
+         Case(base, dt=0.00025, weld_solref=0.0005, scenario_edit=_offset())),
+    ]
+    lines = ["| case | ‖f_I,1‖ peak [N] | share along the grasp axis | max across the axis [N] | max abs f_I,1x [N] | "
+             "R² of f_I ≈ k_f ΔL u | k_f [N/µm] | max abs ΔL [µm] | μ_I,1 peak [N m] | max abs μ_I,1x [N m] | "
+             "R² of μ_I ≈ K δ |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for label, case in cases:
+        s = _weld_series(case)
+        f, mu, u = s["wrench"][:, :3], s["wrench"][:, 3:], s["axis"]
+        norm = np.linalg.norm(f, axis=1)
+        k = int(np.argmax(norm))
+        along = np.einsum("ij,ij->i", f, u)
+        across = float(np.linalg.norm(f - along[:, None] * u, axis=1).max())
+        r2f, kf = _r2(f.ravel()[:, None], (s["stretch"][:, None] * u).ravel()[:, None])
+        r2m, _ = _r2(mu, s["twist"])
+        lines.append(
+            f"| {label} | {_fmt(float(norm[k]))} | {abs(along[k]) / norm[k]:.4f} | {_fmt(across)} | "
+            f"{_fmt(float(np.abs(f[:, 0]).max()))} | {r2f:.4f} | {_fmt(float(kf[0, 0]) * 1e-6)} | "
+            f"{_fmt(1e6 * float(np.abs(s['stretch']).max()))} | {_fmt(float(np.linalg.norm(mu, axis=1).max()))} | "
+            f"{_fmt(float(np.abs(mu[:, 0]).max()))} | {r2m:.4f} |")
+    return "\n".join(lines)
+
+
+def _object_pairs() -> list[tuple[str, dict[str, Any], tuple[tuple[str, Any], ...], tuple[tuple[str, Any], ...]]]:
+    """(label, Case fields common to both, object overrides critical, underdamped) per row."""
+    crit = load_controller_config("all_loops").object
+    under = load_controller_config("all_loops_underdamped").object
+
+    def slower(o: Any) -> tuple[tuple[str, Any], ...]:  # natural frequency / 4, damping ratio kept
+        return (("stiffness_net", tuple(v / 16 for v in o.stiffness_net)),
+                ("damping_net", tuple(v / 4 for v in o.damping_net)))
+
+    faster = {"motion": (("kp", (1600.0,) * 6), ("kv", (48.0,) * 6))}
+    return [
+        ("default (motion loop K_p 100, K_v 12: 1.6 Hz, ζ 0.6; object loop 5 Hz)", {}, (), ()),
+        ("motion loop 4× faster (K_p 1600, K_v 48)", faster, (), ()),
+        ("object loop 4× slower (S_o − S_env ÷16, B_o − B_env ÷4)", {}, slower(crit), slower(under)),
+    ]
+
+
+def settling_loops_table(seeds: int = 5) -> str:
+    """wall_all_loops on seeds 0..seeds-1, critically damped (``all_loops``) against underdamped
+    (``all_loops_underdamped``) object impedance, per row one factor varied for both: the contact
+    force's 2% and 1% settling (median over seeds), its overshoot, and on how many seeds the underdamped
+    one settles later / overshoots more; last, the motion loop's damping halved (K_v 12 -> 6) with the
+    critically damped object loop."""
+    lines = ["| case | 2% settling, critical / underdamped [s] | underdamped settles later (2%) | "
+             "1% settling [s] | underdamped settles later (1%) | overshoot [%] | underdamped overshoots more |",
+             "|---|---|---|---|---|---|---|"]
+
+    contact = load_scenario("wall_all_loops").contact
+    assert contact is not None
+    start = contact.ramp.start
+
+    def measure(case: Case, seed: int) -> tuple[float, float, float]:
+        m, r, _ = run(case, seed)
+        f, target = r.contact_force[:, 2], float(r.contact_force_commanded[-1, 2])
+        s1 = settling_time(r.time, f, target, start, 0.01)
+        return (_inf(float(m["contact_force_settling_time"])), _inf(s1), float(m["contact_force_overshoot_pct"]))
+
+    for label, common, obj_c, obj_u in _object_pairs():
+        a = np.array([measure(Case("wall_all_loops", "all_loops", object=obj_c, **common), s) for s in range(seeds)])
+        b = np.array([measure(Case("wall_all_loops", "all_loops_underdamped", object=obj_u, **common), s)
+                      for s in range(seeds)])
+        med_a, med_b = np.median(a, axis=0), np.median(b, axis=0)
+        later = [int((b[:, j] > a[:, j]).sum()) for j in range(3)]
+        lines.append(f"| {label} | {_fmt(med_a[0])} / {_fmt(med_b[0])} | {later[0]}/{seeds} | "
+                     f"{_fmt(med_a[1])} / {_fmt(med_b[1])} | {later[1]}/{seeds} | {_fmt(med_a[2])} / {_fmt(med_b[2])} | "
+                     f"{later[2]}/{seeds} |")
+    half = np.array([measure(Case("wall_all_loops", "all_loops", motion=(("kv", (6.0,) * 6),)), s)
+                     for s in range(seeds)])
+    med = np.median(half, axis=0)
+    lines.append(f"| motion loop K_v 12 → 6 (ζ 0.3), critically damped object loop | {_fmt(med[0])} | | "
+                 f"{_fmt(med[1])} | | {_fmt(med[2])} | |")
+    return "\n".join(lines)
+
+
+def _inf(t: float) -> float:
+    """A settling time with NaN (never settles) as inf, so that it orders and its median is defined."""
+    return math.inf if math.isnan(t) else t
+
+
 # The experiments of this module (``coop-envs experiment NAME``): name -> its table function.
 ISOLATION = {"decay": motion_only_decay_table, "motion-factors": motion_only_factors_table,
              "wall-shortfall": wall_shortfall_table, "ramp": ramp_table, "first-step": first_step_table,
-             "reset": reset_table}
+             "reset": reset_table, "grasp-axis": grasp_axis_table, "settling-loops": settling_loops_table}

@@ -155,10 +155,13 @@ STATEMENTS: tuple[Statement, ...] = (
               _threshold(FM, FIP, above=0.135, below=0.54),
               "size: the initial rotation offset (fig. 4.5)"),
     Statement("4.5", "f_I along x and z", "x-z share of f_I at its peak", _xz_share,
-              "not isolated: y in every one-factor variation (fig. 4.5)"),
+              "the welds' stretch along the grasp axis: f_I is along the EE stick (share ≥ 0.998 at the peak in "
+              "every one-factor variation), ≈ k_f ΔL u with k_f the weld's stiffness; the thesis's grasp is a rigid "
+              "constraint (eq. 4.5), which cannot stretch (fig. 4.5, seed 0)"),
     Statement("4.5", "μ_I peak ≈ 0.005 N m (within a factor 2)", "μ_I peak [N m]",
               _threshold(FM, MIP, above=0.0025, below=0.01),
-              "not isolated: above 0.005 N m in every one-factor variation (fig. 4.5)"),
+              "the welds' relative rotation: μ_I ≈ K δ (δ the EEs' relative rotation, R² 0.89–0.998), "
+              "0.015–0.046 N m in every one-factor variation; a rigid grasp has no δ (fig. 4.5, seed 0)"),
     Statement("4.6", "pose errors converge to zero", "final position error [m]", _converges(FI)),
     Statement("4.6", "f_I peak clearly below motion only (< 0.5×)", "f_I peak ratio to 4.5",
               _cmp(FI, FM, FIP, factor=0.5)),
@@ -215,7 +218,11 @@ STATEMENTS: tuple[Statement, ...] = (
               _cmp(WI, WO, "contact_force_overshoot_pct")),
     Statement("D.3", "underdamped object impedance settles later than critically damped", "2% settling [s]",
               _settle_cmp(WU, WA, faster=False),
-              "not reproduced: the object loop's only input is the lag (figs. D.2, D.3, 5.5)"),
+              "the motion loop sets the settling (K_v 12 → 6: 0.29 → 0.73 s), the object loop only prefilters "
+              "x_oc: its underdamping settles later in the 1% band once the object loop is the slower loop "
+              "(5/5 seeds), in the 2% band in no variation (fig. D.3)"),
+    Statement("D.3", "underdamped object impedance: the contact force overshoots more than critically damped",
+              "overshoot ratio to 5.4", _cmp(WU, WA, "contact_force_overshoot_pct", less=False)),
     Statement("D.3", "internal wrench and pose errors converge", "final position error [m]",
               lambda r: (_converges(WU)(r)[0] and _m(r, WU, "internal_force_rms_settled") < 1e-3,
                          _m(r, WU, "position_error_final"))),

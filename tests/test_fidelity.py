@@ -15,6 +15,7 @@ from coop_envs.baselines.evaluate import Rollout
 from coop_envs.baselines.experiments import (
     THESIS_SCENARIOS,
     Case,
+    build,
     contact_ramp,
     desired_object_lag,
     dominant_frequency,
@@ -307,3 +308,29 @@ def test_eigen_band_is_recorded_at_every_step() -> None:
     assert 0.6 < lo < 0.8 and 1.3 < hi < 1.5, (lo, hi)
     lo, hi = eigen_band(q, "world", env)
     assert lo < 0.2 and hi > 5.0, (lo, hi)
+
+
+def test_case_model_overrides_plant_and_controller_alike() -> None:
+    """Case.model replaces a scene field in the plant (MuJoCo) and in the controller's model together;
+    Case.motion a motion-loop field."""
+    env, cfg = build(Case("free_motion_motion_only", motion=(("kv", (6.0,) * 6),),
+                          model=(("gravity", (0.0, 0.0, -1.0)),)))
+    assert tuple(env.physics.model.opt.gravity) == (0.0, 0.0, -1.0) == cfg.gravity
+    assert cfg.motion.kv == (6.0,) * 6
+    default_env, default_cfg = build(Case("free_motion_motion_only"))
+    assert default_cfg.gravity == tuple(default_env.physics.model.opt.gravity) == (-9.81, 0.0, 0.0)
+
+
+def test_motion_only_internal_wrench_is_the_welds_stretch_and_twist() -> None:
+    """Fig. 4.5 (docs/scenarios.md): the motion-only internal force lies along the grasp axis (EE 2 -> EE 1)
+    and is the welds' spring force of the stick's length change, f_I ≈ k_f ΔL u; the internal moment is
+    their spring moment of the EEs' relative rotation, μ_I ≈ K δ (measured R² 0.986 and 0.980)."""
+    from coop_envs.baselines.isolation import _offset, _r2, _weld_series
+
+    s = _weld_series(Case("free_motion_motion_only", scenario_edit=_offset()))
+    f, u = s["wrench"][:, :3], s["axis"]
+    k = int(np.argmax(np.linalg.norm(f, axis=1)))
+    assert abs(f[k] @ u[k]) / np.linalg.norm(f[k]) > 0.99
+    r2f, kf = _r2(f.ravel()[:, None], (s["stretch"][:, None] * u).ravel()[:, None])
+    assert r2f > 0.95 and kf[0, 0] > 0  # a stretched stick pulls: tension along +u on arm 1
+    assert _r2(s["wrench"][:, 3:], s["twist"])[0] > 0.95

@@ -282,3 +282,14 @@ def test_ideal_thesis_orientation_error_is_bit_identical_to_t3_13() -> None:
         rot_i = tuple(ctrl.grasp_rot[i].ravel())
         r, r_d = mm3(r_o, rot_i), mm3(tuple(np.eye(3).ravel()), rot_i)  # rigid-grasp EE and desired rotations
         assert np.array_equal(u[i, 3:], -cfg.stiffness_rotation * np.array(orientation_error3(r_d, r)))
+
+
+def test_definition2_pairs_wrenches_with_their_instants_positions() -> None:
+    """Definition 2 pairs the (one step old) wrench sensors with the EE positions of their instant: with
+    the v1 same-instant observation those of the previous observation, with v0 the observation's own.
+    Both give the same series to the bit (time-variant rotation, allocator, 0.3 s); pairing v1's
+    positions of the next instant instead made the allocator's def. 2 peak 3.63 mN where it is 0.38 mN."""
+    v1 = rollout("report_rotation_timevariant", 2, "allocator", 0.3, {}, "fused")
+    v0 = rollout("report_rotation_timevariant", 2, "allocator", 0.3, {}, "fused", {"same_instant_ee": False})
+    np.testing.assert_array_equal(v1.h_def1, v0.h_def1)
+    np.testing.assert_array_equal(v1.h_def2, v0.h_def2)

@@ -115,6 +115,8 @@ def _registry() -> dict[str, Experiment]:
         "ramp": "wall_all_loops with each controller and contact ramp, the ramp duration varied alone",
         "first-step": "the peak internal moment and when it happens (free_motion_internal, _stiff)",
         "reset": "the v0 and v1 reset: acceleration and internal moment at t = 0, the settle's cost",
+        "grasp-axis": "the motion-only internal wrench against the welds' stretch and twist, one factor per row",
+        "settling-loops": "critical against underdamped object impedance with each loop's speed varied (5 seeds)",
     }
     rows += [(name, "controller", summary, _isolation(name)) for name, summary in isolation.items()]
     heldout = {
