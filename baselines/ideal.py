@@ -44,8 +44,8 @@ from numpy.typing import NDArray
 
 from coop_envs.allocator import allocate, geometric_stiffness_wrench, nullspace_command
 from coop_envs.config import load_named, non_negative, positive
-from coop_envs.errors import ConfigError
 from coop_envs.env import ObservationLayout, observation_layout
+from coop_envs.errors import ConfigError
 from coop_envs.geometry import grasp_matrix, grasp_pinv, matrix_to_rotvec, quat_to_matrix
 
 Array = NDArray[np.float64]

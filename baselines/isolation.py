@@ -19,8 +19,8 @@ scenario's default and prints the outcome next to it (Markdown tables for docs/s
   initial offset.
 
 Run with ``python -m coop_envs.baselines.experiments NAME`` (``decay``, ``motion-factors``,
-``wall-shortfall``, ``ramp``, ``first-step``, ``reset``, ``grasp-axis``, ``settling-loops``). Units SI; internal force = arm 1's f_I (N)
-unless "max" says max over arms.
+``wall-shortfall``, ``ramp``, ``first-step``, ``reset``, ``grasp-axis``, ``settling-loops``). Units SI;
+internal force = arm 1's f_I (N) unless "max" says max over arms.
 """
 
 from __future__ import annotations
@@ -283,7 +283,8 @@ def grasp_axis_table() -> str:
         ("translation only (no commanded rotation, no rotation offset)",
          Case(base, scenario_edit=lambda sc: _offset(rotation=0.0)(_no_rotation(sc)))),
         ("gravity 0 (plant and model)", Case(base, model=(("gravity", (0.0, 0.0, 0.0)),), scenario_edit=_offset())),
-        ("link masses and inertias ×0.1 (plant and model)", Case(base, model=(("arm", light),), scenario_edit=_offset())),
+        ("link masses and inertias ×0.1 (plant and model)",
+         Case(base, model=(("arm", light),), scenario_edit=_offset())),
         ("bases at y = ±0.25 m (plant and model; thesis ±0.21)",
          Case(base, model=(("base_positions", ((0.0, 0.25, 0.0), (0.0, -0.25, 0.0))),), scenario_edit=_offset())),
         ("weld solref 8 ms (16× softer)", Case(base, weld_solref=0.008, scenario_edit=_offset())),
@@ -356,8 +357,8 @@ def settling_loops_table(seeds: int = 5) -> str:
         med_a, med_b = np.median(a, axis=0), np.median(b, axis=0)
         later = [int((b[:, j] > a[:, j]).sum()) for j in range(3)]
         lines.append(f"| {label} | {_fmt(med_a[0])} / {_fmt(med_b[0])} | {later[0]}/{seeds} | "
-                     f"{_fmt(med_a[1])} / {_fmt(med_b[1])} | {later[1]}/{seeds} | {_fmt(med_a[2])} / {_fmt(med_b[2])} | "
-                     f"{later[2]}/{seeds} |")
+                     f"{_fmt(med_a[1])} / {_fmt(med_b[1])} | {later[1]}/{seeds} | "
+                     f"{_fmt(med_a[2])} / {_fmt(med_b[2])} | {later[2]}/{seeds} |")
     half = np.array([measure(Case("wall_all_loops", "all_loops", motion=(("kv", (6.0,) * 6),)), s)
                      for s in range(seeds)])
     med = np.median(half, axis=0)
