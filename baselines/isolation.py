@@ -236,9 +236,10 @@ def reset_table() -> str:
 
 
 def _weld_series(case: Case, seed: int = 0) -> dict[str, np.ndarray]:
-    """Arm 1's internal wrench (T, 6), the EE stick's length change L(t) - L(0) (T,) and unit vector
-    (T, 3) from EE 2 to EE 1, and the EEs' relative rotation since t = 0 (T, 3, world axes: the rotation
-    vector of R_1(0)^T R_2(0) -> R_1(t)^T R_2(t), rotated by R_1(t)), after every step of a Gym loop."""
+    """After every step of a Gym loop: arm 1's internal wrench (T, 6), the EE stick's length change
+    L(t) - L(t_1) (T,) and unit vector (T, 3) from EE 2 to EE 1, and the EEs' relative rotation since
+    t_1 = dt, the first step (T, 3, world axes: the rotation vector of R_1(t_1)^T R_2(t_1) ->
+    R_1(t)^T R_2(t), rotated by R_1(t))."""
     from coop_envs.geometry import matrix_to_rotvec
 
     env, cfg = build(case)
