@@ -14,7 +14,8 @@ Each experiment varies the suspected cause and prints a Markdown table; run one 
   D.3) hold.
 - ``measured-form``: the object impedance's measured-force form (positive feedback of gain
   S_env/S_o, varied through S_o - S_env) against the model and corrected forms.
-- ``decay``, ``motion-factors``, ``wall-shortfall``, ``ramp``, ``first-step``, ``reset``: the experiments of
+- ``decay``, ``motion-factors``, ``wall-shortfall``, ``ramp``, ``first-step``, ``reset``, ``grasp-axis``,
+  ``settling-loops``: the experiments of
   :mod:`coop_envs.baselines.isolation` (one factor varied per row; docs/scenarios.md; run through
   ``coop-envs experiment NAME``).
 - ``thesis-outcomes --seeds N [--out PATH]``: which thesis statements hold, on how many of seeds
@@ -45,6 +46,7 @@ from coop_envs.baselines.kernel import SLOT_OD
 from coop_envs.baselines.thesis_outcomes import outcomes_markdown
 
 from coop_envs.arm_model import ArmModel
+from coop_envs.config import replace_nested
 from coop_envs.env import CoopImpedanceEnv
 from coop_envs.scenarios import ScenarioConfig, load_scenario
 
@@ -68,7 +70,10 @@ class Case:
     """One closed-loop run: a scenario and controller with overrides (None = unchanged).
 
     dt [s] sets both the physics step and the control period; weld_solref [s] the welds' time
-    constant; internal / object: fields of the controller's internal / object loop to replace;
+    constant; motion / internal / object: fields of the controller's motion / internal / object loop to
+    replace;
+    model: fields replaced alike in the plant's scene and the controller's model (``gravity``,
+    ``arm``, ``base_positions``: nested mappings as ``scene_overrides``), so that the two still match;
     scenario_edit: a function of the ScenarioConfig returning the edited one.
     """
 
@@ -76,8 +81,10 @@ class Case:
     controller: str | None = None
     dt: float | None = None
     weld_solref: float | None = None
+    motion: tuple[tuple[str, Any], ...] = ()
     internal: tuple[tuple[str, Any], ...] = ()
     object: tuple[tuple[str, Any], ...] = ()
+    model: tuple[tuple[str, Any], ...] = ()
     scenario_edit: Any = None
 
 
@@ -86,16 +93,17 @@ def build(case: Case) -> tuple[CoopImpedanceEnv, CascadeConfig]:
     sc: ScenarioConfig = load_scenario(case.scenario)
     if case.scenario_edit is not None:
         sc = case.scenario_edit(sc)
-    overrides: dict[str, Any] = {}
+    overrides: dict[str, Any] = dict(case.model)
     if case.dt is not None:
         overrides["timestep"] = case.dt
     if case.weld_solref is not None:
         overrides["weld"] = {"solref": (case.weld_solref, 1.0)}
     env = CoopImpedanceEnv(scenario=sc, scene_overrides=overrides)
-    cfg = load_controller_config(case.controller or sc.controller)
+    cfg = replace_nested(load_controller_config(case.controller or sc.controller), dict(case.model), "model")
     cfg = dataclasses.replace(
         cfg,
         timestep=env.dt,
+        motion=dataclasses.replace(cfg.motion, **dict(case.motion)),
         internal=dataclasses.replace(cfg.internal, **dict(case.internal)),
         object=dataclasses.replace(cfg.object, **dict(case.object)),
     )
@@ -442,7 +450,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="name", required=True)
     sub.add_parser("results").add_argument("dir", type=Path)
-    for name in ("internal-frame", "eigen-band", "motion-only", "orderings", "measured-form"):
+    from coop_envs.baselines.isolation import ISOLATION  # here: isolation imports this module
+
+    for name in ("internal-frame", "eigen-band", "motion-only", "orderings", "measured-form", *ISOLATION):
         sub.add_parser(name)
     t = sub.add_parser("thesis-outcomes", help="which thesis statements hold, on how many seeds")
     t.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1 (default 5)")
@@ -469,6 +479,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(motion_only_table())
     elif args.name == "orderings":
         print("\n\n".join(orderings_table()))
+    elif args.name in ISOLATION:
+        print(ISOLATION[args.name]())
     else:
         print(measured_form_table())
     return 0
