@@ -450,9 +450,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="name", required=True)
     sub.add_parser("results").add_argument("dir", type=Path)
-    from coop_envs.baselines.isolation import ISOLATION  # here: isolation imports this module
-
-    for name in ("internal-frame", "eigen-band", "motion-only", "orderings", "measured-form", *ISOLATION):
+    for name in ("internal-frame", "eigen-band", "motion-only", "orderings", "measured-form"):
         sub.add_parser(name)
     t = sub.add_parser("thesis-outcomes", help="which thesis statements hold, on how many seeds")
     t.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1 (default 5)")
@@ -479,8 +477,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(motion_only_table())
     elif args.name == "orderings":
         print("\n\n".join(orderings_table()))
-    elif args.name in ISOLATION:
-        print(ISOLATION[args.name]())
     else:
         print(measured_form_table())
     return 0

@@ -18,7 +18,7 @@ scenario's default and prints the outcome next to it (Markdown tables for docs/s
 - :func:`first_step_table` (fig. 4.8): where the peak internal moment sits, with and without the
   initial offset.
 
-Run with ``python -m coop_envs.baselines.experiments NAME`` (``decay``, ``motion-factors``,
+Run with ``coop-envs experiment NAME`` (``decay``, ``motion-factors``,
 ``wall-shortfall``, ``ramp``, ``first-step``, ``reset``, ``grasp-axis``, ``settling-loops``). Units SI;
 internal force = arm 1's f_I (N) unless "max" says max over arms.
 """
