@@ -275,6 +275,9 @@ def resolve_model(name_or_path: str) -> Path:
     if path.is_dir():
         raise ConfigError(f"--model: expected a model .zip file, got the directory {name_or_path!r}")
     config = run_config(path)
+    if config.role == "teacher":
+        raise ConfigError(f"--model: expected a deployable agent, got the teacher {path} (role: teacher: its actor "
+                          "sees the plant's parameters); distil it first: coop-envs distill --teacher MODEL --out DIR")
     algorithm = model_algorithm(path)
     if algorithm != config.algorithm:
         raise ConfigError(

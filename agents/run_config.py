@@ -32,6 +32,9 @@ class TrainConfig:
     Gaussian (before SAC's tanh); ``ent_coef``, ``target_entropy``: SAC's; ``action_noise_std``:
     TD3's Gaussian exploration noise; ``buffer_size``, ``learning_starts``, ``tau``,
     ``gradient_steps``, ``critic_warmup``, ``actor_lr_factor``, ``save_replay_buffer``: SAC and TD3.
+    ``role``: ``agent`` (deployable: the plant's parameters reach at most an asymmetric critic) or
+    ``teacher`` (PPO whose actor sees them too; not deployable, only distilled into a student by
+    ``coop-envs distill``, :mod:`coop_envs.agents.rma`).
     """
 
     name: str
@@ -72,6 +75,7 @@ class TrainConfig:
     eval_process: bool = False  # run the do-no-harm validation in another process (agents.selection)
     privileged_critic: bool = False  # PPO: the critic also sees the plant's parameters (agents.policies)
     fallback_sigma: float | None = None  # [std devs] base alone outside the training envelope (agents.fallback)
+    role: Literal["agent", "teacher"] = "agent"  # teacher: the actor sees the plant's parameters (agents.rma)
 
     def __post_init__(self) -> None:
         for name in ("total_timesteps", "n_envs", "torch_threads", "batch_size", "buffer_size", "gradient_steps",
@@ -92,7 +96,11 @@ class TrainConfig:
         if self.privileged_critic and (self.algorithm != "PPO" or not self.env.privileged):
             raise ConfigError("privileged_critic: expected algorithm PPO and env.privileged: true, got "
                               f"{self.algorithm} and env.privileged: {str(self.env.privileged).lower()}")
-        if self.env.privileged and not self.privileged_critic:
+        if self.role == "teacher" and (self.algorithm != "PPO" or not self.env.privileged or self.privileged_critic):
+            raise ConfigError("role: teacher: expected algorithm PPO, env.privileged: true and privileged_critic: false "
+                              f"(the teacher's actor sees the plant's parameters), got {self.algorithm}, env.privileged: "
+                              f"{str(self.env.privileged).lower()}, privileged_critic: {str(self.privileged_critic).lower()}")
+        if self.env.privileged and not self.privileged_critic and self.role != "teacher":
             raise ConfigError("env.privileged: the plant's parameters may reach only an asymmetric critic; "
                               "expected privileged_critic: true, got false")
         if "heldout" in self.eval_mismatch:

@@ -351,6 +351,13 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return cmd_bench(args)
 
 
+def _cmd_distill(args: argparse.Namespace) -> int:
+    """``distill``: a teacher into a deployable student (coop_envs.agents.rma)."""
+    from coop_envs.agents.rma import cmd_distill
+
+    return cmd_distill(args)
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
     """``train``: a residual (or from-scratch) agent with stable-baselines3."""
     from coop_envs.agents.train import cmd_train
@@ -612,6 +619,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--total-timesteps", type=int_in(1, TIMESTEPS_MAX), default=None,
                    help="overrides the config's budget (env decisions)")
     p.set_defaults(func=_cmd_train)
+
+    p = sub.add_parser(
+        "distill",
+        help="distil a teacher (role: teacher, sees the plant's parameters) into a deployable student",
+        description=(
+            "Rapid Motor Adaptation's second phase: DAgger on the teacher's training mix; the student sees the "
+            "deployable observation (with its history window) only and regresses the teacher's actions. "
+            "Writes DIR/model.zip (loadable by evaluate --policy residual), config.yaml, distill.json."
+        ),
+    )
+    p.add_argument("--teacher", required=True, metavar="MODEL", help="model.zip of a coop-envs train run with role: teacher")
+    p.add_argument("--out", required=True, metavar="DIR", help="the student's run directory")
+    p.add_argument("--iterations", type=int_in(1, 100), default=4, help="DAgger iterations (default %(default)s)")
+    p.add_argument("--decisions-per-iteration", type=int_in(1, TIMESTEPS_MAX), default=2048, metavar="M",
+                   help="env decisions collected per iteration (default %(default)s)")
+    p.add_argument("--epochs", type=int_in(1, 1000), default=30, help="regression passes per iteration (default %(default)s)")
+    p.add_argument("--seed", type=int_in(0, 89_000), default=1000, help="first training seed of the rollouts (default %(default)s)")
+    p.set_defaults(func=_cmd_distill)
 
     p = sub.add_parser(
         "record",
