@@ -105,10 +105,17 @@ class Distiller:
 
     def collect(self, beta: float) -> None:
         """``decisions_per_iteration`` decisions of the teacher (probability ``beta`` per decision and
-        worker) or the student, each state labelled with the teacher's action, added to the data set."""
+        worker) or the student, each state labelled with the teacher's action, added to the data set.
+        ``plant_dependence``: per decision, the mean square of the teacher's action minus its action on
+        the same observation with the plant's parameters set to the nominal plant's (how much the teacher
+        uses what the student cannot see)."""
         n_envs = self.env.num_envs
+        self.plant_dependence: list[float] = []
         for _ in range(-(-self.distill.decisions_per_iteration // n_envs)):
             label = self.teacher_action(self.obs)
+            nominal = self.obs.copy()
+            nominal[:, self.n_obs:] = 0.0  # the nominal plant's privileged features are zeros
+            self.plant_dependence.append(float(np.mean((label - self.teacher_action(nominal)) ** 2)))
             x = self.student_input(self.obs)
             own = self.student.predict(x, deterministic=True)[0]
             action = np.where((self.rng.random(n_envs) < beta)[:, None], label, own)
@@ -161,6 +168,7 @@ class Distiller:
         _, y = self.dataset()
         return {"iteration": i, "beta": beta, "states": sum(len(s) for s in self.states),
                 "loss_before": before, "loss_after": after, "label_mean_square": float((y**2).mean()),
+                "teacher_plant_dependence": float(np.mean(self.plant_dependence)),
                 "wall_time_s": time.perf_counter() - t0}
 
     def validator(self) -> Any:
@@ -199,7 +207,8 @@ def distill(teacher_path: Path, out: Path, config: DistillConfig) -> Path:
     do-no-harm validation (validation seeds, never held-out ones); ``model.zip`` is the admissible
     iteration with the best score (the initial zero-residual student when none beats it). Writes
     ``distill.json`` (per iteration: states, beta, loss before and after the fit, the labels' mean square,
-    the validation, wall time; the selected iteration). Returns the student's model.zip."""
+    the teacher's plant dependence (:meth:`Distiller.collect`), the validation, wall time; the selected
+    iteration). Returns the student's model.zip."""
     import torch
 
     from coop_envs.agents.evaluate import load_model, run_config, vec_normalize_stats
