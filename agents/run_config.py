@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from coop_envs.agents.constrained import ConstraintConfig
 from coop_envs.agents.residual_env import ResidualEnvConfig
 
 from coop_envs.config import CONFIG_ROOT, load_named, non_negative, positive
@@ -32,6 +33,8 @@ class TrainConfig:
     Gaussian (before SAC's tanh); ``ent_coef``, ``target_entropy``: SAC's; ``action_noise_std``:
     TD3's Gaussian exploration noise; ``buffer_size``, ``learning_starts``, ``tau``,
     ``gradient_steps``, ``critic_warmup``, ``actor_lr_factor``, ``save_replay_buffer``: SAC and TD3.
+    ``constraint`` (PPO): one tracking term becomes a cost under a Lagrange multiplier instead of a
+    reward term (PPO-Lagrangian, :mod:`coop_envs.agents.constrained`).
     """
 
     name: str
@@ -72,6 +75,7 @@ class TrainConfig:
     eval_process: bool = False  # run the do-no-harm validation in another process (agents.selection)
     privileged_critic: bool = False  # PPO: the critic also sees the plant's parameters (agents.policies)
     fallback_sigma: float | None = None  # [std devs] base alone outside the training envelope (agents.fallback)
+    constraint: ConstraintConfig | None = None  # PPO-Lagrangian: a tracking term as a cost (agents.constrained)
 
     def __post_init__(self) -> None:
         for name in ("total_timesteps", "n_envs", "torch_threads", "batch_size", "buffer_size", "gradient_steps",
@@ -95,6 +99,12 @@ class TrainConfig:
         if self.env.privileged and not self.privileged_critic:
             raise ConfigError("env.privileged: the plant's parameters may reach only an asymmetric critic; "
                               "expected privileged_critic: true, got false")
+        if self.constraint is not None and not (self.algorithm == "PPO" and self.env.counterfactual
+                                                and self.env.harm_weight == 1.0):
+            raise ConfigError("constraint: expected algorithm PPO, the counterfactual reward and env.harm_weight 1 "
+                              f"(the cost is the signed degradation relative to the base), got {self.algorithm}, "
+                              f"reward_baseline {self.env.reward_baseline} with base {self.env.base!r} and "
+                              f"harm_weight {self.env.harm_weight}")
         if "heldout" in self.eval_mismatch:
             raise ConfigError(f"eval_mismatch: expected a training distribution, got {self.eval_mismatch!r}")
         if not 0.0 < self.gamma <= 1.0:

@@ -59,6 +59,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from coop_envs.agents.constrained import LagrangianReward, dual_ascent_callback
 from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
 from coop_envs.agents.run_config import ALGORITHMS as ALGORITHMS
 from coop_envs.agents.run_config import HELD_OUT_SEED_BASE as HELD_OUT_SEED_BASE
@@ -114,7 +115,7 @@ def worker_env_config(config: TrainConfig, k: int) -> ResidualEnvConfig:
 
 def make_vec_env(config: TrainConfig) -> Any:
     """The training vector env: ``n_envs`` workers of CoopImpedanceResidual-v1, seeded seed + k
-    (Monitor-wrapped), in VecNormalize when ``normalize``."""
+    (Monitor-wrapped; with ``constraint`` in :class:`LagrangianReward`), in VecNormalize when ``normalize``."""
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
@@ -127,6 +128,8 @@ def make_vec_env(config: TrainConfig) -> Any:
                 # the main process can stop training and save while they still run
                 signal.signal(signal.SIGINT, signal.SIG_IGN)
             env = Monitor(CoopImpedanceResidualEnv(worker_env_config(config, k)))
+            if config.constraint is not None:  # outside Monitor: the episode returns logged are the env's
+                env = LagrangianReward(env, config.constraint)
             env.action_space.seed(config.seed + k)
             return env
 
@@ -486,6 +489,8 @@ def train(config: TrainConfig, out_dir: Path, resume: Path | None = None, callba
         builtin: list[Any] = [checkpoint]
         if config.time_limit_s is not None:
             builtin.append(_time_limit_callback(config.time_limit_s))
+        if config.constraint is not None:
+            builtin.append(dual_ascent_callback(config.constraint, out_dir))
         selector = _do_no_harm_callback(config, out_dir) if config.eval_every else None
         if selector is not None:
             builtin.append(selector)

@@ -53,7 +53,9 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
             try:
                 return _convert(value, arg, where)
             except ConfigError as exc:
-                errors.append(str(exc))
+                errors.append(exc)
+        if len(errors) == 1:  # X | None: X's own error names the field and what it expected
+            raise errors[0]
         raise ConfigError(f"{where}: expected {tp}, got {value!r}")
     if origin is Literal:
         if value not in get_args(tp):
