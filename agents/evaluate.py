@@ -628,7 +628,6 @@ def cmd_evaluate_agent(args: Any) -> int:
         doc, first = evaluate_agent(
             args.model, mm, args.episodes, args.seed, scenario=args.scenario, controller=args.controller,
             arm_model=args.arm_model, fallback_sigma=args.fallback_sigma,
-            baselines=tuple(args.baselines) if args.baselines else DEFAULT_BASELINES,
         )
         print_summary(f"{mm.name} / {doc['scenario']}", doc["summary"])
         if doc["fallback"] is not None:

@@ -267,7 +267,6 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         if args.variant is not None:
             raise CoopEnvsError("--variant: only used with --policy cascade (an agent's base is its run's config)")
         from coop_envs.agents.evaluate import (
-            DEFAULT_BASELINES,
             ZERO_RESIDUAL,
             agent_env_config,
             check_mismatches,
@@ -287,13 +286,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
                                 f"are the envelope), got {args.model}")
         agent_env_config(args.model, args.arm_model)  # the agent's arms (raises for others)
         check_mismatches(args.mismatch)
-        unknown = [b for b in args.baselines or () if b not in DEFAULT_BASELINES]
-        if unknown:
-            raise CoopEnvsError(f"--baselines: expected names among {', '.join(DEFAULT_BASELINES)}, got {unknown[0]!r}")
         args.out = output_dir(args.out)
         return cmd_evaluate_agent(args)
-    if args.baselines is not None:
-        raise CoopEnvsError("--baselines: only used with --policy residual")
     if args.model is not None:
         raise CoopEnvsError("--model: only used with --policy residual")
     if args.fallback_sigma is not None:
@@ -499,9 +493,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/evaluate", metavar="DIR", help="output directory (default %(default)s)")
     p.add_argument("--arm-model", choices=ARM_MODELS_WITH_JOINTS, default=None,
                    help="the arms (default: the scene's, Philips); panda and ur5 need the [robots] extra")
-    p.add_argument("--baselines", nargs="+", default=None, metavar="NAME",
-                   help="residual: the classical controllers run beside the agent (default: all six, cascade ... "
-                        "cascade_pi_mfid); the same episodes, so a second model needs only its base")
     p.add_argument("--fallback-sigma", type=sigma_or_off, default=None, metavar="SIGMA|off",
                    help="residual: the base alone at decisions whose observation leaves SIGMA standard deviations "
                         "of the training statistics (default: the run's fallback_sigma; off: never)")
