@@ -64,10 +64,11 @@ def test_dual_update_is_projected_gradient_ascent() -> None:
 
 
 def _run(tmp_path: Path, budget: float, initial: float) -> list[dict]:
-    """A real PPO-Lagrangian run: 3 PPO iterations of one 75-decision episode each."""
+    """A real PPO-Lagrangian run: 3 PPO iterations of one 75-decision episode each; exploration std e^-6
+    (residuals of ~0.25% of their range: the cost of exploration stays far below 1 per decision)."""
     config = TrainConfig(
         name="lagrangian", algorithm="PPO", env=ENV, total_timesteps=225, n_envs=1, net_arch=(16, 16), n_steps=75,
-        batch_size=25, n_epochs=1, log_std_init=-1.0, checkpoint_every=1000, progress_bar=False, normalize=True,
+        batch_size=25, n_epochs=1, log_std_init=-6.0, checkpoint_every=1000, progress_bar=False, normalize=True,
         constraint=ConstraintConfig(budget=budget, lr=0.5, initial=initial),
     )
     model = train(config, tmp_path)

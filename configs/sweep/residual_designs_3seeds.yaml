@@ -17,7 +17,7 @@ overrides:
   checkpoint_every: 4096
 variants:
   weighted_sum: {}
-  lagrangian: {constraint: {term: internal_wrench, budget: 0.0, lr: 5.0, initial: 1.0}}
+  lagrangian: {constraint: {term: internal_wrench, budget: 0.0, lr: 0.05, initial: 1.0}}
 grid:
   seed: [0, 1, 2]
 search: grid

@@ -3,9 +3,10 @@
 # multiplier (PPO-Lagrangian, coop_envs.agents.constrained): the reward PPO sees is the contact-force
 # (and pose, L1) improvement minus lambda times the internal wrench's degradation relative to the base,
 # and lambda rises by dual ascent while the rollout's mean degradation is above 0 (no worse than the base).
-# initial 1 starts at exactly the weighted-sum reward; lr 5: a mean degradation of 0.03 per decision (10% of
-# the base's squared error over the contact phase of one scenario in two) moves lambda by 0.15 per PPO
-# iteration (1024 decisions). docs/residual_rl.md.
+# initial 1 starts at exactly the weighted-sum reward; lr 0.05: the per-decision cost is heavy-tailed (Gaussian
+# exploration of std 0.05 around the zero residual costs 0.5-2.5 per decision on 6 of 8 training-mix
+# episodes, 1e3 on 2: seeds 95000-95007), so a rollout's mean cost of ~1-50 moves lambda by ~0.05-2.5 per
+# PPO iteration (1024 decisions). docs/residual_rl.md.
 name: residual_mfid_ppo_lagrangian
 description: "PPO-Lagrangian over cascade_pi_mfid: contact-force reward, internal-wrench degradation vs the base as a constraint (budget 0), fallback sigma 6, 20 min"
 algorithm: PPO
@@ -44,4 +45,4 @@ harm_tolerance: 0.02
 checkpoint_every: 4000
 progress_bar: false
 fallback_sigma: 6.0
-constraint: {term: internal_wrench, budget: 0.0, lr: 5.0, initial: 1.0}
+constraint: {term: internal_wrench, budget: 0.0, lr: 0.05, initial: 1.0}
