@@ -138,7 +138,8 @@ def dual_ascent_callback(constraint: ConstraintConfig, out_dir: Path) -> Any:
             self._push()
             self.logger.record("constraint/mean_cost", mean)
             self.logger.record("constraint/lambda", self.multiplier)
-            self.curve.append({"decisions": int(self.model.num_timesteps), "mean_cost": mean, "lambda": self.multiplier})
+            row = {"decisions": int(self.model.num_timesteps), "mean_cost": mean, "lambda": self.multiplier}
+            self.curve.append(row)
             atomic_write_text(out_dir / CURVE_FILE, json.dumps(self.curve, indent=2))
 
     return DualAscent()

@@ -10,8 +10,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from coop_envs.agents.constrained import CURVE_FILE, MULTIPLIER_ATTRIBUTE, ConstraintConfig, LagrangianReward, dual_update
-from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
+from coop_envs.agents.constrained import (
+    CURVE_FILE,
+    MULTIPLIER_ATTRIBUTE,
+    ConstraintConfig,
+    LagrangianReward,
+    dual_update,
+)
+from coop_envs.agents.residual_env import CoopImpedanceResidualEnv
 from coop_envs.agents.run_config import TrainConfig, load_train_config
 from coop_envs.agents.train import train
 from stable_baselines3 import PPO

@@ -60,7 +60,8 @@ def test_runs_must_share_episodes_and_baselines(tmp_path: Path) -> None:
         across_models([a, a])
     b = _run(tmp_path, "b", 0.8)
     doc = json.loads(b.read_text())
-    doc["held"]["per_episode"]["cascade"][0]["terminated"] = 1.0 - doc["held"]["per_episode"]["cascade"][0]["terminated"]
+    first = doc["held"]["per_episode"]["cascade"][0]
+    first["terminated"] = 1.0 - first["terminated"]
     b.write_text(json.dumps(doc))
     with pytest.raises(SystemExit, match="baseline cascade differs"):
         across_models([a, b])
