@@ -69,14 +69,19 @@ def test_dual_update_is_projected_gradient_ascent() -> None:
         dual_update(0.5, float("nan"), c)
 
 
-def _run(tmp_path: Path, budget: float, initial: float) -> list[dict]:
-    """A real PPO-Lagrangian run: 3 PPO iterations of one 75-decision episode each; exploration std e^-6
-    (residuals of ~0.25% of their range: the cost of exploration stays far below 1 per decision)."""
-    config = TrainConfig(
+def _config(budget: float, initial: float) -> TrainConfig:
+    """3 PPO iterations of one 75-decision episode each; exploration std e^-6 (residuals of ~0.25% of
+    their range: the cost of exploration stays far below 1 per decision)."""
+    return TrainConfig(
         name="lagrangian", algorithm="PPO", env=ENV, total_timesteps=225, n_envs=1, net_arch=(16, 16), n_steps=75,
-        batch_size=25, n_epochs=1, log_std_init=-6.0, checkpoint_every=1000, progress_bar=False, normalize=True,
+        batch_size=25, n_epochs=1, log_std_init=-6.0, checkpoint_every=75, progress_bar=False, normalize=True,
         constraint=ConstraintConfig(budget=budget, lr=0.5, initial=initial),
     )
+
+
+def _run(tmp_path: Path, budget: float, initial: float) -> list[dict]:
+    """A real PPO-Lagrangian run (:func:`_config`): its logged lambdas, checked against the update rule."""
+    config = _config(budget, initial)
     model = train(config, tmp_path)
     curve = json.loads((tmp_path / CURVE_FILE).read_text())
     assert [row["decisions"] for row in curve] == [75, 150, 225]
@@ -94,6 +99,19 @@ def test_lambda_rises_while_the_cost_exceeds_the_budget(tmp_path: Path) -> None:
     assert all(row["mean_cost"] > -1.0 for row in curve)
     lambdas = [row["lambda"] for row in curve]
     assert 0.0 < lambdas[0] < lambdas[1] < lambdas[2]
+
+
+def test_a_resumed_run_continues_lambda(tmp_path: Path) -> None:
+    config = _config(budget=-1.0, initial=0.0)
+    full = _run(tmp_path / "full", budget=-1.0, initial=0.0)
+    part = tmp_path / "part"
+    train(dataclasses.replace(config, total_timesteps=150), part)
+    train(config, part, resume=part / "checkpoints" / "model_150_steps.zip")
+    curve = json.loads((part / CURVE_FILE).read_text())
+    assert curve[:2] == full[:2]  # the iterations before the checkpoint, kept
+    # after it: lambda continues from the checkpoint's (1.0 here; restarted from `initial` it would read ~0.5);
+    # the resumed rollout matches to ~1e-6 in the parameters (tests/test_train_robust.py), not bit for bit
+    assert curve[2]["decisions"] == 225 and curve[2]["lambda"] == pytest.approx(full[2]["lambda"], abs=1e-3)
 
 
 def test_lambda_falls_to_zero_once_the_constraint_holds(tmp_path: Path) -> None:
