@@ -28,7 +28,7 @@ from coop_envs.errors import ConfigError
 # nominal plant without the random initial offset; 75 decisions per episode, contact commanded at 0.5 s.
 ENV = dataclasses.replace(load_train_config("residual_mfid_ppo_fallback").env, mismatch="nominal",
                           curriculum=None, initial_offset_std=(0.0, 0.0))
-HARMFUL = np.array([1.0, -1.0], np.float32)  # commanded z +1 mm, wall-stiffness model x0.5: both channels at full
+HARMFUL = np.array([1.0, -1.0], np.float32)  # both wall channels at their limits
 
 
 def _steps(env: object, seed: int, decisions: int) -> list[tuple[float, dict]]:
