@@ -36,6 +36,10 @@ the envelope is the VecNormalize statistics at that moment); the actions trainin
 policy's own. With ``eval_process`` the validation runs in a spawned process on snapshots of the policy
 (:mod:`coop_envs.agents.selection`): training does not wait for it, the curve and the selection are
 the same.
+
+With ``constraint`` (PPO-Lagrangian, :mod:`coop_envs.agents.constrained`) every worker is wrapped in
+:class:`~coop_envs.agents.constrained.LagrangianReward` and a callback updates the multiplier after each
+rollout (``constraint.json``, TensorBoard ``constraint/*``).
 """
 
 from __future__ import annotations
