@@ -33,9 +33,9 @@ from typing import Any
 
 import numpy as np
 import yaml
+from coop_envs.agents.run_config import VALIDATION_SEED_BASE, TrainConfig, vecnormalize_path
 from numpy.typing import NDArray
 
-from coop_envs.agents.run_config import VALIDATION_SEED_BASE, TrainConfig, vecnormalize_path
 from coop_envs.config import positive, to_dict
 from coop_envs.errors import ConfigError
 from coop_envs.paths import atomic_write_text
@@ -74,9 +74,8 @@ class Distiller:
     aggregated data set of one distillation (module docstring)."""
 
     def __init__(self, teacher: Any, teacher_vn: Any, config: TrainConfig, distill: DistillConfig) -> None:
-        from stable_baselines3.common.vec_env import VecNormalize
-
         from coop_envs.agents.train import build_model, make_vec_env
+        from stable_baselines3.common.vec_env import VecNormalize
 
         self.teacher, self.teacher_vn, self.distill = teacher, teacher_vn, distill
         self.student_cfg = student_config(config)
@@ -210,7 +209,6 @@ def distill(teacher_path: Path, out: Path, config: DistillConfig) -> Path:
     the teacher's plant dependence (:meth:`Distiller.collect`), the validation, wall time; the selected
     iteration). Returns the student's model.zip."""
     import torch
-
     from coop_envs.agents.evaluate import load_model, run_config, vec_normalize_stats
 
     teacher_cfg = run_config(teacher_path)

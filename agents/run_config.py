@@ -101,9 +101,10 @@ class TrainConfig:
             raise ConfigError("privileged_critic: expected algorithm PPO and env.privileged: true, got "
                               f"{self.algorithm} and env.privileged: {str(self.env.privileged).lower()}")
         if self.role == "teacher" and (self.algorithm != "PPO" or not self.env.privileged or self.privileged_critic):
-            raise ConfigError("role: teacher: expected algorithm PPO, env.privileged: true and privileged_critic: false "
-                              f"(the teacher's actor sees the plant's parameters), got {self.algorithm}, env.privileged: "
-                              f"{str(self.env.privileged).lower()}, privileged_critic: {str(self.privileged_critic).lower()}")
+            raise ConfigError("role: teacher: expected algorithm PPO, env.privileged: true and privileged_critic: "
+                              f"false (the teacher's actor sees the plant's parameters), got {self.algorithm}, "
+                              f"env.privileged: {str(self.env.privileged).lower()}, privileged_critic: "
+                              f"{str(self.privileged_critic).lower()}")
         if self.env.privileged and not self.privileged_critic and self.role != "teacher":
             raise ConfigError("env.privileged: the plant's parameters may reach only an asymmetric critic; "
                               "expected privileged_critic: true, got false")

@@ -629,13 +629,16 @@ def build_parser() -> argparse.ArgumentParser:
             "Writes DIR/model.zip (loadable by evaluate --policy residual), config.yaml, distill.json."
         ),
     )
-    p.add_argument("--teacher", required=True, metavar="MODEL", help="model.zip of a coop-envs train run with role: teacher")
+    p.add_argument("--teacher", required=True, metavar="MODEL",
+                   help="model.zip of a coop-envs train run with role: teacher")
     p.add_argument("--out", required=True, metavar="DIR", help="the student's run directory")
     p.add_argument("--iterations", type=int_in(1, 100), default=4, help="DAgger iterations (default %(default)s)")
     p.add_argument("--decisions-per-iteration", type=int_in(1, TIMESTEPS_MAX), default=2048, metavar="M",
                    help="env decisions collected per iteration (default %(default)s)")
-    p.add_argument("--epochs", type=int_in(1, 1000), default=30, help="regression passes per iteration (default %(default)s)")
-    p.add_argument("--seed", type=int_in(0, 89_000), default=1000, help="first training seed of the rollouts (default %(default)s)")
+    p.add_argument("--epochs", type=int_in(1, 1000), default=30,
+                   help="regression passes per iteration (default %(default)s)")
+    p.add_argument("--seed", type=int_in(0, 89_000), default=1000,
+                   help="first training seed of the rollouts (default %(default)s)")
     p.set_defaults(func=_cmd_distill)
 
     p = sub.add_parser(

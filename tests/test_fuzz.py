@@ -212,10 +212,11 @@ def test_yaml_configs(tmp_path_factory: pytest.TempPathFactory, data: st.DataObj
 
 
 # --- CLI arguments ------------------------------------------------------------------------------------
-COMMANDS = ["scenarios", "render", "evaluate", "compare", "bench", "train", "record", "sweep", "study"]
+COMMANDS = ["scenarios", "render", "evaluate", "compare", "bench", "train", "distill", "record", "sweep", "study"]
 OPTIONS = ["--scenario", "--policy", "--episodes", "--seed", "--out", "--steps", "--repeats", "--fps", "--duration",
            "--width", "--height", "--arm-model", "--mismatch", "--controller", "--config", "--address",
-           "--total-timesteps", "--fallback-sigma", "--json", "--configs", "--horizon", "--path", "--model"]
+           "--total-timesteps", "--fallback-sigma", "--json", "--configs", "--horizon", "--path", "--model",
+           "--teacher", "--iterations", "--decisions-per-iteration", "--epochs"]
 VALUES = st.one_of(st.integers(-(2**80), 2**80).map(str), st.floats().map(str), st.text(max_size=10),
                    st.sampled_from(["nan", "inf", "-1", "0", "1e400", "off", "cascade", "residual", "", "--"]))
 

@@ -13,12 +13,12 @@ import yaml
 from coop_envs.agents.evaluate import load_policy, resolve_model, trained_agents
 from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig, privileged_size
 from coop_envs.agents.rma import DistillConfig, Distiller
+from coop_envs.agents.run_config import TrainConfig
 from coop_envs.agents.train import build_model, make_vec_env
 
 from coop_envs.cli import main
 from coop_envs.config import from_dict, to_dict
 from coop_envs.errors import ConfigError
-from coop_envs.agents.run_config import TrainConfig
 
 ENV = ResidualEnvConfig(mismatch="randomized", privileged=True)
 TEACHER = TrainConfig(name="t", algorithm="PPO", role="teacher", env=ENV, n_envs=1, normalize=True, n_steps=64,
@@ -89,7 +89,7 @@ def test_teacher_role_is_checked_by_name(tmp_path: Path) -> None:
     """role: teacher needs PPO with env.privileged and no asymmetric critic; a deployable agent still may
     not give the actor the plant's parameters; an unknown role is rejected by name; evaluate refuses a
     teacher and distill a non-teacher, on one line with exit status 2."""
-    with pytest.raises(ConfigError, match="role: teacher: expected algorithm PPO, env.privileged: true"):
+    with pytest.raises(ConfigError, match=r"role: teacher: expected algorithm PPO, env\.privileged: true"):
         dataclasses.replace(TEACHER, env=dataclasses.replace(ENV, privileged=False))
     with pytest.raises(ConfigError, match="role: teacher"):
         dataclasses.replace(TEACHER, privileged_critic=True)
