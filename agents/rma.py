@@ -74,6 +74,7 @@ class Distiller:
     aggregated data set of one distillation (module docstring)."""
 
     def __init__(self, teacher: Any, teacher_vn: Any, config: TrainConfig, distill: DistillConfig) -> None:
+        from coop_envs.agents.residual_env import privileged_size
         from coop_envs.agents.train import build_model, make_vec_env
         from stable_baselines3.common.vec_env import VecNormalize
 
@@ -83,6 +84,10 @@ class Distiller:
         self.obs = self.env.reset()
         shell = make_vec_env(replace(self.student_cfg, normalize=False, fallback_sigma=None, n_envs=1))
         self.n_obs = int(shell.observation_space.shape[0])
+        hidden = int(self.env.observation_space.shape[0]) - self.n_obs
+        if hidden != privileged_size(int(self.env.get_attr("n_arms")[0])):
+            raise ConfigError(f"--teacher: expected the deployable observation followed by the privileged part, got "
+                              f"{self.n_obs} deployable and {hidden} further entries")
         self.student_vn = VecNormalize(shell, norm_obs=True, norm_reward=False, clip_obs=teacher_vn.clip_obs,
                                        gamma=config.gamma, epsilon=teacher_vn.epsilon)
         self.student_vn.obs_rms.mean = np.array(teacher_vn.obs_rms.mean[: self.n_obs], float)
@@ -93,6 +98,7 @@ class Distiller:
         self.rng = np.random.default_rng(distill.seed)
         self.states: list[NDArray[np.float32]] = []
         self.labels: list[NDArray[np.float32]] = []
+        self.plant_dependence: list[float] = []  # of the last collect
 
     def teacher_action(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
         """The teacher's deterministic action on the privileged (whole) observations ``obs`` (n_envs, n)."""
@@ -109,7 +115,7 @@ class Distiller:
         the same observation with the plant's parameters set to the nominal plant's (how much the teacher
         uses what the student cannot see)."""
         n_envs = self.env.num_envs
-        self.plant_dependence: list[float] = []
+        self.plant_dependence = []
         for _ in range(-(-self.distill.decisions_per_iteration // n_envs)):
             label = self.teacher_action(self.obs)
             nominal = self.obs.copy()
