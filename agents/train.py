@@ -114,11 +114,13 @@ def worker_env_config(config: TrainConfig, k: int) -> ResidualEnvConfig:
 
 def make_vec_env(config: TrainConfig) -> Any:
     """The training vector env: ``n_envs`` workers of CoopImpedanceResidual-v1, seeded seed + k
-    (Monitor-wrapped), in VecNormalize when ``normalize``."""
+    (Monitor-wrapped; ``vec_env: native``: the native vector env, :mod:`coop_envs.agents.sb3_vec_env`, in
+    VecMonitor), in VecNormalize when ``normalize``."""
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
     cls = SubprocVecEnv if config.vec_env == "subproc" and config.n_envs > 1 else DummyVecEnv
+    native = config.vec_env == "native"
 
     def factory(k: int) -> Any:
         def make() -> Any:
@@ -126,13 +128,20 @@ def make_vec_env(config: TrainConfig) -> Any:
                 # a terminal's Ctrl-C reaches the whole process group: the workers ignore it, so that
                 # the main process can stop training and save while they still run
                 signal.signal(signal.SIGINT, signal.SIG_IGN)
-            env = Monitor(CoopImpedanceResidualEnv(worker_env_config(config, k)))
+            single = CoopImpedanceResidualEnv(worker_env_config(config, k))
+            env = single if native else Monitor(single)
             env.action_space.seed(config.seed + k)
             return env
 
         return make
 
-    env = cls([factory(k) for k in range(config.n_envs)])
+    if native:  # one compiled call per decision of all workers; VecMonitor records what Monitor does
+        from coop_envs.agents.sb3_vec_env import sb3_vec_env
+        from stable_baselines3.common.vec_env import VecMonitor
+
+        env = VecMonitor(sb3_vec_env([factory(k) for k in range(config.n_envs)]))
+    else:
+        env = cls([factory(k) for k in range(config.n_envs)])
     env.seed(config.seed)  # worker k's first reset uses seed + k
     if config.normalize:
         env = VecNormalize(env, norm_obs=True, norm_reward=True, clip_obs=10.0, gamma=config.gamma)

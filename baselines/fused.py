@@ -287,6 +287,7 @@ class FusedLoop:
         self.n_arms = n_arms
         self.n6 = 6 * n_arms
         self._zero_noise = np.zeros((max_steps, self.n6))
+        self._batch_noise = np.zeros((max_steps, self.n6))  # FusedBatch's copy of a call's white noise
         self._action = np.zeros(nu)
         self._residual = np.zeros(nu)
         self._wrench = np.zeros(self.n6)
@@ -327,7 +328,26 @@ class FusedLoop:
         generator rewound to the steps taken) and episode flags are brought up to date.
         """
         ph = env.physics
-        rng, white = env.np_random, env._white_noise
+        state, noise, mode = self.prepare(env, n, residual, wrench)
+        _fn, st, prm, mod, tau = self.controller.kernel_args()  # _fn: the step self._kind names
+        rec = record if record is not None else self._no_record
+        k, code = run_steps(
+            mj_step_address(), ph.model._address, ph.data._address,
+            env._ii, env._pp, env._views, env._backup, env._table, env._row,
+            noise, env._white_noise, env._h, env._obs32, env._act, env._info_buf, env._work,
+            self._kind, st, prm, *self._cascade_args, mod, tau, self.ctrl_scale,
+            base, self._residual, mode, self._wrench, env.action_scale, self._jacobians, self._action,
+            weights, effort_action, self._sums, n, env._steps, env._max_steps, rec, record is not None, self._clipped,
+            env._measured, env._delay_buffer, self._delay_pos,
+            states if states is not None else self._no_states, states is not None,
+        )
+        return self.finish(env, n, k, code, state, noise, weights, effort_action, record, states)
+
+    def prepare(self, env: CoopImpedanceEnv, n: int, residual: Array | None, wrench: Array | None
+                ) -> tuple[Any, Array, int]:
+        """The Python half before :func:`run_steps` (of :meth:`run` and of :class:`FusedBatch`): the white
+        noise of ``n`` steps drawn, the residual (or EE wrench) held, the sums zeroed; returns (the
+        generator's state before the draw, the noise, the residual mode)."""
         state, noise = self._draw_noise(env, n)
         self._delay_pos[0] = env._delay_pos
         mode = 0
@@ -336,19 +356,15 @@ class FusedLoop:
             mode = 1
         else:
             self._residual[:] = residual if residual is not None else 0.0
-        _fn, st, prm, mod, tau = self.controller.kernel_args()  # _fn: the step self._kind names
         self._sums[:] = 0.0
-        rec = record if record is not None else self._no_record
-        k, code = run_steps(
-            mj_step_address(), ph.model._address, ph.data._address,
-            env._ii, env._pp, env._views, env._backup, env._table, env._row,
-            noise, white, env._h, env._obs32, env._act, env._info_buf, env._work,
-            self._kind, st, prm, *self._cascade_args, mod, tau, self.ctrl_scale,
-            base, self._residual, mode, self._wrench, env.action_scale, self._jacobians, self._action,
-            weights, effort_action, self._sums, n, env._steps, env._max_steps, rec, record is not None, self._clipped,
-            env._measured, env._delay_buffer, self._delay_pos,
-            states if states is not None else self._no_states, states is not None,
-        )
+        return state, noise, mode
+
+    def finish(self, env: CoopImpedanceEnv, n: int, k: int, code: int, state: Any, noise: Array, weights: Array,
+               effort_action: Array, record: Array | None, states: Array | None) -> tuple[int, int, dict[str, Any]]:
+        """The Python half after :func:`run_steps` returned (``k``, ``code``) (of :meth:`run` and of
+        :class:`FusedBatch`): the env's counters, a diverged step finished, the generator rewound to the
+        steps taken; returns (steps, code, info of the last step)."""
+        ph = env.physics
         env._delay_pos = int(self._delay_pos[0])
         env._steps += k
         env._row += k
@@ -356,14 +372,14 @@ class FusedLoop:
         if diverged:
             reward = self._finish_diverged(env, noise[k], weights, effort_action)
             if record is not None:
-                _record(rec, k, env._info_buf, env._table[env._row], ph.data.qpos, env._ii[core.I_OBJ_QPOS],
+                _record(record, k, env._info_buf, env._table[env._row], ph.data.qpos, env._ii[core.I_OBJ_QPOS],
                         self.n_arms, reward, int(self._clipped[0]))
             if states is not None:
                 record_state(states[k], env._obs32, ph.data.qpos)
             k += 1
-        if white and k < n:
-            rng.bit_generator.state = state
-            rng.normal(0.0, 1.0, (k, self.n6))
+        if env._white_noise and k < n:
+            env.np_random.bit_generator.state = state
+            env.np_random.normal(0.0, 1.0, (k, self.n6))
         if code != RUNNING:
             env._needs_reset = True
         return k, code, env._info_fast(int(self._clipped[0]), diverged)
@@ -433,18 +449,125 @@ class FusedLoop:
         and scales): reward-term sums, terminated, truncated and the last inner info, exactly as its
         Python loop gives them; with ``renv.record`` the per-step series go into ``trace`` (arrays; the
         reward per step divided by the steps per decision)."""
-        env = renv.inner
+        residual, wrench, rec = self.decision_inputs(renv)
+        k, code, info = self.run(renv.inner, renv.steps_per_decision, renv._base, residual, wrench,
+                                 renv._reward_vector, renv._residual, rec)
+        return self.decision_result(renv, k, code, info, rec, trace)
+
+    def decision_inputs(self, renv: Any) -> tuple[Array | None, Array | None, Array | None]:
+        """(residual, EE wrench, record buffer) of ``renv``'s decision: the held action as the inner
+        env's normalised residual, or as EE wrenches (``ee_wrench``); the buffer with ``renv.record``."""
         if renv.config.residual in ("joint_torque", "setpoint"):  # setpoint: zero torque, set via modulation
             residual, wrench = renv._residual_action(), None
         else:
             residual, wrench = None, renv._residual * renv._wrench_scale
-        rec = self._decision_record if renv.record else None
-        k, code, info = self.run(env, renv.steps_per_decision, renv._base, residual, wrench, renv._reward_vector,
-                                 renv._residual, rec)
-        renv._inner_obs = env._obs32.copy()
+        return residual, wrench, self._decision_record if renv.record else None
+
+    def decision_result(self, renv: Any, k: int, code: int, info: dict[str, Any], rec: Array | None,
+                        trace: dict[str, Any]) -> tuple[dict[str, float], bool, bool, dict[str, Any]]:
+        """What :meth:`decision` returns, from the decision's (steps, code, info) (see :meth:`finish`)."""
+        renv._inner_obs = renv.inner._obs32.copy()
         sums = dict(zip(RESIDUAL_TERMS, self._sums.tolist(), strict=True))
         if rec is not None:
-            series = record_series(rec[:k], env.n_arms)
+            series = record_series(rec[:k], renv.inner.n_arms)
             series["reward"] /= renv.steps_per_decision
             trace.update(series)
         return sums, code in (TERMINATED, DIVERGED), code == TRUNCATED, info
+
+    def batch_items(self, env: CoopImpedanceEnv, base: Array, weights: Array, effort_action: Array) -> tuple:
+        """The buffers :func:`run_batch` passes to :func:`run_steps` for ``env`` (the arguments of
+        :meth:`run`'s call that are arrays or fixed; the noise is this loop's copy ``_batch_noise``)."""
+        ph = env.physics
+        _fn, st, prm, mod, tau = self.controller.kernel_args()
+        noise = self._zero_noise if not env._white_noise else self._batch_noise
+        return (ph.model._address, ph.data._address, env._ii, env._pp, env._views, env._backup, env._table, noise,
+                env._h, env._obs32, env._act, env._info_buf, env._work, st, prm, *self._cascade_args, mod, tau,
+                self.ctrl_scale, base, self._residual, self._wrench, env.action_scale, self._jacobians, self._action,
+                weights, effort_action, self._sums, self._clipped, env._measured, env._delay_buffer, self._delay_pos)
+
+
+# Columns of FusedBatch's per-env integer row (run_batch's ``ints``).
+B_ACTIVE, B_ROW, B_NOISE, B_KIND, B_MODE, B_N, B_DONE, B_MAX = range(8)
+
+
+@njit(cache=True)
+def run_batch(step_addr: int, envs: Any, ints: np.ndarray, out: np.ndarray, rec: np.ndarray,
+              states: np.ndarray) -> None:
+    """:func:`run_steps` for every env i with ``ints[i, B_ACTIVE]``, in one compiled call: ``envs[i]`` its
+    buffers (:meth:`FusedLoop.batch_items`, a Numba typed List), ``ints[i]`` its reference row, white-noise
+    flag, controller, residual mode, steps, steps done and episode length (the B_* columns); ``out[i]``
+    gets (steps taken, code). No records (``rec``, ``states``: the placeholders)."""
+    for i in range(len(envs)):
+        r = ints[i]
+        if r[B_ACTIVE] == 0:
+            continue
+        e = envs[i]
+        no = r[B_ACTIVE] == 0  # a run-time False: a literal would type (and compile) run_steps a second time
+        k, code = run_steps(step_addr, e[0], e[1], e[2], e[3], e[4], e[5], e[6], r[B_ROW], e[7], r[B_NOISE] != 0,
+                            e[8], e[9], e[10], e[11], e[12], r[B_KIND], e[13], e[14], e[15], e[16], e[17], e[18],
+                            e[19], e[20], e[21], r[B_MODE], e[22], e[23], e[24], e[25], e[26], e[27], e[28], r[B_N],
+                            r[B_DONE], r[B_MAX], rec, no, e[29], e[30], e[31], e[32], states, no)
+        out[i, 0] = k
+        out[i, 1] = code
+
+
+cache_depends_on(run_batch, core, mjcall, kernel, chain, linalg, nullspace, ideal_kernel)
+
+
+class FusedBatch:
+    """Steps of several envs, each with its :class:`FusedLoop`, in one compiled call (:func:`run_batch`,
+    which calls :func:`run_steps`, the function of :meth:`FusedLoop.run`, per env): the same steps, sums
+    and infos as :meth:`FusedLoop.run` per env, bit for bit (tests/test_vector_env.py), because the
+    Python halves before and after (:meth:`FusedLoop.prepare`, :meth:`FusedLoop.finish`) are the same.
+
+    The envs' buffers are kept in a Numba typed List, an entry replaced only when one of its arrays is
+    no longer the same object (a reset or a new plant rebinds some)."""
+
+    def __init__(self, size: int) -> None:
+        self._list: Any = None
+        self._items: list[tuple | None] = [None] * size
+        self._ints = np.zeros((size, 8), dtype=np.int64)
+        self._out = np.zeros((size, 2), dtype=np.int64)
+        self._no_record = np.zeros((1, 1))
+
+    def _set(self, i: int, items: tuple) -> None:
+        if self._list is None:
+            from numba.typed import List
+
+            self._list = List([items] * len(self._items))
+            self._items = [items] * len(self._items)
+        old = self._items[i]
+        if old is not items and (old is None or any(a is not b for a, b in zip(items, old, strict=True))):
+            self._list[i] = items
+        self._items[i] = items
+
+    def run(self, jobs: list[tuple | None]) -> list[tuple[int, int, dict[str, Any]] | None]:
+        """Job i (or None: skipped) = (loop, env, n, base, residual, wrench, weights, effort_action) as
+        :meth:`FusedLoop.run` takes them (no records); returns its (steps, code, info), None for a skipped
+        one."""
+        ints = self._ints
+        ints[:, B_ACTIVE] = 0
+        pre: list[tuple[Any, Array] | None] = [None] * len(jobs)
+        for i, job in enumerate(jobs):
+            if job is None:
+                continue
+            loop, env, n, base, residual, wrench, weights, effort = job
+            state, noise, mode = loop.prepare(env, n, residual, wrench)
+            if env._white_noise:
+                loop._batch_noise[:n] = noise
+            self._set(i, loop.batch_items(env, base, weights, effort))
+            ints[i] = (1, env._row, env._white_noise, loop._kind, mode, n, env._steps, env._max_steps)
+            pre[i] = (state, noise)
+        if not any(p is not None for p in pre):
+            return [None] * len(jobs)
+        run_batch(mj_step_address(), self._list, ints, self._out, self._no_record, self._no_record)
+        results: list[tuple[int, int, dict[str, Any]] | None] = []
+        for i, job in enumerate(jobs):
+            p = pre[i]
+            if job is None or p is None:
+                results.append(None)
+                continue
+            loop, env, n, _base, _residual, _wrench, weights, effort = job
+            k, code = int(self._out[i, 0]), int(self._out[i, 1])
+            results.append(loop.finish(env, n, k, code, p[0], p[1], weights, effort, None, None))
+        return results

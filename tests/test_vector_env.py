@@ -1,0 +1,127 @@
+"""The native vector env (coop_envs.agents.vector_env) and its SB3 adapter: registered through the spec's
+vector entry point, Gymnasium's NEXT_STEP autoreset, and bit-identical to single envs stepped alike."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
+from coop_envs.agents.sb3_vec_env import SB3VecEnv
+from coop_envs.agents.train import TrainConfig, train
+from coop_envs.agents.vector_env import CoopResidualVectorEnv, CoopVectorEnv
+from gymnasium.vector import AutoresetMode
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from coop_envs.task import TerminationLimits
+
+SHORT = ResidualEnvConfig(scenario="free_motion_internal", mismatch="randomized")  # 1.5 s: 75 decisions
+# An episode ended by the termination limits within a few decisions (a 5 mm initial offset, a 6 mm limit).
+EARLY = dataclasses.replace(SHORT, limits=TerminationLimits(max_position_error=0.0062))
+
+
+@pytest.mark.parametrize(("env_id", "cls"), [
+    ("CoopImpedanceResidual-v1", CoopResidualVectorEnv), ("CoopImpedanceResidual-v0", CoopResidualVectorEnv),
+    ("CoopImpedance-v1", CoopVectorEnv), ("CoopImpedance-v0", CoopVectorEnv),
+])
+def test_make_vec_builds_the_native_vector_env(env_id: str, cls: type) -> None:
+    """gym.make_vec's default mode is the spec's vector entry point: the native vector env, with the id's
+    version defaults, NEXT_STEP autoreset declared and batched spaces."""
+    venv = gym.make_vec(env_id, num_envs=2)
+    assert type(venv) is cls
+    assert venv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    assert venv.observation_space.shape == (2, *venv.single_observation_space.shape)
+    assert venv.get_attr("rest_reset") == ((env_id.endswith("-v1"),) * 2)
+    assert type(gym.make_vec(env_id, num_envs=2, vectorization_mode="sync")) is gym.vector.SyncVectorEnv
+    venv.close()
+
+
+def _vector_and_singles(configs: list[Any], fast: list[bool]) -> tuple[CoopResidualVectorEnv, list[Any]]:
+    make = [lambda c=c, f=f: CoopImpedanceResidualEnv(c, fast=f) for c, f in zip(configs, fast, strict=True)]
+    return CoopResidualVectorEnv([m() for m in make]), [m() for m in make]
+
+
+def _assert_same_info(vinfo: dict[str, Any], info: dict[str, Any], i: int) -> None:
+    for key, value in info.items():
+        assert vinfo[f"_{key}"][i], key
+        if isinstance(value, dict):
+            _assert_same_info(vinfo[key], value, i)
+        elif isinstance(value, float | int | np.ndarray):
+            assert np.array_equal(vinfo[key][i], value), key
+        else:
+            assert vinfo[key][i] == value, key
+
+
+def test_vector_env_equals_single_envs_bit_for_bit() -> None:
+    """Three envs (randomized plants, one terminating early, one on the reference path: its own
+    decisions, the others in one compiled call) against three single envs seeded seed + i, stepped
+    with the same actions through terminations, a truncation and NEXT_STEP autoresets: the same
+    observations, rewards, flags and info terms, bit for bit."""
+    venv, singles = _vector_and_singles([SHORT, EARLY, SHORT], [True, True, False])
+    rng = np.random.default_rng(95000)
+    obs, vinfo = venv.reset(seed=95010)
+    for i, env in enumerate(singles):
+        o, info = env.reset(seed=95010 + i)
+        assert obs[i].tobytes() == o.tobytes()
+        _assert_same_info(vinfo, info, i)
+    done = [False] * 3
+    ends = np.zeros(3, dtype=int)
+    for _ in range(80):
+        actions = rng.uniform(-0.5, 0.5, venv.action_space.shape).astype(np.float32)
+        obs, rewards, terminated, truncated, vinfo = venv.step(actions)
+        for i, env in enumerate(singles):
+            if done[i]:  # NEXT_STEP: the reset, reward 0, neither flag
+                o, info = env.reset()
+                r, term, trunc = 0.0, False, False
+            else:
+                o, r, term, trunc, info = env.step(actions[i])
+            assert obs[i].tobytes() == o.tobytes()
+            assert (rewards[i], terminated[i], truncated[i]) == (r, term, trunc)
+            _assert_same_info(vinfo, info, i)
+            done[i] = term or trunc
+            ends[i] += done[i]
+    assert ends[1] >= 2 and ends[0] >= 1  # terminations of the early env, a truncation of the 75-decision episode
+
+
+def test_sb3_adapter_equals_dummy_vec_env() -> None:
+    """SB3VecEnv (same-step reset, terminal observation in the info) gives what DummyVecEnv of the same
+    single envs gives: observations, float32 rewards, dones, terminal observations and TimeLimit.truncated."""
+    configs = [EARLY, SHORT]
+    ours = SB3VecEnv(CoopResidualVectorEnv([CoopImpedanceResidualEnv(c) for c in configs]))
+    theirs = DummyVecEnv([lambda c=c: CoopImpedanceResidualEnv(c) for c in configs])
+    ours.seed(95020)
+    theirs.seed(95020)
+    assert ours.reset().tobytes() == theirs.reset().tobytes()
+    rng = np.random.default_rng(1)
+    dones = 0
+    for _ in range(12):
+        actions = rng.uniform(-0.5, 0.5, (2, *ours.action_space.shape)).astype(np.float32)
+        ours.step_async(actions)
+        theirs.step_async(actions)
+        (o1, r1, d1, i1), (o2, r2, d2, i2) = ours.step_wait(), theirs.step_wait()
+        assert o1.tobytes() == o2.tobytes() and r1.tobytes() == r2.tobytes() and np.array_equal(d1, d2)
+        for a, b in zip(i1, i2, strict=True):
+            assert a["TimeLimit.truncated"] == b["TimeLimit.truncated"]
+            assert ("terminal_observation" in a) == ("terminal_observation" in b)
+            if "terminal_observation" in a:
+                assert a["terminal_observation"].tobytes() == b["terminal_observation"].tobytes()
+            assert a["reward_terms"] == b["reward_terms"]
+        dones += int(d1.sum())
+    assert dones >= 2
+    assert ours.get_attr("steps_per_decision") == [20, 20]
+    ours.set_attr("record", True, indices=[1])
+    assert ours.get_attr("record") == [False, True]
+    ours.close()
+    theirs.close()
+
+
+def test_training_runs_on_the_native_vector_env(tmp_path: Path) -> None:
+    """A tiny PPO run with ``vec_env: native`` trains and saves a model."""
+    cfg = TrainConfig(name="native", algorithm="PPO", env=SHORT, total_timesteps=64, n_envs=2, vec_env="native",
+                      n_steps=32, batch_size=32, n_epochs=1, net_arch=(16,), checkpoint_every=64, progress_bar=False)
+    train(cfg, tmp_path)
+    assert (tmp_path / "model.zip").is_file()
