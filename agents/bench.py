@@ -27,6 +27,15 @@ process, with its do-no-harm validation in the training process, in another proc
 (``eval_process``) and without (``eval_every`` 0), and reports the decisions/s and gradient steps/s
 of the whole run in the training thread's CPU time (env construction, validation in that thread,
 checkpoints and PPO updates included; torch on one thread as the config says).
+
+With ``--vector-envs N`` (> 0) each repeat also times, in its own process, N residual envs (default
+config, fresh seeds, same-step resets and their counterfactual twins included) driven through SB3's
+``VecEnv`` API by a PPO ``MlpPolicy``'s ``predict`` on the batch (torch on one thread), for
+``steps // steps_per_decision`` vector steps: once as the native vector env (``gym.make_vec``, one
+compiled call per decision of all N, :mod:`coop_envs.agents.vector_env`, in
+:class:`coop_envs.agents.sb3_vec_env.SB3VecEnv`) and once as N single envs in a ``DummyVecEnv`` (what
+``coop-envs train`` used before ``vec_env: native``); decisions/s with and without the inference, the
+native / DummyVecEnv ratio, and each per physics step as a ratio to raw ``mj_step`` in that process.
 """
 
 from __future__ import annotations
@@ -227,6 +236,56 @@ def train_throughput(config_name: str, decisions: int, validation: str) -> dict[
             "train_cpu_s": cpu, "train_decisions": run["env_decisions"]}
 
 
+def _drive(venv: Any, model: Any, steps: int) -> tuple[float, float]:
+    """``steps`` vector steps of ``venv`` (an SB3 VecEnv) with ``model.predict`` on each batch, seeds from
+    95000 (training-mix seeds); thread CPU seconds (total, in the env's step)."""
+    venv.seed(95000)
+    obs = venv.reset()
+    total = in_env = 0.0
+    for _ in range(steps):
+        t0 = time.thread_time()
+        actions, _ = model.predict(obs, deterministic=True)
+        t1 = time.thread_time()
+        venv.step_async(actions)
+        obs = venv.step_wait()[0]
+        t2 = time.thread_time()
+        total += t2 - t0
+        in_env += t2 - t1
+    return total, in_env
+
+
+def vector_throughput(n: int, steps: int) -> dict[str, float]:
+    """The native vector env against ``n`` single envs in a DummyVecEnv, ``steps`` vector steps each,
+    with a PPO MlpPolicy's inference (module docstring): decisions/s, ratios, per physics step to mj_step."""
+    import stable_baselines3  # noqa: F401  (imported before the clock starts)
+    import torch
+    from coop_envs.agents.residual_env import CoopImpedanceResidualEnv
+    from coop_envs.agents.sb3_vec_env import SB3VecEnv
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    torch.set_num_threads(1)
+    raw = _raw_mj_step(2000)
+    envs = {"native": SB3VecEnv(gym.make_vec("CoopImpedanceResidual-v1", num_envs=n)),
+            "dummy": DummyVecEnv([CoopImpedanceResidualEnv for _ in range(n)])}
+    model = PPO("MlpPolicy", envs["native"], device="cpu", seed=0)
+    per = _steps_per_decision()
+    out: dict[str, float] = {"vector_envs": n}
+    for name, venv in envs.items():
+        _drive(venv, model, 2)  # warm-up: loads the compiled code
+        total, in_env = _drive(venv, model, steps)
+        decisions = steps * n
+        out[f"{name}_decisions_per_s"] = decisions / total
+        out[f"{name}_env_decisions_per_s"] = decisions / in_env
+        out[f"ratio_{name}_with_inference_to_mj_step"] = 1e6 * total / (decisions * per) / raw
+        out[f"ratio_{name}_env_to_mj_step"] = 1e6 * in_env / (decisions * per) / raw
+        venv.close()
+    out["mj_step_us"] = min(raw, _raw_mj_step(2000))
+    out["ratio_native_to_dummy_decisions"] = out["native_decisions_per_s"] / out["dummy_decisions_per_s"]
+    out["ratio_native_to_dummy_env_decisions"] = out["native_env_decisions_per_s"] / out["dummy_env_decisions_per_s"]
+    return out
+
+
 def _steps_per_decision() -> int:
     from coop_envs.agents.residual_env import ResidualEnvConfig
 
@@ -246,20 +305,37 @@ def _worker(call: str) -> dict[str, float]:
 
 TRAIN_ROWS = {"train_with_validation": "inline", "train_with_validation_process": "process",
               "train_without_validation": "none"}
+VECTOR_ROW = "vector"  # vector_throughput's results
+_VECTOR_LABELS = {
+    "native_decisions_per_s": "native vector env + PPO predict, decisions/s",
+    "dummy_decisions_per_s": "DummyVecEnv of single envs + PPO predict, decisions/s",
+    "ratio_native_to_dummy_decisions": "native / DummyVecEnv, with predict",
+    "native_env_decisions_per_s": "native vector env alone (step), decisions/s",
+    "dummy_env_decisions_per_s": "DummyVecEnv alone (step), decisions/s",
+    "ratio_native_to_dummy_env_decisions": "native / DummyVecEnv, env step alone",
+    "ratio_native_with_inference_to_mj_step": "native + predict, per physics step × mj_step",
+    "ratio_dummy_with_inference_to_mj_step": "DummyVecEnv + predict, per physics step × mj_step",
+}
 
 
 def run(
     paths: tuple[str, ...], steps: int, repeats: int, arm_model: str | None = None, train_decisions: int = 0,
-    train_config: str = TRAIN_CONFIG,
+    train_config: str = TRAIN_CONFIG, vector_envs: int = 0,
 ) -> dict[str, list[dict[str, float]]]:
     """``repeats`` separate processes per path; each returns :func:`measure`'s dict; with
-    ``train_decisions`` > 0 also per repeat the two :func:`train_throughput` runs (own processes)."""
+    ``train_decisions`` > 0 also per repeat the two :func:`train_throughput` runs, with ``vector_envs``
+    > 0 :func:`vector_throughput` (own processes)."""
     out: dict[str, list[dict[str, float]]] = {p: [] for p in paths}
     if train_decisions > 0:
         out |= {r: [] for r in TRAIN_ROWS}
+    if vector_envs > 0:
+        out[VECTOR_ROW] = []
     for _ in range(repeats):
         for p in paths:
             out[p].append(_worker(f"measure({p!r}, {steps}, {arm_model!r})"))
+        if vector_envs > 0:
+            vector_steps = max(1, steps // _steps_per_decision())
+            out[VECTOR_ROW].append(_worker(f"vector_throughput({vector_envs}, {vector_steps})"))
         if train_decisions > 0:
             for row in TRAIN_ROWS:
                 out[row].append(_worker(f"train_throughput({train_config!r}, {train_decisions}, "
@@ -285,7 +361,7 @@ def table(results: dict[str, list[dict[str, float]]]) -> str:
     lines = ["| path | per physics step | µs min | µs median | × mj_step min | × mj_step median |",
              "|---|---|---|---|---|---|"]
     for path, reps in results.items():
-        if path in TRAIN_ROWS:
+        if path in TRAIN_ROWS or path == VECTOR_ROW:
             continue
         for key, (label, ratio) in _LABELS.items():
             vals = [r[key] for r in reps]
@@ -305,6 +381,11 @@ def table(results: dict[str, list[dict[str, float]]]) -> str:
             vals = [r[key] for r in results[row]]
             lines.append(f"| {row} | {key.removeprefix('train_')} (min, median) | {min(vals):.1f} | "
                          f"{statistics.median(vals):.1f} | | |")
+    for key, label in _VECTOR_LABELS.items() if VECTOR_ROW in results else ():
+        vals = [r[key] for r in results[VECTOR_ROW]]
+        n = int(results[VECTOR_ROW][0]["vector_envs"])
+        lines.append(f"| vector, N = {n} | {label} (min, median) | {min(vals):.3g} | "
+                     f"{statistics.median(vals):.3g} | | |")
     return "\n".join(lines)
 
 
@@ -327,7 +408,8 @@ def flat(results: dict[str, list[dict[str, float]]]) -> dict[str, Any]:
 def cmd_bench(args: argparse.Namespace) -> int:
     """Run the benchmark, print the table and write the flat JSON."""
     paths = PATHS if args.path == "both" else (args.path,)
-    results = run(paths, args.steps, args.repeats, args.arm_model, args.train_decisions, args.train_config)
+    results = run(paths, args.steps, args.repeats, args.arm_model, args.train_decisions, args.train_config,
+                  args.vector_envs)
     print(table(results))
     doc = flat(results)
     if args.json:

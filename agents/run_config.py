@@ -40,7 +40,7 @@ class TrainConfig:
     env: ResidualEnvConfig = field(default_factory=lambda: ResidualEnvConfig(mismatch="randomized"))
     total_timesteps: int = 100_000
     n_envs: int = 2
-    vec_env: Literal["subproc", "dummy", "native"] = "dummy"  # native: agents.vector_env, one compiled call per decision
+    vec_env: Literal["subproc", "dummy", "native"] = "dummy"  # native: agents.vector_env, one call per decision
     seed: int = 0
     torch_threads: int = 1
     net_arch: tuple[int, ...] = (128, 128)

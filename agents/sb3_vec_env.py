@@ -4,12 +4,12 @@
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from coop_envs.agents.vector_env import CoopResidualVectorEnv, CoopVectorEnv
+from coop_envs.agents.vector_env import CoopVectorEnv
 from numpy.typing import NDArray
 from stable_baselines3.common.vec_env import VecEnv
 
@@ -21,21 +21,19 @@ class SB3VecEnv(VecEnv):  # type: ignore[misc]
     with :meth:`seed` apply to the next :meth:`reset` (SB3's convention)."""
 
     def __init__(self, venv: CoopVectorEnv) -> None:
+        self.venv = venv  # before VecEnv's __init__, which reads the envs' render_mode through get_attr
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
-        self.venv = venv
         self.metadata = venv.metadata
         self._actions: NDArray[Any] | None = None
         self._all = np.ones(venv.num_envs, dtype=np.bool_)
 
     def reset(self) -> NDArray[Any]:
         """Reset every env with the seeds (and options) set since the last reset."""
-        for i, env in enumerate(self.venv.envs):
-            options = self._options[i] or None
-            self.venv._obs[i], self.reset_infos[i] = env.reset(seed=self._seeds[i], options=options)
-        self.venv._autoreset[:] = False
+        infos = self.venv.reset_envs(self._seeds, None, [o or None for o in self._options])
+        self.reset_infos = [info or {} for info in infos]
         self._reset_seeds()
         self._reset_options()
-        return self.venv._obs.copy()
+        return self.venv.batch()[0]
 
     def step_async(self, actions: NDArray[Any]) -> None:
         self._actions = np.asarray(actions)
@@ -44,20 +42,21 @@ class SB3VecEnv(VecEnv):  # type: ignore[misc]
         assert self._actions is not None, "step_wait before step_async"
         venv = self.venv
         infos = venv.step_envs(self._actions, self._all)
-        dones = venv._terminated | venv._truncated
+        obs, rewards, terminated, truncated = venv.batch()
+        dones = terminated | truncated
         out: list[dict[str, Any]] = []
         for i, info in enumerate(infos):
             assert info is not None
-            info["TimeLimit.truncated"] = bool(venv._truncated[i] and not venv._terminated[i])
+            info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
             if dones[i]:
-                info["terminal_observation"] = venv._obs[i].copy()
+                info["terminal_observation"] = obs[i]
             out.append(info)
         if dones.any():
             for i, info in enumerate(venv.reset_envs([None] * self.num_envs, dones)):
                 if info is not None:
                     self.reset_infos[i] = info
-        venv._autoreset[:] = False
-        return venv._obs.copy(), venv._rewards.astype(np.float32), dones, copy.deepcopy(out)
+            obs = venv.batch()[0]
+        return obs, rewards.astype(np.float32), dones, copy.deepcopy(out)
 
     def close(self) -> None:
         self.venv.close()
@@ -82,9 +81,3 @@ class SB3VecEnv(VecEnv):  # type: ignore[misc]
         from stable_baselines3.common import env_util
 
         return [env_util.is_wrapped(env, wrapper_class) for env in self._targets(indices)]
-
-
-def sb3_vec_env(factories: Sequence[Callable[[], gym.Env]], residual: bool = True) -> SB3VecEnv:
-    """An :class:`SB3VecEnv` of the envs ``factories`` build (residual envs batched when ``residual``)."""
-    envs = [f() for f in factories]
-    return SB3VecEnv(CoopResidualVectorEnv(envs) if residual else CoopVectorEnv(envs))

@@ -136,10 +136,11 @@ def make_vec_env(config: TrainConfig) -> Any:
         return make
 
     if native:  # one compiled call per decision of all workers; VecMonitor records what Monitor does
-        from coop_envs.agents.sb3_vec_env import sb3_vec_env
+        from coop_envs.agents.sb3_vec_env import SB3VecEnv
+        from coop_envs.agents.vector_env import CoopResidualVectorEnv
         from stable_baselines3.common.vec_env import VecMonitor
 
-        env = VecMonitor(sb3_vec_env([factory(k) for k in range(config.n_envs)]))
+        env = VecMonitor(SB3VecEnv(CoopResidualVectorEnv([factory(k)() for k in range(config.n_envs)])))
     else:
         env = cls([factory(k) for k in range(config.n_envs)])
     env.seed(config.seed)  # worker k's first reset uses seed + k

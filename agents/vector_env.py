@@ -78,16 +78,20 @@ class CoopVectorEnv(VectorEnv):
 
     # --- per-env lists (what SB3VecEnv uses) ---------------------------------------------------
     def reset_envs(self, seeds: Sequence[int | None], mask: NDArray[np.bool_] | None = None,
-                   options: dict[str, Any] | None = None) -> list[dict[str, Any] | None]:
-        """Reset the envs of ``mask`` (all when None) with their ``seeds``; their observations go into the
-        batch; returns their infos (None for an env not reset)."""
+                   options: Sequence[dict[str, Any] | None] | None = None) -> list[dict[str, Any] | None]:
+        """Reset the envs of ``mask`` (all when None) with their ``seeds`` (and ``options``, one per env);
+        their observations go into the batch, their flags are cleared; returns their infos (None for an
+        env not reset)."""
         infos: list[dict[str, Any] | None] = [None] * self.num_envs
         for i, env in enumerate(self.envs):
             if mask is None or mask[i]:
-                self._obs[i], infos[i] = env.reset(seed=seeds[i], options=options)
+                self._obs[i], infos[i] = env.reset(seed=seeds[i], options=options[i] if options else None)
                 self._terminated[i] = self._truncated[i] = self._autoreset[i] = False
-                self._rewards[i] = 0.0
         return infos
+
+    def batch(self) -> tuple[NDArray[Any], NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_]]:
+        """Copies of the last observations, rewards, terminated and truncated flags (one row per env)."""
+        return self._obs.copy(), self._rewards.copy(), self._terminated.copy(), self._truncated.copy()
 
     def step_envs(self, actions: NDArray[Any], mask: NDArray[np.bool_]) -> list[dict[str, Any] | None]:
         """Step the envs of ``mask`` with their rows of ``actions``; observations, rewards and flags go into
@@ -113,7 +117,7 @@ class CoopVectorEnv(VectorEnv):
         if mask is not None and (not isinstance(mask, np.ndarray) or mask.dtype != np.bool_
                                  or mask.shape != (self.num_envs,)):
             raise ValueError(f"options['reset_mask']: expected a bool array of shape ({self.num_envs},), got {mask!r}")
-        env_infos = self.reset_envs(env_seeds(seed, self.num_envs), mask, options or None)
+        env_infos = self.reset_envs(env_seeds(seed, self.num_envs), mask, [options or None] * self.num_envs)
         return self._obs.copy(), self._vector_info(env_infos)
 
     def step(self, actions: NDArray[Any]) -> tuple[NDArray[Any], NDArray[np.float64], NDArray[np.bool_],
@@ -129,9 +133,9 @@ class CoopVectorEnv(VectorEnv):
             for i, info in enumerate(self.reset_envs([None] * self.num_envs, due)):
                 if info is not None:
                     infos[i] = info
+            self._rewards[due] = 0.0
         self._autoreset = self._terminated | self._truncated
-        return (self._obs.copy(), self._rewards.copy(), self._terminated.copy(), self._truncated.copy(),
-                self._vector_info(infos))
+        return (*self.batch(), self._vector_info(infos))
 
     def _vector_info(self, infos: list[dict[str, Any] | None]) -> dict[str, Any]:
         out: dict[str, Any] = {}

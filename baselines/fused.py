@@ -9,7 +9,9 @@ pre-step work, ``mj_step`` (called through its address, see :mod:`coop_envs.mjca
 post-step work (observation, info, reward terms, termination), optional per-step records, and the
 controller for the next step. It is what the residual env's decision and the CLI's cascade rollouts
 use; the results equal the Python loop of ``env.step(policy.act(obs))`` bit for bit (tests/test_fused.py),
-because both call the same compiled functions in the same order.
+because both call the same compiled functions in the same order. :class:`FusedBatch` runs the calls of
+several envs (a native vector env's decisions, :mod:`coop_envs.agents.vector_env`) as one compiled call,
+:func:`run_batch`, which calls :func:`run_steps` per env: the same function, the same bits.
 
 Where ``mj_step`` cannot be called from compiled code (:func:`coop_envs.mjcall.mj_step_address` is
 None) or the env draws motion-capture noise (not compiled), :class:`FusedLoop` falls back to the Python
@@ -29,6 +31,7 @@ from coop_envs.baselines.ideal import IdealImpedanceController, IdealImpedancePo
 from coop_envs.baselines.ideal_kernel import ideal_step
 from coop_envs.baselines.kernel import controller_step
 from numba import njit
+from numba.typed import List
 from numpy.typing import NDArray
 
 from coop_envs import chain, core, mjcall
@@ -511,7 +514,23 @@ def run_batch(step_addr: int, envs: Any, ints: np.ndarray, out: np.ndarray, rec:
         out[i, 1] = code
 
 
-cache_depends_on(run_batch, core, mjcall, kernel, chain, linalg, nullspace, ideal_kernel)
+@njit(cache=True)
+def _new_list(items: tuple, size: int) -> Any:
+    """A typed List of ``size`` copies of ``items``, built in compiled (cached) code: typed List methods
+    called from Python would compile for this item type in every process."""
+    out = List()
+    for _ in range(size):
+        out.append(items)
+    return out
+
+
+@njit(cache=True)
+def _set_item(lst: Any, i: int, items: tuple) -> None:
+    lst[i] = items
+
+
+for _fn in (run_batch, _new_list, _set_item):
+    cache_depends_on(_fn, core, mjcall, kernel, chain, linalg, nullspace, ideal_kernel)
 
 
 class FusedBatch:
@@ -521,7 +540,8 @@ class FusedBatch:
     Python halves before and after (:meth:`FusedLoop.prepare`, :meth:`FusedLoop.finish`) are the same.
 
     The envs' buffers are kept in a Numba typed List, an entry replaced only when one of its arrays is
-    no longer the same object (a reset or a new plant rebinds some)."""
+    no longer the same object (a reset or a new plant rebinds some); the List is built and written in
+    compiled (cached) functions."""
 
     def __init__(self, size: int) -> None:
         self._list: Any = None
@@ -532,13 +552,11 @@ class FusedBatch:
 
     def _set(self, i: int, items: tuple) -> None:
         if self._list is None:
-            from numba.typed import List
-
-            self._list = List([items] * len(self._items))
+            self._list = _new_list(items, len(self._items))
             self._items = [items] * len(self._items)
         old = self._items[i]
         if old is not items and (old is None or any(a is not b for a, b in zip(items, old, strict=True))):
-            self._list[i] = items
+            _set_item(self._list, i, items)
         self._items[i] = items
 
     def run(self, jobs: list[tuple | None]) -> list[tuple[int, int, dict[str, Any]] | None]:

@@ -56,6 +56,7 @@ class _Parser(argparse.ArgumentParser):
 # overflowed the progress bar; a --steps of 1e23 timed forever).
 SEED_MAX = 2**31 - 1  # SB3 seeds NumPy's legacy generator (< 2**32) with seed + env index
 EPISODES_MAX = 1_000_000
+VECTOR_ENVS_MAX = 256  # bench --vector-envs
 BENCH_STEPS_MAX = 1_000_000  # [physics steps] per row and repeat (a bench holds one float per step)
 REPEATS_MAX = 100
 TIMESTEPS_MAX = 10**12  # [env decisions]
@@ -592,6 +593,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also time short training runs of D decisions, with and without validation (default 0: off)")
     p.add_argument("--train-config", default="residual_mfid_ppo_fallback", metavar="NAME|YAML",
                    help="the training config of those runs (default %(default)s, the committed agent's)")
+    p.add_argument("--vector-envs", type=int_in(0, VECTOR_ENVS_MAX), default=0, metavar="N",
+                   help="also time the native vector env of N residual envs against N in a DummyVecEnv, "
+                        "with PPO inference (default 0: off)")
     p.add_argument("--json", default=None, metavar="FILE", help="also write the flat results to this JSON file")
     p.set_defaults(func=_cmd_bench)
 

@@ -19,9 +19,10 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from coop_envs.task import TerminationLimits
 
-SHORT = ResidualEnvConfig(scenario="free_motion_internal", mismatch="randomized")  # 1.5 s: 75 decisions
-# An episode ended by the termination limits within a few decisions (a 5 mm initial offset, a 6 mm limit).
-EARLY = dataclasses.replace(SHORT, limits=TerminationLimits(max_position_error=0.0062))
+# 1.5 s at 10 decisions/s: 15 decisions of 100 physics steps
+SHORT = ResidualEnvConfig(scenario="free_motion_internal", mismatch="randomized", decision_hz=10.0)
+# Episodes that the random actions below end by the pose-error limit within a few decisions (errors up to 10 mm).
+EARLY = dataclasses.replace(SHORT, limits=TerminationLimits(max_position_error=0.008))
 
 
 @pytest.mark.parametrize(("env_id", "cls"), [
@@ -41,7 +42,8 @@ def test_make_vec_builds_the_native_vector_env(env_id: str, cls: type) -> None:
 
 
 def _vector_and_singles(configs: list[Any], fast: list[bool]) -> tuple[CoopResidualVectorEnv, list[Any]]:
-    make = [lambda c=c, f=f: CoopImpedanceResidualEnv(c, fast=f) for c, f in zip(configs, fast, strict=True)]
+    make = [lambda c=c, f=f: CoopImpedanceResidualEnv(c, fast=f, rest_reset=False)  # (v0 reset: cheaper)
+            for c, f in zip(configs, fast, strict=True)]
     return CoopResidualVectorEnv([m() for m in make]), [m() for m in make]
 
 
@@ -57,11 +59,12 @@ def _assert_same_info(vinfo: dict[str, Any], info: dict[str, Any], i: int) -> No
 
 
 def test_vector_env_equals_single_envs_bit_for_bit() -> None:
-    """Three envs (randomized plants, one terminating early, one on the reference path: its own
+    """Three envs (randomized plants; two terminating early, one of them on the reference path: its own
     decisions, the others in one compiled call) against three single envs seeded seed + i, stepped
     with the same actions through terminations, a truncation and NEXT_STEP autoresets: the same
     observations, rewards, flags and info terms, bit for bit."""
-    venv, singles = _vector_and_singles([SHORT, EARLY, SHORT], [True, True, False])
+    reference = dataclasses.replace(EARLY, reward_baseline="none")  # no twin: the reference path's is slow
+    venv, singles = _vector_and_singles([SHORT, EARLY, reference], [True, True, False])
     rng = np.random.default_rng(95000)
     obs, vinfo = venv.reset(seed=95010)
     for i, env in enumerate(singles):
@@ -70,7 +73,8 @@ def test_vector_env_equals_single_envs_bit_for_bit() -> None:
         _assert_same_info(vinfo, info, i)
     done = [False] * 3
     ends = np.zeros(3, dtype=int)
-    for _ in range(80):
+    reasons = set()
+    for _ in range(18):
         actions = rng.uniform(-0.5, 0.5, venv.action_space.shape).astype(np.float32)
         obs, rewards, terminated, truncated, vinfo = venv.step(actions)
         for i, env in enumerate(singles):
@@ -83,8 +87,10 @@ def test_vector_env_equals_single_envs_bit_for_bit() -> None:
             assert (rewards[i], terminated[i], truncated[i]) == (r, term, trunc)
             _assert_same_info(vinfo, info, i)
             done[i] = term or trunc
+            reasons.add(info["termination_reason"])
             ends[i] += done[i]
-    assert ends[1] >= 2 and ends[0] >= 1  # terminations of the early env, a truncation of the 75-decision episode
+    assert {"time_limit", "position_error"} <= reasons
+    assert ends[0] >= 1 and min(ends[1:]) >= 2  # a truncation of the 15-decision episode, terminations of the others
 
 
 def test_sb3_adapter_equals_dummy_vec_env() -> None:
@@ -112,7 +118,7 @@ def test_sb3_adapter_equals_dummy_vec_env() -> None:
             assert a["reward_terms"] == b["reward_terms"]
         dones += int(d1.sum())
     assert dones >= 2
-    assert ours.get_attr("steps_per_decision") == [20, 20]
+    assert ours.get_attr("steps_per_decision") == [100, 100]
     ours.set_attr("record", True, indices=[1])
     assert ours.get_attr("record") == [False, True]
     ours.close()
