@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Sequence
 from typing import Any
 
@@ -56,7 +55,7 @@ class SB3VecEnv(VecEnv):  # type: ignore[misc]
                 if info is not None:
                     self.reset_infos[i] = info
             obs = venv.batch()[0]
-        return obs, rewards.astype(np.float32), dones, copy.deepcopy(out)
+        return obs, rewards.astype(np.float32), dones, out  # fresh dicts: no copy needed (DummyVecEnv reuses its)
 
     def close(self) -> None:
         self.venv.close()

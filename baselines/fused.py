@@ -479,26 +479,26 @@ class FusedLoop:
 
     def batch_items(self, env: CoopImpedanceEnv, base: Array, weights: Array, effort_action: Array) -> tuple:
         """The buffers :func:`run_batch` passes to :func:`run_steps` for ``env`` (the arguments of
-        :meth:`run`'s call that are arrays or fixed; the noise is this loop's copy ``_batch_noise``)."""
-        ph = env.physics
+        :meth:`run`'s call that are arrays; the noise is this loop's copy ``_batch_noise``)."""
         _fn, st, prm, mod, tau = self.controller.kernel_args()
         noise = self._zero_noise if not env._white_noise else self._batch_noise
-        return (ph.model._address, ph.data._address, env._ii, env._pp, env._views, env._backup, env._table, noise,
-                env._h, env._obs32, env._act, env._info_buf, env._work, st, prm, *self._cascade_args, mod, tau,
-                self.ctrl_scale, base, self._residual, self._wrench, env.action_scale, self._jacobians, self._action,
-                weights, effort_action, self._sums, self._clipped, env._measured, env._delay_buffer, self._delay_pos)
+        return (env._ii, env._pp, env._views, env._backup, env._table, noise, env._h, env._obs32, env._act,
+                env._info_buf, env._work, st, prm, *self._cascade_args, mod, tau, self.ctrl_scale, base,
+                self._residual, self._wrench, env.action_scale, self._jacobians, self._action, weights, effort_action,
+                self._sums, self._clipped, env._measured, env._delay_buffer, self._delay_pos)
 
 
 # Columns of FusedBatch's per-env integer row (run_batch's ``ints``).
-B_ACTIVE, B_ROW, B_NOISE, B_KIND, B_MODE, B_N, B_DONE, B_MAX = range(8)
+B_ACTIVE, B_MODEL, B_DATA, B_ROW, B_NOISE, B_KIND, B_MODE, B_N, B_DONE, B_MAX = range(10)
 
 
 @njit(cache=True)
 def run_batch(step_addr: int, envs: Any, ints: np.ndarray, out: np.ndarray, rec: np.ndarray,
               states: np.ndarray) -> None:
     """:func:`run_steps` for every env i with ``ints[i, B_ACTIVE]``, in one compiled call: ``envs[i]`` its
-    buffers (:meth:`FusedLoop.batch_items`, a Numba typed List), ``ints[i]`` its reference row, white-noise
-    flag, controller, residual mode, steps, steps done and episode length (the B_* columns); ``out[i]``
+    buffers (:meth:`FusedLoop.batch_items`, a Numba typed List), ``ints[i]`` its mjModel* and mjData*,
+    reference row, white-noise flag, controller, residual mode, steps, steps done and episode length (the
+    B_* columns); ``out[i]``
     gets (steps taken, code). No records (``rec``, ``states``: the placeholders)."""
     for i in range(len(envs)):
         r = ints[i]
@@ -506,10 +506,10 @@ def run_batch(step_addr: int, envs: Any, ints: np.ndarray, out: np.ndarray, rec:
             continue
         e = envs[i]
         no = r[B_ACTIVE] == 0  # a run-time False: a literal would type (and compile) run_steps a second time
-        k, code = run_steps(step_addr, e[0], e[1], e[2], e[3], e[4], e[5], e[6], r[B_ROW], e[7], r[B_NOISE] != 0,
-                            e[8], e[9], e[10], e[11], e[12], r[B_KIND], e[13], e[14], e[15], e[16], e[17], e[18],
-                            e[19], e[20], e[21], r[B_MODE], e[22], e[23], e[24], e[25], e[26], e[27], e[28], r[B_N],
-                            r[B_DONE], r[B_MAX], rec, no, e[29], e[30], e[31], e[32], states, no)
+        k, code = run_steps(step_addr, r[B_MODEL], r[B_DATA], e[0], e[1], e[2], e[3], e[4], r[B_ROW], e[5],
+                            r[B_NOISE] != 0, e[6], e[7], e[8], e[9], e[10], r[B_KIND], e[11], e[12], e[13], e[14],
+                            e[15], e[16], e[17], e[18], e[19], r[B_MODE], e[20], e[21], e[22], e[23], e[24], e[25],
+                            e[26], r[B_N], r[B_DONE], r[B_MAX], rec, no, e[27], e[28], e[29], e[30], states, no)
         out[i, 0] = k
         out[i, 1] = code
 
@@ -546,7 +546,7 @@ class FusedBatch:
     def __init__(self, size: int) -> None:
         self._list: Any = None
         self._items: list[tuple | None] = [None] * size
-        self._ints = np.zeros((size, 8), dtype=np.int64)
+        self._ints = np.zeros((size, B_MAX + 1), dtype=np.int64)
         self._out = np.zeros((size, 2), dtype=np.int64)
         self._no_record = np.zeros((1, 1))
 
@@ -574,7 +574,9 @@ class FusedBatch:
             if env._white_noise:
                 loop._batch_noise[:n] = noise
             self._set(i, loop.batch_items(env, base, weights, effort))
-            ints[i] = (1, env._row, env._white_noise, loop._kind, mode, n, env._steps, env._max_steps)
+            ph = env.physics
+            ints[i] = (1, ph.model._address, ph.data._address, env._row, env._white_noise, loop._kind, mode, n,
+                       env._steps, env._max_steps)
             pre[i] = (state, noise)
         if not any(p is not None for p in pre):
             return [None] * len(jobs)
