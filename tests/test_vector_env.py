@@ -41,6 +41,37 @@ def test_make_vec_builds_the_native_vector_env(env_id: str, cls: type) -> None:
     venv.close()
 
 
+def _assert_same_vector_info(a: dict[str, Any], b: dict[str, Any]) -> None:
+    assert sorted(a) == sorted(b)
+    for key, value in a.items():
+        if isinstance(value, dict):
+            _assert_same_vector_info(value, b[key])
+        else:
+            assert all(np.array_equal(x, y) for x, y in zip(value, b[key], strict=True)), key
+
+
+def test_plain_vector_env_equals_gymnasiums_sync_vector_env() -> None:
+    """CoopImpedance-v1's native vector env against Gymnasium's own SyncVectorEnv of the same envs (the
+    reference of the NEXT_STEP autoreset): the same observations, rewards, flags and vector infos through
+    terminations and autoresets."""
+    kwargs = {"limits": {"max_position_error": 0.009}}
+    ours = gym.make_vec("CoopImpedance-v1", num_envs=2, **kwargs)
+    theirs = gym.make_vec("CoopImpedance-v1", num_envs=2, vectorization_mode="sync", **kwargs)
+    (o1, i1), (o2, i2) = ours.reset(seed=95030), theirs.reset(seed=95030)
+    assert o1.tobytes() == o2.tobytes()
+    _assert_same_vector_info(i1, i2)
+    rng = np.random.default_rng(0)
+    ends = 0
+    for _ in range(200):
+        actions = rng.uniform(-0.05, 0.05, ours.action_space.shape).astype(np.float32)
+        (o1, r1, te1, tr1, i1), (o2, r2, te2, tr2, i2) = ours.step(actions), theirs.step(actions)
+        assert o1.tobytes() == o2.tobytes() and r1.tobytes() == r2.tobytes()
+        assert np.array_equal(te1, te2) and np.array_equal(tr1, tr2)
+        _assert_same_vector_info(i1, i2)
+        ends += int(te1.sum())
+    assert ends >= 4
+
+
 def _vector_and_singles(configs: list[Any], fast: list[bool]) -> tuple[CoopResidualVectorEnv, list[Any]]:
     make = [lambda c=c, f=f: CoopImpedanceResidualEnv(c, fast=f, rest_reset=False)  # (v0 reset: cheaper)
             for c, f in zip(configs, fast, strict=True)]
