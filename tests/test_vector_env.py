@@ -4,6 +4,7 @@ vector entry point, Gymnasium's NEXT_STEP autoreset, and bit-identical to single
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +17,7 @@ from coop_envs.agents.train import TrainConfig, train
 from coop_envs.agents.vector_env import CoopResidualVectorEnv, CoopVectorEnv
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import DummyVecEnv
+from torch import equal as torch_equal
 
 from coop_envs.task import TerminationLimits
 
@@ -156,9 +158,19 @@ def test_sb3_adapter_equals_dummy_vec_env() -> None:
     theirs.close()
 
 
-def test_training_runs_on_the_native_vector_env(tmp_path: Path) -> None:
-    """A tiny PPO run with ``vec_env: native`` trains and saves a model."""
+def test_training_on_the_native_vector_env_equals_dummy_vec_env(tmp_path: Path) -> None:
+    """A tiny PPO run with ``vec_env: native`` trains the same policy, parameter for parameter, as the same
+    run on a DummyVecEnv of single envs (the same observations and rewards reach the learner)."""
+    from stable_baselines3 import PPO
+
     cfg = TrainConfig(name="native", algorithm="PPO", env=SHORT, total_timesteps=64, n_envs=2, vec_env="native",
                       n_steps=32, batch_size=32, n_epochs=1, net_arch=(16,), checkpoint_every=64, progress_bar=False)
-    train(cfg, tmp_path)
-    assert (tmp_path / "model.zip").is_file()
+    params = []
+    for vec_env in ("native", "dummy"):
+        out = tmp_path / vec_env
+        train(dataclasses.replace(cfg, vec_env=vec_env), out)
+        assert json.loads((out / "run.json").read_text())["gradient_steps"] > 0  # the policy was updated
+        params.append(PPO.load(out / "model.zip", device="cpu").policy.state_dict())
+    assert params[0].keys() == params[1].keys()
+    for key, value in params[0].items():
+        assert torch_equal(value, params[1][key]), key
