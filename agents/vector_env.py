@@ -1,4 +1,4 @@
-"""Native vector envs: ``gym.make_vec("CoopImpedanceResidual-v1", num_envs=N)`` and an SB3 ``VecEnv`` adapter.
+"""Native vector envs: what ``gym.make_vec("CoopImpedanceResidual-v1", num_envs=N)`` (and the other ids) build.
 
 :class:`CoopVectorEnv` is a Gymnasium :class:`~gymnasium.vector.VectorEnv` of N copies of one of the
 suite's envs in this process, with Gymnasium 1.x's autoreset (``AutoresetMode.NEXT_STEP``: the step
@@ -10,8 +10,8 @@ own plant from its mismatch config at each reset, as the single env does.
 
 :class:`CoopResidualVectorEnv` (the residual env's, registered as the spec's ``vector_entry_point``)
 steps the decisions of all N envs in one compiled call (:class:`coop_envs.baselines.fused.FusedBatch`);
-an env whose decision cannot run compiled (the reference path ``fast=False``, motion-capture noise, no
-compiled ``mj_step``) takes its own single-env path, that env only. The results equal N single envs
+an env whose decision cannot run there (the reference path ``fast=False``, ``record=True``,
+motion-capture noise, no compiled ``mj_step``) takes its own single-env path, that env only. The results equal N single envs
 stepped with the same actions, bit for bit (tests/test_vector_env.py).
 
 :class:`coop_envs.agents.sb3_vec_env.SB3VecEnv` adapts these to stable-baselines3's ``VecEnv``.
