@@ -220,6 +220,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         self._episodes = 0
         self._contact = False
         self._needs_reset = True
+        self._fused = False  # whether the decision begun runs in the fused loop (begin_decision)
         # The controller's own model of the arms (Jacobian, gravity) for the torque channel and features.
         cc = self.controller_config
         g = np.asarray(cc.gravity)
@@ -368,8 +369,15 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         With ``fast=True`` the decision is one compiled call
         (:func:`coop_envs.baselines.fused.run_steps`) and the observation another
         (:func:`coop_envs.agents.obs_kernel.observe`); otherwise the Python loop of inner ``env.step``
-        calls and the NumPy observation. Both give the same results bit for bit.
+        calls and the NumPy observation. Both give the same results bit for bit. The native vector env
+        (:mod:`coop_envs.agents.vector_env`) calls the two halves around one compiled call for all its envs.
         """
+        self.begin_decision(action)
+        return self.end_decision(None)
+
+    def begin_decision(self, action: NDArray[np.float32]) -> bool:
+        """The decision's first half: the action clipped and held, the twin run when due, the set-point
+        applied. True when the decision can run in a batch (the fused loop, no record)."""
         if self._needs_reset:
             raise ResetNeeded("Cannot call env.step() before calling env.reset()")
         a = as_action(action, self.action_space.shape)
@@ -379,13 +387,25 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             cf.run(self, cf.seed)
         if self.config.residual == "setpoint" and self._policy is not None:
             self._apply_setpoint()
+        self._fused = self._loop is not None and self._loop.available(self.inner)
+        return self._fused and not self.record
+
+    def end_decision(self, ran: tuple[int, int, dict[str, Any]] | None
+                     ) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
+        """The decision's second half: ``ran``, its (steps, code, info) from a batch, or None: run it here;
+        then the reward terms, info and observation, what :meth:`step` returns."""
         trace: dict[str, list[Any]] = {}
-        if self._loop is not None and self._loop.available(self.inner):
+        if ran is not None:
+            assert self._loop is not None
+            sums, terminated, truncated, info = self._loop.decision_result(self, *ran, None, trace)
+        elif self._fused:
+            assert self._loop is not None
             sums, terminated, truncated, info = self._loop.decision(self, trace)
         else:
             sums, terminated, truncated, info = self._python_decision(trace)
         self._decisions += 1
         decision_terms = {k: v / self.steps_per_decision for k, v in sums.items()}
+        cf = self._counterfactual
         if cf is not None:
             contact_end = float(self._inner_obs[self._ref_contact_z]) > 0.0
             cf.improve(decision_terms, self._decisions - 1, contact_end, self.config.harm_weight)

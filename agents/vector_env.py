@@ -11,8 +11,8 @@ own plant from its mismatch config at each reset, as the single env does.
 :class:`CoopResidualVectorEnv` (the residual env's, registered as the spec's ``vector_entry_point``)
 steps the decisions of all N envs in one compiled call (:class:`coop_envs.baselines.fused.FusedBatch`);
 an env whose decision cannot run there (the reference path ``fast=False``, ``record=True``,
-motion-capture noise, no compiled ``mj_step``) takes its own single-env path, that env only. The results equal N single envs
-stepped with the same actions, bit for bit (tests/test_vector_env.py).
+motion-capture noise, no compiled ``mj_step``) takes its own single-env path, that env only. The
+results equal N single envs stepped with the same actions, bit for bit (tests/test_vector_env.py).
 
 :class:`coop_envs.agents.sb3_vec_env.SB3VecEnv` adapts these to stable-baselines3's ``VecEnv``.
 """
@@ -186,9 +186,16 @@ class CoopResidualVectorEnv(CoopVectorEnv):
     def _step_many(self, index: list[int], actions: NDArray[Any]) -> list[Step]:
         envs = [self.envs[i] for i in index]
         begun = [env.begin_decision(actions[i]) for i, env in zip(index, envs, strict=True)]
-        results = self._batch.run([env.decision_job() if fused else None for env, fused in zip(envs, begun,
-                                                                                                  strict=True)])
+        results = self._batch.run([_job(env) if fused else None for env, fused in zip(envs, begun, strict=True)])
         return [env.end_decision(result) for env, result in zip(envs, results, strict=True)]
+
+
+def _job(env: Any) -> tuple[Any, ...]:
+    """A residual env's begun decision as a :meth:`coop_envs.baselines.fused.FusedBatch.run` job: the
+    arguments its :meth:`coop_envs.baselines.fused.FusedLoop.decision` passes to ``run``."""
+    loop = env._loop
+    residual, wrench, _ = loop.decision_inputs(env)
+    return (loop, env.inner, env.steps_per_decision, env._base, residual, wrench, env._reward_vector, env._residual)
 
 
 def make_residual_vector_env(num_envs: int = 1, **kwargs: Any) -> CoopResidualVectorEnv:
