@@ -31,10 +31,10 @@ checkpoints and PPO updates included; torch on one thread as the config says).
 With ``--vector-envs N`` (> 0) each repeat also times, in its own process, N residual envs (default
 config, fresh seeds, same-step resets and their counterfactual twins included) driven through SB3's
 ``VecEnv`` API by a PPO ``MlpPolicy``'s ``predict`` on the batch (torch on one thread), for
-``steps // steps_per_decision`` vector steps: once as the native vector env (``gym.make_vec``, one
+``steps // steps_per_decision`` vector steps, the two taking turns: the native vector env (``gym.make_vec``, one
 compiled call per decision of all N, :mod:`coop_envs.agents.vector_env`, in
-:class:`coop_envs.agents.sb3_vec_env.SB3VecEnv`) and once as N single envs in a ``DummyVecEnv`` (what
-``coop-envs train`` used before ``vec_env: native``); decisions/s with and without the inference, the
+:class:`coop_envs.agents.sb3_vec_env.SB3VecEnv`) and as N single envs in a ``DummyVecEnv`` (what
+``coop-envs train`` uses with ``vec_env: dummy``); decisions/s with and without the inference, the
 native / DummyVecEnv ratio, and each per physics step as a ratio to raw ``mj_step`` in that process.
 """
 
@@ -236,11 +236,9 @@ def train_throughput(config_name: str, decisions: int, validation: str) -> dict[
             "train_cpu_s": cpu, "train_decisions": run["env_decisions"]}
 
 
-def _drive(venv: Any, model: Any, steps: int) -> tuple[float, float]:
-    """``steps`` vector steps of ``venv`` (an SB3 VecEnv) with ``model.predict`` on each batch, seeds from
-    95000 (training-mix seeds); thread CPU seconds (total, in the env's step)."""
-    venv.seed(95000)
-    obs = venv.reset()
+def _drive(venv: Any, model: Any, obs: Any, steps: int) -> tuple[Any, float, float]:
+    """``steps`` vector steps of ``venv`` (an SB3 VecEnv) from observations ``obs`` with ``model.predict`` on
+    each batch: (the last observations, thread CPU seconds in total and in the env's step)."""
     total = in_env = 0.0
     for _ in range(steps):
         t0 = time.thread_time()
@@ -251,12 +249,16 @@ def _drive(venv: Any, model: Any, steps: int) -> tuple[float, float]:
         t2 = time.thread_time()
         total += t2 - t0
         in_env += t2 - t1
-    return total, in_env
+    return obs, total, in_env
+
+
+VECTOR_ROUNDS = 6  # the two vector envs take turns, so that a change of the machine's load hits both alike
 
 
 def vector_throughput(n: int, steps: int) -> dict[str, float]:
-    """The native vector env against ``n`` single envs in a DummyVecEnv, ``steps`` vector steps each,
-    with a PPO MlpPolicy's inference (module docstring): decisions/s, ratios, per physics step to mj_step."""
+    """The native vector env against ``n`` single envs in a DummyVecEnv, ``steps`` vector steps each (in
+    :data:`VECTOR_ROUNDS` turns, alternating which goes first; seeds from 95000, training-mix seeds), with a
+    PPO MlpPolicy's inference (module docstring): decisions/s, ratios, per physics step to mj_step."""
     import stable_baselines3  # noqa: F401  (imported before the clock starts)
     import torch
     from coop_envs.agents.residual_env import CoopImpedanceResidualEnv
@@ -269,17 +271,25 @@ def vector_throughput(n: int, steps: int) -> dict[str, float]:
     envs = {"native": SB3VecEnv(gym.make_vec("CoopImpedanceResidual-v1", num_envs=n)),
             "dummy": DummyVecEnv([CoopImpedanceResidualEnv for _ in range(n)])}
     model = PPO("MlpPolicy", envs["native"], device="cpu", seed=0)
-    per = _steps_per_decision()
-    out: dict[str, float] = {"vector_envs": n}
+    obs, times = {}, {name: [0.0, 0.0] for name in envs}
     for name, venv in envs.items():
-        _drive(venv, model, 2)  # warm-up: loads the compiled code
-        total, in_env = _drive(venv, model, steps)
-        decisions = steps * n
+        venv.seed(95000)
+        obs[name] = _drive(venv, model, venv.reset(), 2)[0]  # warm-up: loads the compiled code
+    per_round = max(1, steps // VECTOR_ROUNDS)
+    for k in range(VECTOR_ROUNDS):
+        for name in (("native", "dummy") if k % 2 == 0 else ("dummy", "native")):
+            obs[name], total, in_env = _drive(envs[name], model, obs[name], per_round)
+            times[name][0] += total
+            times[name][1] += in_env
+    per = _steps_per_decision()
+    decisions = per_round * VECTOR_ROUNDS * n
+    out: dict[str, float] = {"vector_envs": n}
+    for name, (total, in_env) in times.items():
         out[f"{name}_decisions_per_s"] = decisions / total
         out[f"{name}_env_decisions_per_s"] = decisions / in_env
         out[f"ratio_{name}_with_inference_to_mj_step"] = 1e6 * total / (decisions * per) / raw
         out[f"ratio_{name}_env_to_mj_step"] = 1e6 * in_env / (decisions * per) / raw
-        venv.close()
+        envs[name].close()
     out["mj_step_us"] = min(raw, _raw_mj_step(2000))
     out["ratio_native_to_dummy_decisions"] = out["native_decisions_per_s"] / out["dummy_decisions_per_s"]
     out["ratio_native_to_dummy_env_decisions"] = out["native_env_decisions_per_s"] / out["dummy_env_decisions_per_s"]
