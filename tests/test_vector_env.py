@@ -72,6 +72,10 @@ def test_plain_vector_env_equals_gymnasiums_sync_vector_env() -> None:
         _assert_same_vector_info(i1, i2)
         ends += int(te1.sum())
     assert ends >= 4
+    options = {"reset_mask": np.array([False, True])}  # one env reset, with a seed list
+    (o1, i1), (o2, i2) = ours.reset(seed=[1, 2], options=dict(options)), theirs.reset(seed=[1, 2], options=options)
+    assert o1.tobytes() == o2.tobytes()
+    _assert_same_vector_info(i1, i2)
 
 
 def _vector_and_singles(configs: list[Any], fast: list[bool]) -> tuple[CoopResidualVectorEnv, list[Any]]:
