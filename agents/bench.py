@@ -211,12 +211,13 @@ def measure(path: str, steps: int, arm_model: str | None = None) -> dict[str, fl
 VALIDATION_MODES = {"inline": {"eval_process": False}, "process": {"eval_process": True}, "none": {"eval_every": 0}}
 
 
-def train_throughput(config_name: str, decisions: int, validation: str) -> dict[str, float]:
+def train_throughput(config_name: str, decisions: int, validation: str, vec_env: str | None = None
+                     ) -> dict[str, float]:
     """A short training run of ``config_name`` for ``decisions`` decisions into a temporary directory,
     with its do-no-harm validation in the training process (``validation`` "inline"), in another
     process ("process", ``eval_process``; its CPU is not this thread's) or without ("none",
-    ``eval_every`` 0), timed on this thread's CPU clock: decisions/s and gradient steps/s of the whole
-    run (see the module docstring)."""
+    ``eval_every`` 0), on the config's vector env or ``vec_env``'s, timed on this thread's CPU clock:
+    decisions/s and gradient steps/s of the whole run (see the module docstring)."""
     import dataclasses
     import tempfile
 
@@ -226,6 +227,8 @@ def train_throughput(config_name: str, decisions: int, validation: str) -> dict[
 
     config = dataclasses.replace(load_train_config(config_name), total_timesteps=decisions, time_limit_s=None,
                                  progress_bar=False, **VALIDATION_MODES[validation])
+    if vec_env is not None:
+        config = dataclasses.replace(config, vec_env=vec_env)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.thread_time()
         train(config, Path(tmp))
