@@ -36,6 +36,10 @@ the envelope is the VecNormalize statistics at that moment); the actions trainin
 policy's own. With ``eval_process`` the validation runs in a spawned process on snapshots of the policy
 (:mod:`coop_envs.agents.selection`): training does not wait for it, the curve and the selection are
 the same.
+
+With ``constraint`` (PPO-Lagrangian, :mod:`coop_envs.agents.constrained`) every worker is wrapped in
+:class:`~coop_envs.agents.constrained.LagrangianReward` and a callback updates the multiplier after each
+rollout (``constraint.json``, TensorBoard ``constraint/*``).
 """
 
 from __future__ import annotations
@@ -59,6 +63,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from coop_envs.agents.constrained import LagrangianReward, dual_ascent_callback
 from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
 from coop_envs.agents.run_config import ALGORITHMS as ALGORITHMS
 from coop_envs.agents.run_config import HELD_OUT_SEED_BASE as HELD_OUT_SEED_BASE
@@ -114,8 +119,8 @@ def worker_env_config(config: TrainConfig, k: int) -> ResidualEnvConfig:
 
 def make_vec_env(config: TrainConfig) -> Any:
     """The training vector env: ``n_envs`` workers of CoopImpedanceResidual-v1, seeded seed + k
-    (Monitor-wrapped; ``vec_env: native``: the native vector env, :mod:`coop_envs.agents.sb3_vec_env`, in
-    VecMonitor), in VecNormalize when ``normalize``."""
+    (Monitor-wrapped; with ``constraint`` in :class:`LagrangianReward`; ``vec_env: native``: the native vector
+    env, :mod:`coop_envs.agents.sb3_vec_env`, in VecMonitor), in VecNormalize when ``normalize``."""
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
@@ -129,7 +134,12 @@ def make_vec_env(config: TrainConfig) -> Any:
                 # the main process can stop training and save while they still run
                 signal.signal(signal.SIGINT, signal.SIG_IGN)
             single = CoopImpedanceResidualEnv(worker_env_config(config, k))
-            env = single if native else Monitor(single)
+            if native and config.constraint is None:
+                env = single  # batched by CoopResidualVectorEnv, in VecMonitor
+            else:
+                env = Monitor(single)
+                if config.constraint is not None:  # outside Monitor: the episode returns logged are the env's
+                    env = LagrangianReward(env, config.constraint)
             env.action_space.seed(config.seed + k)
             return env
 
@@ -137,10 +147,14 @@ def make_vec_env(config: TrainConfig) -> Any:
 
     if native:  # one compiled call per decision of all workers; VecMonitor records what Monitor does
         from coop_envs.agents.sb3_vec_env import SB3VecEnv
-        from coop_envs.agents.vector_env import CoopResidualVectorEnv
+        from coop_envs.agents.vector_env import CoopResidualVectorEnv, CoopVectorEnv
         from stable_baselines3.common.vec_env import VecMonitor
 
-        env = VecMonitor(SB3VecEnv(CoopResidualVectorEnv([factory(k)() for k in range(config.n_envs)])))
+        envs = [factory(k)() for k in range(config.n_envs)]
+        if config.constraint is None:
+            env = VecMonitor(SB3VecEnv(CoopResidualVectorEnv(envs)))
+        else:  # the Lagrangian wrapper's own step per env, not batched
+            env = SB3VecEnv(CoopVectorEnv(envs))
     else:
         env = cls([factory(k) for k in range(config.n_envs)])
     env.seed(config.seed)  # worker k's first reset uses seed + k
@@ -496,6 +510,8 @@ def train(config: TrainConfig, out_dir: Path, resume: Path | None = None, callba
         builtin: list[Any] = [checkpoint]
         if config.time_limit_s is not None:
             builtin.append(_time_limit_callback(config.time_limit_s))
+        if config.constraint is not None:
+            builtin.append(dual_ascent_callback(config.constraint, out_dir))
         selector = _do_no_harm_callback(config, out_dir) if config.eval_every else None
         if selector is not None:
             builtin.append(selector)

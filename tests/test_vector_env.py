@@ -178,3 +178,22 @@ def test_training_on_the_native_vector_env_equals_dummy_vec_env(tmp_path: Path) 
     assert params[0].keys() == params[1].keys()
     for key, value in params[0].items():
         assert torch_equal(value, params[1][key]), key
+
+
+def test_native_training_env_with_the_lagrangian_constraint_steps_each_env_itself() -> None:
+    """With ``constraint`` the workers are LagrangianReward-wrapped: ``vec_env: native`` then steps each
+    through its wrapper (not batched), and the multiplier reaches every worker through ``env_method``."""
+    from coop_envs.agents.constrained import ConstraintConfig
+    from coop_envs.agents.train import make_vec_env
+
+    cfg = TrainConfig(name="lagrange", algorithm="PPO", env=EARLY, n_envs=2, vec_env="native",
+                      constraint=ConstraintConfig())
+    env = make_vec_env(cfg)
+    assert type(env.venv) is CoopVectorEnv
+    env.env_method("set_multiplier", 2.5)
+    assert env.get_attr("multiplier") == [2.5, 2.5]
+    env.reset()
+    env.step_async(np.zeros((2, *env.action_space.shape), np.float32))
+    infos = env.step_wait()[3]
+    assert all("constraint" in info["reward_terms"] and "cost_terms" in info for info in infos)
+    env.close()
