@@ -455,33 +455,13 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             for k, v in terms.items():
                 sums[k] += v
             if self.record:
-                self._record(trace, info, sum(terms.values()) / self.steps_per_decision)
+                _record_step(self.inner, self._refs, trace, info, sum(terms.values()) / self.steps_per_decision)
             self._inner_obs = obs
             if terminated or truncated:
                 break
             self._base = self._base_action(obs)
         info = {**info, "mujoco_warnings": tuple(mujoco_warnings)}
         return sums, terminated, truncated, info
-
-    def _record(self, trace: dict[str, list[Any]], info: dict[str, Any], reward: float) -> None:
-        """Append one physics step to ``trace`` (the fields of coop_envs.baselines.evaluate.Rollout)."""
-        ph, refs = self.inner.physics, self._refs
-        self.inner.reference.evaluate(info["time"], refs)
-        row = {
-            "time": info["time"],
-            "internal_wrench": info["internal_wrench"],
-            "internal_wrench_desired": info["internal_wrench_desired"],
-            "contact_force": info["contact_force"],
-            "contact_force_commanded": info["contact_force_commanded"],
-            "object_position_error": refs.p - ph.object_position(),
-            "object_rotation_error": orientation_error(ph.object_rotation(), refs.R),
-            "torque": info["torque"],
-            "grasp_drift": [info["grasp_drift_position"], info["grasp_drift_rotation"]],
-            "reward": reward,
-            "clipped": info["action_clipped"],
-        }
-        for k, v in row.items():
-            trace.setdefault(k, []).append(v)
 
     def _observe(self, integrate: bool, fill_history: bool = False) -> NDArray[np.float32]:
         """The learner's observation (:meth:`ResidualObservation.observe`, with ``fast=False``
@@ -500,3 +480,26 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         self.inner.close()
         if self._counterfactual is not None:
             self._counterfactual.close()
+
+
+def _record_step(inner: CoopImpedanceEnv, refs: References, trace: dict[str, list[Any]], info: dict[str, Any],
+                 reward: float) -> None:
+    """Append one physics step of the plant env ``inner`` to ``trace`` (the fields of
+    coop_envs.baselines.evaluate.Rollout); ``refs``: a buffer for the commanded references."""
+    ph = inner.physics
+    inner.reference.evaluate(info["time"], refs)
+    row = {
+        "time": info["time"],
+        "internal_wrench": info["internal_wrench"],
+        "internal_wrench_desired": info["internal_wrench_desired"],
+        "contact_force": info["contact_force"],
+        "contact_force_commanded": info["contact_force_commanded"],
+        "object_position_error": refs.p - ph.object_position(),
+        "object_rotation_error": orientation_error(ph.object_rotation(), refs.R),
+        "torque": info["torque"],
+        "grasp_drift": [info["grasp_drift_position"], info["grasp_drift_rotation"]],
+        "reward": reward,
+        "clipped": info["action_clipped"],
+    }
+    for k, v in row.items():
+        trace.setdefault(k, []).append(v)
