@@ -153,22 +153,23 @@ class OracleSearch:
                 "action": best["action"].reshape(shape).tolist(), "oracle": best["metrics"], "cost": best["cost"]}
 
 
-def _gain(values: list[float], base: list[float]) -> float:
+def gain(values: list[float], base: list[float]) -> float:
     """1 - sum(values) / sum(base) (NaN without base error)."""
     total = float(np.sum(base))
     return 1.0 - float(np.sum(values)) / total if total > 0 else float("nan")
 
 
-def _iqm_gain(values: list[float], base: list[float]) -> float:
+def iqm_gain(values: list[float], base: list[float]) -> float:
     """The IQM over draws of the per-draw gain 1 - value / base (draws without base error left out)."""
     v, b = np.asarray(values, float), np.asarray(base, float)
     ok = b > 0
     return float(iqm(1.0 - v[ok] / b[ok])) if ok.any() else float("nan")
 
 
-def table_rows(name: str, draws: list[dict[str, Any]], randomized: bool) -> list[dict[str, Any]]:
-    """The table of one mismatch config: a row over all draws and, when ``randomized``, one per
-    mismatch group active in some draw and one of the draws with none active ("nominal draw")."""
+def draw_subsets(name: str, draws: list[dict[str, Any]], randomized: bool) -> list[tuple[str, list[dict[str, Any]]]]:
+    """The rows of a table, (label, draws): all draws of config ``name`` and, when ``randomized``, the
+    draws in which each mismatch group is active (in :data:`GROUPS` order, groups of no draw left out)
+    and the draws with none active ("nominal draw")."""
     subsets = [(name, draws)]
     if randomized:
         for g in GROUPS:
@@ -178,17 +179,22 @@ def table_rows(name: str, draws: list[dict[str, Any]], randomized: bool) -> list
         nominal = [d for d in draws if not d["groups"]]
         if nominal:
             subsets.append(("  nominal draw", nominal))
+    return subsets
+
+
+def table_rows(name: str, draws: list[dict[str, Any]], randomized: bool) -> list[dict[str, Any]]:
+    """The table of one mismatch config, one row per :func:`draw_subsets` subset."""
     rows = []
-    for label, ds in subsets:
+    for label, ds in draw_subsets(name, draws, randomized):
         row: dict[str, Any] = {"type": label, "draws": len(ds)}
         for short, m in (("contact_force", FORCE), ("internal_wrench", WRENCH)):
             base = [d["base"][m] for d in ds]
             oracle, classical = [d["oracle"][m] for d in ds], [d["classical"][d["best_classical"]][m] for d in ds]
             row[f"base_{short}"] = float(np.mean(base))
-            row[f"oracle_gain_{short}"] = _gain(oracle, base)
-            row[f"classical_gain_{short}"] = _gain(classical, base)
-            row[f"oracle_iqm_gain_{short}"] = _iqm_gain(oracle, base)
-            row[f"classical_iqm_gain_{short}"] = _iqm_gain(classical, base)
+            row[f"oracle_gain_{short}"] = gain(oracle, base)
+            row[f"classical_gain_{short}"] = gain(classical, base)
+            row[f"oracle_iqm_gain_{short}"] = iqm_gain(oracle, base)
+            row[f"classical_iqm_gain_{short}"] = iqm_gain(classical, base)
         row["ended_early"] = {k: int(sum(d[k]["terminated"] for d in ds)) for k in ("base", "oracle")} | {
             "best_classical": int(sum(d["classical"][d["best_classical"]]["terminated"] for d in ds))}
         rows.append(row)

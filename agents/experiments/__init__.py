@@ -138,6 +138,8 @@ def _registry() -> dict[str, Experiment]:
         "mean_rms": ("agent / base ratios of the per-step errors' mean, RMS and 99th percentile", True),
     }
     rows += [(k.replace("_", "-"), "learner", v, _episodes("learner", k, m)) for k, (v, m) in learner.items()]
+    rows.append(("oracle-capture", "learner", "the share of the oracle's gain an agent captures on the same draws",
+                 _module_main("oracle_capture")))
     rows += [
         ("robots-table", "robots", "the cascade's metrics per robot pair (Philips, Panda, UR5)",
          _module_main("robots_table")),
