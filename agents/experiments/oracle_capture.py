@@ -11,8 +11,9 @@ Per row of the oracle's table (all draws, then per mismatch group active in the 
 nominal draws) and per whole-episode error (contact force CF, internal wrench IW): the gain of the
 oracle and of the agent over the base with the oracle table's definition (1 - sum(error) / sum(base
 error); in parentheses the IQM over draws of the per-draw gain 1 - error / base error), and the
-captured fraction agent gain / oracle gain (n/a when the oracle's gain is not positive). Early ends:
-base / oracle / agent. The draws are held-out ones: the fractions are a measurement, never a target.
+captured fraction agent gain / oracle gain (in parentheses: agent IQM gain / oracle IQM gain; n/a
+when the oracle's is not positive). Early ends: base / oracle / agent. The draws are held-out ones:
+the fractions are a measurement, never a target.
 """
 
 from __future__ import annotations
