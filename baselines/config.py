@@ -43,6 +43,15 @@ class MotionLoopConfig:
     # M: K_p M_jj is 0.014 N m/rad at the Philips wrist). See ROBUST_JOINT_FLOOR and docs/robust_base.md.
     joint_stiffness: float = 0.0
     joint_damping: float = 0.0
+    # Which of the floor's EE wrenches w_i = J_i^-T tau_floor,i are made dynamically consistent: replaced by the
+    # wrenches with the same net object wrench that accelerate every EE as one rigid body with the object,
+    # w'_i = Lambda_i G_i^T a_o (Lambda_i the model's EE inertia), so that they create no internal wrench
+    # through the arms' dynamics: "none" (k dq + d (dqd_r - qd) as above), "stiffness" or "all" (stiffness
+    # and damping) (docs/robust_base.md).
+    joint_floor_consistent: Literal["none", "stiffness", "all"] = "none"
+    # Factor of the internal component h_I = (I - G^+ G) h of the measured-wrench feedforward J^T h of T3.19:
+    # J^T (h - (1 - factor) h_I); 1 = the thesis's.
+    internal_feedforward: float = 1.0
 
     def __post_init__(self) -> None:
         _pd("motion.kp", self.kp)
@@ -51,6 +60,12 @@ class MotionLoopConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ConfigError(f"motion.{name}: expected a finite number >= 0, got {v}")
+        if not 0.0 <= self.internal_feedforward <= 1.0:
+            raise ConfigError(
+                f"motion.internal_feedforward: expected a number in [0, 1], got {self.internal_feedforward}")
+        if self.joint_floor_consistent not in ("none", "stiffness", "all"):
+            raise ConfigError("motion.joint_floor_consistent: expected 'none', 'stiffness' or 'all', got "
+                              f"{self.joint_floor_consistent!r}")
 
 
 @dataclass(frozen=True)

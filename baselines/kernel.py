@@ -61,7 +61,10 @@ IP_Q, IP_QD, IP_WRENCH, IP_OBJ_POS, IP_OBJ_QUAT, IP_CONTACT = 2, 3, 4, 5, 6, 7
 IP_REF_POS, IP_REF_ROT, IP_REF_VEL, IP_REF_ANGVEL, IP_REF_ACC, IP_REF_ANGACC = 8, 9, 10, 11, 12, 13
 IP_REF_HINT, IP_REF_CONTACT = 14, 15
 IP_OBJECT_ON, IP_FORM, IP_INTERNAL_ON, IP_FRAME, IP_LOG = 16, 17, 18, 19, 20  # IP_LOG: log-map orientation error
-IP_SIZE = 21
+# IP_FLOOR_GRASP: the joint-space floor's wrenches made dynamically consistent (_consistent_floor) after every
+# arm's torques are known (MotionLoopConfig.joint_floor_consistent): 0 none, 1 its stiffness, 2 stiffness and damping.
+IP_FLOOR_GRASP = 21
+IP_SIZE = 22
 FORM_MODEL, FORM_MEASURED, FORM_CORRECTED = 0, 1, 2
 FRAME_HAND, FRAME_WORLD, FRAME_RETUNE = 0, 1, 2
 
@@ -78,7 +81,10 @@ FP_FID_DM, FP_FID_MMAX, FP_FID_MINFO, FP_FID_MJOINTS = 23, 24, 25, 26
 # Joint-space stiffness/damping floor [N m/rad, N m s/rad] of the motion loop and the internal loop's
 # reference bound [m, rad] (0 = unbounded) (MotionLoopConfig.joint_floor, InternalLoopConfig.reference_bound).
 FP_JK, FP_JD, FP_RB_T, FP_RB_R = 27, 28, 29, 30
-FP_SIZE = 31
+# Factor of the internal component h_I of the measured-wrench feedforward J^T h (1 = T3.19; MotionLoopConfig.
+# internal_feedforward): J^T (h - (1 - factor) h_I).
+FP_HFF = 31
+FP_SIZE = 32
 
 # --- Rows of KernelParams.g6 (diagonals of 6x6 gains). ---
 G_KP, G_KV, G_SEL, G_SO, G_BO, G_DOINV, G_S0, G_B0 = 0, 1, 2, 3, 4, 5, 6, 7
@@ -732,6 +738,8 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
     m_hint, m_gain, m_tau = 6, 6 + 6 * n, 10 + 6 * n
     g_env, g_so, g_bo, g_si = mod[m_gain], mod[m_gain + 1], mod[m_gain + 2], mod[m_gain + 3]
     retune = ip[IP_FRAME] == FRAME_RETUNE
+    floor = fp[FP_JK] > 0.0 or fp[FP_JD] > 0.0
+    floor_grasp = floor and ip[IP_FLOOR_GRASP] != 0  # the consistent floor needs M(q) every step
 
     # 1. The controller's arm model at the measured state.
     for i in range(n):
@@ -741,7 +749,7 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
         chain_jacobian(wk, st.p[i], st.jac[i])
         chain_velocities(wk, qd, st.p[i], st.jdq[i])
         chain_link_inertias(ch, wk)
-        if first or retune or nj != 6:
+        if first or retune or nj != 6 or floor_grasp:
             chain_crba(ch, wk, st.mm[i])
 
     if first:
@@ -958,23 +966,42 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
         tq = tau[i * nj : (i + 1) * nj]
         chain_rnea(ch, wk, qd, qdd, tq)
         # Joint-space floor k dq + d (dqd_r - qd): dq = J^-1 [dp; xi], dqd_r = J^-1 [v_ir; w_ir].
-        floor = fp[FP_JK] > 0.0 or fp[FP_JD] > 0.0
         err, vel, dq, dqd = st.sv[2], st.sv[3], st.sv[4], st.sv[5]
         if floor:
             for k in range(3):
                 err[k], err[3 + k] = st.tp[sr, k] - st.p[i, k], xi[k]
                 vel[k], vel[3 + k] = st.tv[sr, k], er_w[k]
-            if nj == 6 and not sing_i:
+            lam2 = fp[FP_LAM2] if sing_i else 0.0
+            if floor_grasp:
+                # k dq = J^T w with w = k (J J^T + lam2 I)^-1 [dp; xi] (sv[9]): the stiffness's EE wrench, made
+                # consistent below once every arm's is known; with mode 2 plus the damping's d (J J^T)^-1
+                # [v_ir - v; w_ir - w] (J qd = tw6), the range-space part of d (dqd_r - qd).
+                _damped(jac, err, dq, lam2, st, nj)
+                for r in range(6):
+                    st.hmeas[i, r] = fp[FP_JK] * st.sv[9, r]
+                if ip[IP_FLOOR_GRASP] == 2:
+                    rel = st.sv[10]
+                    for r in range(6):
+                        rel[r] = vel[r] - tw6[r]
+                    _damped(jac, rel, st.sv[6], lam2, st, nj)
+                    for r in range(6):
+                        st.hmeas[i, r] += fp[FP_JD] * st.sv[9, r]
+            elif nj == 6 and not sing_i:
                 lu_solve(lu, st.piv, err, dq, 6)
+            else:
+                _damped(jac, err, dq, lam2, st, nj)
+            if nj == 6 and not sing_i:
                 lu_solve(lu, st.piv, vel, dqd, 6)
             else:
-                lam2 = fp[FP_LAM2] if sing_i else 0.0
-                _damped(jac, err, dq, lam2, st, nj)
                 _damped(jac, vel, dqd, lam2, st, nj)
+        hff = 1.0 - fp[FP_HFF]  # the part of h_I not fed forward
         for a in range(nj):
             acc = 0.0
             for r in range(6):
                 acc += jac[r, a] * ob[owr + 6 * i + r]
+            if hff != 0.0:
+                for r in range(6):
+                    acc -= hff * jac[r, a] * st.hint[i, r]
             if mass != 0.0:
                 tq[a] *= 1.0 + mass
             tq[a] += acc + mod[m_tau + i * nj + a]
@@ -985,6 +1012,9 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
             if identify:  # the identification's previous step
                 st.fid_qd[i, a] = qd[a]
                 st.fid_tau[i, a] = tq[a]
+
+    if floor_grasp and singular == 0:
+        _consistent_floor(st, n, nj, p_o, tau, identify)
 
     # 7. Advance the loop states and the adaptation to the next control instant.
     dt = fp[FP_DT]
@@ -1010,6 +1040,74 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
         st.sc[1] = min(max(z, -fp[FP_ZBOUND]), fp[FP_ZBOUND])
     st.ist[IS_SINGULAR] += singular
     return singular
+
+
+@njit(cache=True, inline="always")
+def _grasp_t(r: tuple, a: Array) -> tuple:
+    """G_i^T a = [a_lin + a_ang x r; a_ang]: the EE twist (or acceleration) of a rigid-body motion a of the
+    object (about its centre) at the grasp point r = p_i - p_o, as a 6-tuple."""
+    c = cross3((a[3], a[4], a[5]), r)
+    return (a[0] + c[0], a[1] + c[1], a[2] + c[2], a[3], a[4], a[5])
+
+
+@njit(cache=True)
+def _ee_inertia(st: KernelState, i: int, nj: int) -> Array:
+    """Lambda_i = (J M^-1 J^T)^-1 of arm i at the current q, in st.sm[3] (needs st.mm[i] at q)."""
+    _task_inertia_inverse(st, i, nj, st.sm[5])
+    spd_inverse(st.sm[5], st.sm[3], st.sv[11], 6)
+    return st.sm[3]
+
+
+@njit(cache=True)
+def _consistent_floor(st: KernelState, n: int, nj: int, p_o: tuple, tau: Array, identify: bool) -> None:
+    """The joint-space floor's stiffness wrenches w_i (st.hmeas, tau_i = J_i^T w_i) replaced by the wrenches
+    that accelerate every EE as one rigid body with the object and have the same net object wrench:
+    w'_i = Lambda_i G_i^T a_o, a_o = (sum_j G_j Lambda_j G_j^T)^-1 sum_j G_j w_j (Lambda_i the model's EE
+    inertia). Through the arms' dynamics such wrenches create no internal wrench; the difference
+    w_i - w'_i (in Ker G) is removed from tau (and from the identification's previous torques)."""
+    big, acc6 = st.sm[4], st.sv[10]
+    for r in range(6):
+        acc6[r] = 0.0
+        for c in range(6):
+            big[r, c] = 0.0
+    for i in range(n):
+        rv = (st.p[i, 0] - p_o[0], st.p[i, 1] - p_o[1], st.p[i, 2] - p_o[2])
+        f = (st.hmeas[i, 0], st.hmeas[i, 1], st.hmeas[i, 2])
+        m = cross3(rv, f)
+        for k in range(3):
+            acc6[k] += f[k]
+            acc6[3 + k] += m[k] + st.hmeas[i, 3 + k]
+        lam = _ee_inertia(st, i, nj)
+        unit = st.sv[9]
+        for c in range(6):  # column c of G_i Lambda_i G_i^T
+            for k in range(6):
+                unit[k] = 1.0 if k == c else 0.0
+            v = _grasp_t(rv, unit)
+            u = st.sv[8]
+            for r in range(6):
+                u[r] = (lam[r, 0] * v[0] + lam[r, 1] * v[1] + lam[r, 2] * v[2] + lam[r, 3] * v[3]
+                        + lam[r, 4] * v[4] + lam[r, 5] * v[5])
+            mu = cross3(rv, (u[0], u[1], u[2]))
+            for k in range(3):
+                big[k, c] += u[k]
+                big[3 + k, c] += mu[k] + u[3 + k]
+    if cholesky(big, 6) <= 0.0:
+        return
+    cholesky_solve(big, acc6, acc6, 6)  # a_o
+    for i in range(n):
+        rv = (st.p[i, 0] - p_o[0], st.p[i, 1] - p_o[1], st.p[i, 2] - p_o[2])
+        v = _grasp_t(rv, acc6)
+        lam, jac, corr = _ee_inertia(st, i, nj), st.jac[i], st.sv[9]
+        for r in range(6):
+            corr[r] = (lam[r, 0] * v[0] + lam[r, 1] * v[1] + lam[r, 2] * v[2] + lam[r, 3] * v[3]
+                       + lam[r, 4] * v[4] + lam[r, 5] * v[5]) - st.hmeas[i, r]
+        for a in range(nj):
+            d = 0.0
+            for r in range(6):
+                d += jac[r, a] * corr[r]
+            tau[i * nj + a] += d
+            if identify:
+                st.fid_tau[i, a] += d
 
 
 @njit(cache=True)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvConfig
 from coop_envs.baselines import kernel
-from coop_envs.baselines.cascade import CascadePolicy
+from coop_envs.baselines.cascade import CascadeController, CascadePolicy
 from coop_envs.baselines.config import (
     ROBUST_JOINT_FLOOR,
     ROBUST_REFERENCE_BOUND,
@@ -141,3 +141,72 @@ def test_version_ids_select_the_base_and_the_reset() -> None:
     assert v0.controller_config.motion.joint_stiffness == 0.0
     p0, p1 = gym.make("CoopImpedance-v0").unwrapped, gym.make("CoopImpedance-v1").unwrapped
     assert not p0.rest_reset and not p0.same_instant_ee and p1.rest_reset and p1.same_instant_ee
+
+
+def _floor(cfg: CascadeConfig, k: float, d: float, consistent: str) -> CascadeConfig:
+    return dataclasses.replace(cfg, motion=dataclasses.replace(
+        cfg.motion, joint_stiffness=k, joint_damping=d, joint_floor_consistent=consistent))
+
+
+@pytest.mark.parametrize("consistent", ["none", "all"])
+def test_consistent_floor_accelerates_both_hands_as_one_body(env: CoopImpedanceEnv, consistent: str) -> None:
+    """The floor's torque (controller with the floor minus without, on the same observations from the initial
+    object offset on) accelerates the EEs through the plant's joint inertia (MuJoCo's M) by J M^-1 tau.
+    Made consistent, those accelerations are one rigid-body motion (same angular acceleration, linear ones
+    differing by alpha x (p_1 - p_2)), so the floor squeezes nothing; its net object wrench is the plain
+    floor's. The plain joint-space floor accelerates the hands apart: that is its internal wrench."""
+    import mujoco
+
+    from coop_envs.geometry import grasp_matrix
+
+    rob = _variant("robust").for_scene(env.scene)
+    k, d = ROBUST_JOINT_FLOOR
+    on, plain, off = (CascadeController(c, 2) for c in (_floor(rob, k, d, consistent), _floor(rob, k, d, "none"),
+                                                         _floor(rob, 0.0, 0.0, "none")))
+    pol = CascadePolicy(rob, 2)
+    obs, _ = env.reset(seed=0)
+    pol.reset(0)
+    ph, lay = env.physics, env.obs_layout.slices
+    full = np.zeros((ph.model.nv, ph.model.nv))
+    worst, scale = 0.0, 0.0
+    for _ in range(20):
+        tau_f = (on.compute(obs) - off.compute(obs)).reshape(2, 6)
+        tau_p = (plain.compute(obs) - off.compute(obs)).reshape(2, 6)
+        mujoco.mj_fullM(ph.model, full, ph.data.qM)
+        jac, p = on.views["jac"], on.views["p"]
+        acc = [jac[i] @ np.linalg.solve(full[np.ix_(ph.arm_dof[i], ph.arm_dof[i])], tau_f[i]) for i in range(2)]
+        alpha = acc[0][3:]
+        rigid = np.concatenate([acc[0][:3] - acc[1][:3] - np.cross(alpha, p[0] - p[1]), alpha - acc[1][3:]])
+        worst, scale = max(worst, float(np.abs(rigid).max())), max(scale, float(np.abs(np.concatenate(acc)).max()))
+        g = grasp_matrix(p - obs[lay["object_pos"]])
+        wrench = [np.concatenate([np.linalg.solve(jac[i].T, t[i]) for i in range(2)]) for t in (tau_f, tau_p)]
+        np.testing.assert_allclose(g @ wrench[0], g @ wrench[1], atol=1e-9 * np.abs(wrench[1]).max())
+        obs, *_ = env.step(pol.act(obs))
+    assert scale > 1.0  # the initial offset is pulled back: the floor acts
+    if consistent == "all":
+        assert worst < 1e-6 * scale, (worst, scale)
+    else:
+        assert worst > 0.1 * scale, (worst, scale)
+
+
+def _nominal_errors(cfg: CascadeConfig, seeds: list[int]) -> tuple[float, float]:
+    from coop_envs.agents.evaluate import episode, episode_scorer, zero_policy
+
+    env = CoopImpedanceResidualEnv(mismatch="nominal", record=True, controller=cfg)
+    score, act = episode_scorer(env), zero_policy(env.action_space.shape)
+    ms = [score(episode(env, act, s)) for s in seeds]
+    return (float(np.mean([m["contact_force_error_rms_horizon"] for m in ms])),
+            float(np.mean([m["internal_wrench_error_rms_horizon"] for m in ms])))
+
+
+def test_robust_base_no_worse_than_thesis_on_the_nominal_plant() -> None:
+    """Three nominal wall_all_loops episodes (seeds 1000-1002, zero residual): the robust base's whole-episode
+    contact-force and internal-wrench RMS errors are no larger than the thesis-gains cascade's. With the plain
+    joint-space floor (not made consistent) the internal wrench is far larger: the cause that was isolated."""
+    seeds = [1000, 1001, 1002]
+    cf_t, iw_t = _nominal_errors(_variant("thesis"), seeds)
+    cf_r, iw_r = _nominal_errors(_variant("robust"), seeds)
+    rob = _variant("robust")
+    _, iw_plain = _nominal_errors(_floor(rob, *ROBUST_JOINT_FLOOR, "none"), seeds)
+    assert cf_r <= cf_t and iw_r <= iw_t, (cf_r, cf_t, iw_r, iw_t)
+    assert iw_plain > 1.3 * iw_t, (iw_plain, iw_t)
