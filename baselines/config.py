@@ -43,12 +43,12 @@ class MotionLoopConfig:
     # M: K_p M_jj is 0.014 N m/rad at the Philips wrist). See ROBUST_JOINT_FLOOR and docs/robust_base.md.
     joint_stiffness: float = 0.0
     joint_damping: float = 0.0
-    # Which of the floor's EE wrenches w_i = J_i^-T tau_floor,i are made dynamically consistent: replaced by the
-    # wrenches with the same net object wrench that accelerate every EE as one rigid body with the object,
-    # w'_i = Lambda_i G_i^T a_o (Lambda_i the model's EE inertia), so that they create no internal wrench
-    # through the arms' dynamics: "none" (k dq + d (dqd_r - qd) as above), "stiffness" or "all" (stiffness
-    # and damping) (docs/robust_base.md).
-    joint_floor_consistent: Literal["none", "stiffness", "all"] = "none"
+    # False: k dq + d (dqd_r - qd) as above. True: its answer to a rigid-body error of the held object (the
+    # part of its EE wrenches w_i = J_i^-T tau_floor,i that a common object displacement explains) is
+    # replaced by the dynamically consistent wrenches of the same net object wrench, Lambda_i G_i^T a_o
+    # (every EE accelerated as one rigid body; Lambda_i the model's EE inertia), which squeeze nothing; its
+    # answer to the hands' errors relative to each other is kept (docs/robust_base.md).
+    joint_floor_consistent: bool = False
     # Factor of the internal component h_I = (I - G^+ G) h of the measured-wrench feedforward J^T h of T3.19:
     # J^T (h - (1 - factor) h_I); 1 = the thesis's.
     internal_feedforward: float = 1.0
@@ -63,9 +63,7 @@ class MotionLoopConfig:
         if not 0.0 <= self.internal_feedforward <= 1.0:
             raise ConfigError(
                 f"motion.internal_feedforward: expected a number in [0, 1], got {self.internal_feedforward}")
-        if self.joint_floor_consistent not in ("none", "stiffness", "all"):
-            raise ConfigError("motion.joint_floor_consistent: expected 'none', 'stiffness' or 'all', got "
-                              f"{self.joint_floor_consistent!r}")
+
 
 
 @dataclass(frozen=True)

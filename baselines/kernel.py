@@ -61,8 +61,8 @@ IP_Q, IP_QD, IP_WRENCH, IP_OBJ_POS, IP_OBJ_QUAT, IP_CONTACT = 2, 3, 4, 5, 6, 7
 IP_REF_POS, IP_REF_ROT, IP_REF_VEL, IP_REF_ANGVEL, IP_REF_ACC, IP_REF_ANGACC = 8, 9, 10, 11, 12, 13
 IP_REF_HINT, IP_REF_CONTACT = 14, 15
 IP_OBJECT_ON, IP_FORM, IP_INTERNAL_ON, IP_FRAME, IP_LOG = 16, 17, 18, 19, 20  # IP_LOG: log-map orientation error
-# IP_FLOOR_GRASP: the joint-space floor's wrenches made dynamically consistent (_consistent_floor) after every
-# arm's torques are known (MotionLoopConfig.joint_floor_consistent): 0 none, 1 its stiffness, 2 stiffness and damping.
+# IP_FLOOR_GRASP: the joint-space floor's answer to a rigid-body error of the held object made dynamically
+# consistent (_consistent_floor, after every arm's torques are known; MotionLoopConfig.joint_floor_consistent).
 IP_FLOOR_GRASP = 21
 IP_SIZE = 22
 FORM_MODEL, FORM_MEASURED, FORM_CORRECTED = 0, 1, 2
@@ -973,19 +973,17 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
                 vel[k], vel[3 + k] = st.tv[sr, k], er_w[k]
             lam2 = fp[FP_LAM2] if sing_i else 0.0
             if floor_grasp:
-                # k dq = J^T w with w = k (J J^T + lam2 I)^-1 [dp; xi] (sv[9]): the stiffness's EE wrench, made
-                # consistent below once every arm's is known; with mode 2 plus the damping's d (J J^T)^-1
-                # [v_ir - v; w_ir - w] (J qd = tw6), the range-space part of d (dqd_r - qd).
+                # The floor's EE wrench w = (J J^T + lam2 I)^-1 (k [dp; xi] + d [v_ir - v; w_ir - w]) (J qd = tw6;
+                # J^T w = k dq + the range-space part of d (dqd_r - qd)), for _consistent_floor after the loop.
                 _damped(jac, err, dq, lam2, st, nj)
                 for r in range(6):
                     st.hmeas[i, r] = fp[FP_JK] * st.sv[9, r]
-                if ip[IP_FLOOR_GRASP] == 2:
-                    rel = st.sv[10]
-                    for r in range(6):
-                        rel[r] = vel[r] - tw6[r]
-                    _damped(jac, rel, st.sv[6], lam2, st, nj)
-                    for r in range(6):
-                        st.hmeas[i, r] += fp[FP_JD] * st.sv[9, r]
+                rel = st.sv[10]
+                for r in range(6):
+                    rel[r] = vel[r] - tw6[r]
+                _damped(jac, rel, st.sv[6], lam2, st, nj)
+                for r in range(6):
+                    st.hmeas[i, r] += fp[FP_JD] * st.sv[9, r]
             elif nj == 6 and not sing_i:
                 lu_solve(lu, st.piv, err, dq, 6)
             else:
@@ -1051,25 +1049,55 @@ def _grasp_t(r: tuple, a: Array) -> tuple:
 
 
 @njit(cache=True)
-def _ee_inertia(st: KernelState, i: int, nj: int) -> Array:
-    """Lambda_i = (J M^-1 J^T)^-1 of arm i at the current q, in st.sm[3] (needs st.mm[i] at q)."""
-    _task_inertia_inverse(st, i, nj, st.sm[5])
-    spd_inverse(st.sm[5], st.sm[3], st.sv[11], 6)
+def _arm_metric(st: KernelState, i: int, nj: int, inertia: bool) -> Array:
+    """In st.sm[3]: arm i's EE inertia Lambda_i = (J M^-1 J^T)^-1 at the current q (``inertia``, needs st.mm[i]
+    at q), else (J J^T)^-1, the EE stiffness per unit joint stiffness (J^-T J^-1 for six joints)."""
+    jac, a = st.jac[i], st.sm[5]
+    if inertia:
+        _task_inertia_inverse(st, i, nj, a)
+    else:
+        for r in range(6):
+            for c in range(6):
+                acc = 0.0
+                for k in range(nj):
+                    acc += jac[r, k] * jac[c, k]
+                a[r, c] = acc
+    spd_inverse(a, st.sm[3], st.sv[11], 6)
     return st.sm[3]
 
 
 @njit(cache=True)
+def _add_ggt(rv: tuple, m: Array, big: Array, unit: Array, u: Array) -> None:
+    """big += G_i m G_i^T for the grasp vector rv (unit, u: scratch 6-vectors)."""
+    for c in range(6):
+        for k in range(6):
+            unit[k] = 1.0 if k == c else 0.0
+        v = _grasp_t(rv, unit)
+        for r in range(6):
+            u[r] = m[r, 0] * v[0] + m[r, 1] * v[1] + m[r, 2] * v[2] + m[r, 3] * v[3] + m[r, 4] * v[4] + m[r, 5] * v[5]
+        mu = cross3(rv, (u[0], u[1], u[2]))
+        for k in range(3):
+            big[k, c] += u[k]
+            big[3 + k, c] += mu[k] + u[3 + k]
+
+
+@njit(cache=True)
 def _consistent_floor(st: KernelState, n: int, nj: int, p_o: tuple, tau: Array, identify: bool) -> None:
-    """The joint-space floor's stiffness wrenches w_i (st.hmeas, tau_i = J_i^T w_i) replaced by the wrenches
-    that accelerate every EE as one rigid body with the object and have the same net object wrench:
-    w'_i = Lambda_i G_i^T a_o, a_o = (sum_j G_j Lambda_j G_j^T)^-1 sum_j G_j w_j (Lambda_i the model's EE
-    inertia). Through the arms' dynamics such wrenches create no internal wrench; the difference
-    w_i - w'_i (in Ker G) is removed from tau (and from the identification's previous torques)."""
-    big, acc6 = st.sm[4], st.sv[10]
+    """The part of the joint-space floor's EE wrenches w_i (st.hmeas, tau_i = J_i^T w_i) that answers a
+    rigid-body error of the held object, made dynamically consistent.
+
+    The floor acts as the EE stiffness K_i = (J_i J_i^T)^-1 (per unit joint stiffness) on its error e_i, so
+    w_i = K_i e_i. Its rigid-body part is w_rig,i = K_i G_i^T d, d = (sum_j G_j K_j G_j^T)^-1 sum_j G_j w_j (the
+    object displacement whose wrenches have the same net object wrench; w_i - w_rig,i has none: it answers
+    the hands' errors relative to each other, as before). w_rig,i is replaced by w'_i = Lambda_i G_i^T a_o,
+    a_o = (sum_j G_j Lambda_j G_j^T)^-1 sum_j G_j w_j: the same net object wrench, accelerating every EE as one
+    rigid body (Lambda_i the model's EE inertia), so that it squeezes nothing. tau_i (and the
+    identification's previous torques) change by J_i^T (w'_i - w_rig,i)."""
+    big, cmat, acc6, dis6, unit, u = st.sm[4], st.sm[2], st.sv[10], st.sv[6], st.sv[9], st.sv[8]
     for r in range(6):
         acc6[r] = 0.0
         for c in range(6):
-            big[r, c] = 0.0
+            big[r, c] = cmat[r, c] = 0.0
     for i in range(n):
         rv = (st.p[i, 0] - p_o[0], st.p[i, 1] - p_o[1], st.p[i, 2] - p_o[2])
         f = (st.hmeas[i, 0], st.hmeas[i, 1], st.hmeas[i, 2])
@@ -1077,30 +1105,27 @@ def _consistent_floor(st: KernelState, n: int, nj: int, p_o: tuple, tau: Array, 
         for k in range(3):
             acc6[k] += f[k]
             acc6[3 + k] += m[k] + st.hmeas[i, 3 + k]
-        lam = _ee_inertia(st, i, nj)
-        unit = st.sv[9]
-        for c in range(6):  # column c of G_i Lambda_i G_i^T
-            for k in range(6):
-                unit[k] = 1.0 if k == c else 0.0
-            v = _grasp_t(rv, unit)
-            u = st.sv[8]
-            for r in range(6):
-                u[r] = (lam[r, 0] * v[0] + lam[r, 1] * v[1] + lam[r, 2] * v[2] + lam[r, 3] * v[3]
-                        + lam[r, 4] * v[4] + lam[r, 5] * v[5])
-            mu = cross3(rv, (u[0], u[1], u[2]))
-            for k in range(3):
-                big[k, c] += u[k]
-                big[3 + k, c] += mu[k] + u[3 + k]
-    if cholesky(big, 6) <= 0.0:
+        _add_ggt(rv, _arm_metric(st, i, nj, True), big, unit, u)
+        _add_ggt(rv, _arm_metric(st, i, nj, False), cmat, unit, u)
+    for r in range(6):
+        dis6[r] = acc6[r]
+    if cholesky(big, 6) <= 0.0 or cholesky(cmat, 6) <= 0.0:
         return
     cholesky_solve(big, acc6, acc6, 6)  # a_o
+    cholesky_solve(cmat, dis6, dis6, 6)  # d
+    corr = st.sv[7]
     for i in range(n):
         rv = (st.p[i, 0] - p_o[0], st.p[i, 1] - p_o[1], st.p[i, 2] - p_o[2])
-        v = _grasp_t(rv, acc6)
-        lam, jac, corr = _ee_inertia(st, i, nj), st.jac[i], st.sv[9]
+        va, vd = _grasp_t(rv, acc6), _grasp_t(rv, dis6)
+        lam = _arm_metric(st, i, nj, True)
         for r in range(6):
-            corr[r] = (lam[r, 0] * v[0] + lam[r, 1] * v[1] + lam[r, 2] * v[2] + lam[r, 3] * v[3]
-                       + lam[r, 4] * v[4] + lam[r, 5] * v[5]) - st.hmeas[i, r]
+            corr[r] = (lam[r, 0] * va[0] + lam[r, 1] * va[1] + lam[r, 2] * va[2] + lam[r, 3] * va[3]
+                       + lam[r, 4] * va[4] + lam[r, 5] * va[5])
+        km = _arm_metric(st, i, nj, False)
+        for r in range(6):
+            corr[r] -= (km[r, 0] * vd[0] + km[r, 1] * vd[1] + km[r, 2] * vd[2] + km[r, 3] * vd[3]
+                        + km[r, 4] * vd[4] + km[r, 5] * vd[5])
+        jac = st.jac[i]
         for a in range(nj):
             d = 0.0
             for r in range(6):

@@ -143,50 +143,48 @@ def test_version_ids_select_the_base_and_the_reset() -> None:
     assert not p0.rest_reset and not p0.same_instant_ee and p1.rest_reset and p1.same_instant_ee
 
 
-def _floor(cfg: CascadeConfig, k: float, d: float, consistent: str) -> CascadeConfig:
+def _floor(cfg: CascadeConfig, k: float, d: float, consistent: bool) -> CascadeConfig:
     return dataclasses.replace(cfg, motion=dataclasses.replace(
         cfg.motion, joint_stiffness=k, joint_damping=d, joint_floor_consistent=consistent))
 
 
-@pytest.mark.parametrize("consistent", ["none", "all"])
-def test_consistent_floor_accelerates_both_hands_as_one_body(env: CoopImpedanceEnv, consistent: str) -> None:
-    """The floor's torque (controller with the floor minus without, on the same observations from the initial
-    object offset on) accelerates the EEs through the plant's joint inertia (MuJoCo's M) by J M^-1 tau.
-    Made consistent, those accelerations are one rigid-body motion (same angular acceleration, linear ones
-    differing by alpha x (p_1 - p_2)), so the floor squeezes nothing; its net object wrench is the plain
-    floor's. The plain joint-space floor accelerates the hands apart: that is its internal wrench."""
+@pytest.mark.parametrize("consistent", [False, True])
+def test_consistent_floor_pulls_the_object_back_as_one_body(env: CoopImpedanceEnv, consistent: bool) -> None:
+    """The floor's torque (the controller with the floor minus without, on the same observations) accelerates
+    the EEs by J M^-1 tau, M the plant's joint inertia (MuJoCo's). At the first step its error is the initial
+    object offset, a rigid-body error: made consistent, the accelerations are one rigid-body motion (same
+    angular acceleration, linear ones differing by alpha x (p_1 - p_2); up to the offset's second order), so
+    the floor squeezes nothing; the plain joint-space floor accelerates the hands apart, which is its internal
+    wrench. At every step its net object wrench is the plain floor's."""
     import mujoco
 
     from coop_envs.geometry import grasp_matrix
 
     rob = _variant("robust").for_scene(env.scene)
     k, d = ROBUST_JOINT_FLOOR
-    on, plain, off = (CascadeController(c, 2) for c in (_floor(rob, k, d, consistent), _floor(rob, k, d, "none"),
-                                                         _floor(rob, 0.0, 0.0, "none")))
+    on, plain, off = (CascadeController(c, 2) for c in (_floor(rob, k, d, consistent), _floor(rob, k, d, False),
+                                                         _floor(rob, 0.0, 0.0, False)))
     pol = CascadePolicy(rob, 2)
     obs, _ = env.reset(seed=0)
     pol.reset(0)
     ph, lay = env.physics, env.obs_layout.slices
     full = np.zeros((ph.model.nv, ph.model.nv))
-    worst, scale = 0.0, 0.0
-    for _ in range(20):
+    for step in range(20):
         tau_f = (on.compute(obs) - off.compute(obs)).reshape(2, 6)
         tau_p = (plain.compute(obs) - off.compute(obs)).reshape(2, 6)
-        mujoco.mj_fullM(ph.model, full, ph.data.qM)
         jac, p = on.views["jac"], on.views["p"]
-        acc = [jac[i] @ np.linalg.solve(full[np.ix_(ph.arm_dof[i], ph.arm_dof[i])], tau_f[i]) for i in range(2)]
-        alpha = acc[0][3:]
-        rigid = np.concatenate([acc[0][:3] - acc[1][:3] - np.cross(alpha, p[0] - p[1]), alpha - acc[1][3:]])
-        worst, scale = max(worst, float(np.abs(rigid).max())), max(scale, float(np.abs(np.concatenate(acc)).max()))
+        if step == 0:
+            mujoco.mj_fullM(ph.model, full, ph.data.qM)
+            acc = [jac[i] @ np.linalg.solve(full[np.ix_(ph.arm_dof[i], ph.arm_dof[i])], tau_f[i]) for i in range(2)]
+            alpha = acc[0][3:]
+            rigid = np.concatenate([acc[0][:3] - acc[1][:3] - np.cross(alpha, p[0] - p[1]), alpha - acc[1][3:]])
+            worst, scale = float(np.abs(rigid).max()), float(np.abs(np.concatenate(acc)).max())
+            assert scale > 1.0  # [m/s^2, rad/s^2]: the floor pulls the offset object back
+            assert (worst < 0.02 * scale) if consistent else (worst > 0.3 * scale), (worst, scale)
         g = grasp_matrix(p - obs[lay["object_pos"]])
         wrench = [np.concatenate([np.linalg.solve(jac[i].T, t[i]) for i in range(2)]) for t in (tau_f, tau_p)]
         np.testing.assert_allclose(g @ wrench[0], g @ wrench[1], atol=1e-9 * np.abs(wrench[1]).max())
         obs, *_ = env.step(pol.act(obs))
-    assert scale > 1.0  # the initial offset is pulled back: the floor acts
-    if consistent == "all":
-        assert worst < 1e-6 * scale, (worst, scale)
-    else:
-        assert worst > 0.1 * scale, (worst, scale)
 
 
 def _nominal_errors(cfg: CascadeConfig, seeds: list[int]) -> tuple[float, float]:
@@ -207,6 +205,6 @@ def test_robust_base_no_worse_than_thesis_on_the_nominal_plant() -> None:
     cf_t, iw_t = _nominal_errors(_variant("thesis"), seeds)
     cf_r, iw_r = _nominal_errors(_variant("robust"), seeds)
     rob = _variant("robust")
-    _, iw_plain = _nominal_errors(_floor(rob, *ROBUST_JOINT_FLOOR, "none"), seeds)
+    _, iw_plain = _nominal_errors(_floor(rob, *ROBUST_JOINT_FLOOR, False), seeds)
     assert cf_r <= cf_t and iw_r <= iw_t, (cf_r, cf_t, iw_r, iw_t)
     assert iw_plain > 1.3 * iw_t, (iw_plain, iw_t)
