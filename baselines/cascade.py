@@ -50,7 +50,6 @@ from coop_envs.baselines.kernel import (
     FP_FRIC_B,
     FP_FRIC_C,
     FP_FRIC_EPS,
-    FP_HFF,
     FP_JD,
     FP_JK,
     FP_KC,
@@ -119,6 +118,7 @@ Array = NDArray[np.float64]
 
 _FORMS = {"model": FORM_MODEL, "measured": FORM_MEASURED, "corrected": FORM_CORRECTED}
 _FRAMES = {"hand": FRAME_HAND, "world": FRAME_WORLD, "retune": FRAME_RETUNE}
+_FLOOR_MODES = {"none": 0, "stiffness": 1, "all": 2}
 _OBS_OFFSETS = {
     IP_Q: "q", IP_QD: "qd", IP_WRENCH: "wrench", IP_OBJ_POS: "object_pos", IP_OBJ_QUAT: "object_quat",
     IP_CONTACT: "contact_force", IP_REF_POS: "ref_pos", IP_REF_ROT: "ref_rot", IP_REF_VEL: "ref_vel",
@@ -206,7 +206,7 @@ class CascadeController:
         ip[IP_INTERNAL_ON] = cfg.internal.enabled
         ip[IP_FRAME] = _FRAMES[cfg.internal.frame]
         ip[IP_LOG] = cfg.orientation_error == "log"
-        ip[IP_FLOOR_GRASP] = cfg.motion.joint_floor_consistent
+        ip[IP_FLOOR_GRASP] = _FLOOR_MODES[cfg.motion.joint_floor_consistent]
         return ip
 
     def _float_params(self) -> Array:
@@ -232,7 +232,6 @@ class CascadeController:
         fp[FP_FID_MJOINTS] = fid.mass_min_joints
         fp[FP_JK], fp[FP_JD] = cfg.motion.joint_stiffness, cfg.motion.joint_damping
         fp[FP_RB_T], fp[FP_RB_R] = cfg.internal.reference_bound
-        fp[FP_HFF] = cfg.motion.internal_feedforward
         return fp
 
     def _gain_rows(self) -> Array:

@@ -43,15 +43,13 @@ class MotionLoopConfig:
     # M: K_p M_jj is 0.014 N m/rad at the Philips wrist). See ROBUST_JOINT_FLOOR and docs/robust_base.md.
     joint_stiffness: float = 0.0
     joint_damping: float = 0.0
-    # False: k dq + d (dqd_r - qd) as above. True: its answer to a rigid-body error of the held object (the
-    # part of its EE wrenches w_i = J_i^-T tau_floor,i that a common object displacement explains) is
-    # replaced by the dynamically consistent wrenches of the same net object wrench, Lambda_i G_i^T a_o
-    # (every EE accelerated as one rigid body; Lambda_i the model's EE inertia), which squeeze nothing; its
-    # answer to the hands' errors relative to each other is kept (docs/robust_base.md).
-    joint_floor_consistent: bool = False
-    # Factor of the internal component h_I = (I - G^+ G) h of the measured-wrench feedforward J^T h of T3.19:
-    # J^T (h - (1 - factor) h_I); 1 = the thesis's.
-    internal_feedforward: float = 1.0
+    # "none": k dq + d (dqd_r - qd) as above. "stiffness" / "all": the floor's answer to a rigid-body error of
+    # the held object (the part of its EE wrenches w_i = J_i^-T tau_floor,i that a common object displacement
+    # explains), of its stiffness / of its stiffness and damping, is replaced by the dynamically consistent
+    # wrenches of the same net object wrench, Lambda_i G_i^T a_o (every EE accelerated as one rigid body;
+    # Lambda_i the model's EE inertia), which squeeze nothing; its answer to the hands' errors relative to
+    # each other is kept (docs/robust_base.md).
+    joint_floor_consistent: Literal["none", "stiffness", "all"] = "none"
 
     def __post_init__(self) -> None:
         _pd("motion.kp", self.kp)
@@ -60,9 +58,9 @@ class MotionLoopConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ConfigError(f"motion.{name}: expected a finite number >= 0, got {v}")
-        if not 0.0 <= self.internal_feedforward <= 1.0:
-            raise ConfigError(
-                f"motion.internal_feedforward: expected a number in [0, 1], got {self.internal_feedforward}")
+        if self.joint_floor_consistent not in ("none", "stiffness", "all"):
+            raise ConfigError("motion.joint_floor_consistent: expected 'none', 'stiffness' or 'all', got "
+                              f"{self.joint_floor_consistent!r}")
 
 
 

@@ -62,7 +62,8 @@ IP_REF_POS, IP_REF_ROT, IP_REF_VEL, IP_REF_ANGVEL, IP_REF_ACC, IP_REF_ANGACC = 8
 IP_REF_HINT, IP_REF_CONTACT = 14, 15
 IP_OBJECT_ON, IP_FORM, IP_INTERNAL_ON, IP_FRAME, IP_LOG = 16, 17, 18, 19, 20  # IP_LOG: log-map orientation error
 # IP_FLOOR_GRASP: the joint-space floor's answer to a rigid-body error of the held object made dynamically
-# consistent (_consistent_floor, after every arm's torques are known; MotionLoopConfig.joint_floor_consistent).
+# consistent (_consistent_floor, after every arm's torques are known; MotionLoopConfig.joint_floor_consistent):
+# 0 off, 1 its stiffness's, 2 its stiffness's and damping's.
 IP_FLOOR_GRASP = 21
 IP_SIZE = 22
 FORM_MODEL, FORM_MEASURED, FORM_CORRECTED = 0, 1, 2
@@ -81,10 +82,7 @@ FP_FID_DM, FP_FID_MMAX, FP_FID_MINFO, FP_FID_MJOINTS = 23, 24, 25, 26
 # Joint-space stiffness/damping floor [N m/rad, N m s/rad] of the motion loop and the internal loop's
 # reference bound [m, rad] (0 = unbounded) (MotionLoopConfig.joint_floor, InternalLoopConfig.reference_bound).
 FP_JK, FP_JD, FP_RB_T, FP_RB_R = 27, 28, 29, 30
-# Factor of the internal component h_I of the measured-wrench feedforward J^T h (1 = T3.19; MotionLoopConfig.
-# internal_feedforward): J^T (h - (1 - factor) h_I).
-FP_HFF = 31
-FP_SIZE = 32
+FP_SIZE = 31
 
 # --- Rows of KernelParams.g6 (diagonals of 6x6 gains). ---
 G_KP, G_KV, G_SEL, G_SO, G_BO, G_DOINV, G_S0, G_B0 = 0, 1, 2, 3, 4, 5, 6, 7
@@ -973,17 +971,19 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
                 vel[k], vel[3 + k] = st.tv[sr, k], er_w[k]
             lam2 = fp[FP_LAM2] if sing_i else 0.0
             if floor_grasp:
-                # The floor's EE wrench w = (J J^T + lam2 I)^-1 (k [dp; xi] + d [v_ir - v; w_ir - w]) (J qd = tw6;
-                # J^T w = k dq + the range-space part of d (dqd_r - qd)), for _consistent_floor after the loop.
+                # The floor's EE wrench w = (J J^T + lam2 I)^-1 k [dp; xi] (J^T w = k dq), with mode 2 plus
+                # d (J J^T + lam2 I)^-1 [v_ir - v; w_ir - w] (J qd = tw6; the range-space part of d (dqd_r - qd)),
+                # for _consistent_floor after the loop.
                 _damped(jac, err, dq, lam2, st, nj)
                 for r in range(6):
                     st.hmeas[i, r] = fp[FP_JK] * st.sv[9, r]
-                rel = st.sv[10]
-                for r in range(6):
-                    rel[r] = vel[r] - tw6[r]
-                _damped(jac, rel, st.sv[6], lam2, st, nj)
-                for r in range(6):
-                    st.hmeas[i, r] += fp[FP_JD] * st.sv[9, r]
+                if ip[IP_FLOOR_GRASP] == 2:
+                    rel = st.sv[10]
+                    for r in range(6):
+                        rel[r] = vel[r] - tw6[r]
+                    _damped(jac, rel, st.sv[6], lam2, st, nj)
+                    for r in range(6):
+                        st.hmeas[i, r] += fp[FP_JD] * st.sv[9, r]
             elif nj == 6 and not sing_i:
                 lu_solve(lu, st.piv, err, dq, 6)
             else:
@@ -992,14 +992,10 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
                 lu_solve(lu, st.piv, vel, dqd, 6)
             else:
                 _damped(jac, vel, dqd, lam2, st, nj)
-        hff = 1.0 - fp[FP_HFF]  # the part of h_I not fed forward
         for a in range(nj):
             acc = 0.0
             for r in range(6):
                 acc += jac[r, a] * ob[owr + 6 * i + r]
-            if hff != 0.0:
-                for r in range(6):
-                    acc -= hff * jac[r, a] * st.hint[i, r]
             if mass != 0.0:
                 tq[a] *= 1.0 + mass
             tq[a] += acc + mod[m_tau + i * nj + a]

@@ -143,13 +143,13 @@ def test_version_ids_select_the_base_and_the_reset() -> None:
     assert not p0.rest_reset and not p0.same_instant_ee and p1.rest_reset and p1.same_instant_ee
 
 
-def _floor(cfg: CascadeConfig, k: float, d: float, consistent: bool) -> CascadeConfig:
+def _floor(cfg: CascadeConfig, k: float, d: float, consistent: str) -> CascadeConfig:
     return dataclasses.replace(cfg, motion=dataclasses.replace(
         cfg.motion, joint_stiffness=k, joint_damping=d, joint_floor_consistent=consistent))
 
 
-@pytest.mark.parametrize("consistent", [False, True])
-def test_consistent_floor_pulls_the_object_back_as_one_body(env: CoopImpedanceEnv, consistent: bool) -> None:
+@pytest.mark.parametrize("consistent", ["none", "all"])
+def test_consistent_floor_pulls_the_object_back_as_one_body(env: CoopImpedanceEnv, consistent: str) -> None:
     """The floor's torque (the controller with the floor minus without, on the same observations) accelerates
     the EEs by J M^-1 tau, M the plant's joint inertia (MuJoCo's). At the first step its error is the initial
     object offset, a rigid-body error: made consistent, the accelerations are one rigid-body motion (same
@@ -162,8 +162,8 @@ def test_consistent_floor_pulls_the_object_back_as_one_body(env: CoopImpedanceEn
 
     rob = _variant("robust").for_scene(env.scene)
     k, d = ROBUST_JOINT_FLOOR
-    on, plain, off = (CascadeController(c, 2) for c in (_floor(rob, k, d, consistent), _floor(rob, k, d, False),
-                                                         _floor(rob, 0.0, 0.0, False)))
+    on, plain, off = (CascadeController(c, 2) for c in (_floor(rob, k, d, consistent), _floor(rob, k, d, "none"),
+                                                         _floor(rob, 0.0, 0.0, "none")))
     pol = CascadePolicy(rob, 2)
     obs, _ = env.reset(seed=0)
     pol.reset(0)
@@ -180,7 +180,7 @@ def test_consistent_floor_pulls_the_object_back_as_one_body(env: CoopImpedanceEn
             rigid = np.concatenate([acc[0][:3] - acc[1][:3] - np.cross(alpha, p[0] - p[1]), alpha - acc[1][3:]])
             worst, scale = float(np.abs(rigid).max()), float(np.abs(np.concatenate(acc)).max())
             assert scale > 1.0  # [m/s^2, rad/s^2]: the floor pulls the offset object back
-            assert (worst < 0.02 * scale) if consistent else (worst > 0.3 * scale), (worst, scale)
+            assert (worst < 0.02 * scale) if consistent == "all" else (worst > 0.3 * scale), (worst, scale)
         g = grasp_matrix(p - obs[lay["object_pos"]])
         wrench = [np.concatenate([np.linalg.solve(jac[i].T, t[i]) for i in range(2)]) for t in (tau_f, tau_p)]
         np.testing.assert_allclose(g @ wrench[0], g @ wrench[1], atol=1e-9 * np.abs(wrench[1]).max())
@@ -205,6 +205,6 @@ def test_robust_base_no_worse_than_thesis_on_the_nominal_plant() -> None:
     cf_t, iw_t = _nominal_errors(_variant("thesis"), seeds)
     cf_r, iw_r = _nominal_errors(_variant("robust"), seeds)
     rob = _variant("robust")
-    _, iw_plain = _nominal_errors(_floor(rob, *ROBUST_JOINT_FLOOR, False), seeds)
+    _, iw_plain = _nominal_errors(_floor(rob, *ROBUST_JOINT_FLOOR, "none"), seeds)
     assert cf_r <= cf_t and iw_r <= iw_t, (cf_r, cf_t, iw_r, iw_t)
     assert iw_plain > 1.3 * iw_t, (iw_plain, iw_t)
