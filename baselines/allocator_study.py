@@ -86,7 +86,7 @@ class Rollout:
 
 def rollout(
     scenario: str, n_arms: int, approach: str, horizon: float | None, overrides: Mapping[str, Any],
-    path: str = "fused",
+    path: str = "fused", env_options: Mapping[str, Any] | None = None,
 ) -> Rollout:
     """Run the ideal impedance controller ``ideal_<approach>`` on ``scenario`` for ``horizon`` s (None: all).
 
@@ -95,6 +95,8 @@ def rollout(
     ``python``, the Python loop of ``env.step(policy.act(obs))`` with the same compiled step (equal to
     ``fused`` bit for bit); ``numpy``, that loop with the controller's numpy implementation
     (:meth:`IdealImpedanceController.compute_numpy`, the reference; equal to round-off).
+    ``env_options``: constructor options of the env (e.g. ``{"same_instant_ee": False}``, the v0
+    observation; None: the defaults).
     """
     if path not in PATHS:
         raise ConfigError(f"path: expected one of {', '.join(PATHS)}, got {path!r}")
@@ -105,7 +107,8 @@ def rollout(
     from coop_envs.config import replace_nested
 
     config = replace_nested(load_ideal_config(f"ideal_{approach}"), dict(overrides), "config_overrides")
-    env = gym.make("CoopImpedance-v1", n_arms=n_arms, arm_model="ideal", scenario=scenario).unwrapped
+    env = gym.make("CoopImpedance-v1", n_arms=n_arms, arm_model="ideal", scenario=scenario,
+                   **dict(env_options or {})).unwrapped
     policy = IdealImpedancePolicy(config, n_arms, compiled=path != "numpy")
     duration = env.scenario.duration if horizon is None else min(horizon, env.scenario.duration)
     steps = max(round(duration / env.dt), 1)
@@ -125,11 +128,14 @@ def _plant_inertias(env: CoopImpedanceEnv) -> Array:
     return np.repeat(m_true[None], env.n_arms, axis=0)
 
 
-def _definition2(env: CoopImpedanceEnv, obs: Array, m_blocks: Array) -> Array:
+def _definition2(env: CoopImpedanceEnv, obs: Array, previous: Array, m_blocks: Array) -> Array:
     """Definition 2 of one observation (float64): P_M h, R29 with h^Sigma = h (the velocity-product
-    term belongs to h^Sigma, not to h), from the measured wrenches and EE positions; (n, 6)."""
+    term belongs to h^Sigma, not to h), from the measured wrenches and the EE positions of their
+    instant; (n, 6). The wrench sensors are one step old: with the same-instant observation (env v1,
+    ``same_instant_ee``) their instant's EE positions are those of the ``previous`` observation; with
+    the v0 observation (EE poses of the sensors' mj_forward) those of ``obs`` itself."""
     lay, n = env.obs_layout, env.n_arms
-    p = lay.get(obs, "ee_pos").reshape(n, 3)
+    p = lay.get(previous if env.same_instant_ee else obs, "ee_pos").reshape(n, 3)
     return internal_wrench_gauss(lay.get(obs, "wrench"), p, np.zeros(3), m_blocks).reshape(n, 6)
 
 
@@ -143,10 +149,11 @@ def _rollout_python(env: CoopImpedanceEnv, policy: IdealImpedancePolicy, steps: 
     h1, h2, hd = np.zeros((3, steps, n_arms, 6))
     info: dict[str, Any] = {}
     for k in range(steps):
+        previous = obs.astype(float)
         obs, _, terminated, truncated, info = env.step(policy.act(obs))
         t[k] = info["time"]
         h1[k] = info["internal_wrench"].reshape(n_arms, 6)
-        h2[k] = _definition2(env, obs.astype(float), m_blocks)
+        h2[k] = _definition2(env, obs.astype(float), previous, m_blocks)
         hd[k] = info["internal_wrench_desired"].reshape(n_arms, 6)
         p_obj[k] = env.physics.object_position()
         r_obj[k] = env.physics.object_rotation()
@@ -174,12 +181,14 @@ def _rollout_fused(env: CoopImpedanceEnv, policy: IdealImpedancePolicy, loop: Fu
     m_blocks = _plant_inertias(env)
     size, oq = env.obs_layout.size, env.physics.object_qpos.start
     obs_rows, qpos = states[:k, :size], states[:k, size:]
+    previous_rows = np.vstack([obs.astype(float)[None], obs_rows[:-1]])
     r_obj = np.zeros((k, 3, 3))
     for j in range(k):  # as CoopPhysics.object_rotation(), from qpos's quaternion
         core.quat_to_matrix_into(qpos[j, oq + 3 : oq + 7], r_obj[j].reshape(9))
     return Rollout(
         series["time"], series["internal_wrench"].reshape(k, n_arms, 6),
-        np.array([_definition2(env, o, m_blocks) for o in obs_rows]).reshape(k, n_arms, 6),
+        np.array([_definition2(env, o, q, m_blocks) for o, q in zip(obs_rows, previous_rows, strict=True)]
+                 ).reshape(k, n_arms, 6),
         series["internal_wrench_desired"].reshape(k, n_arms, 6), qpos[:, oq : oq + 3].copy(), r_obj,
         float(info["position_error"]), float(info["rotation_error"]),
     )
@@ -264,12 +273,16 @@ def run_allocator_study(
     config_overrides: Mapping[str, Any] | None = None,
     path: str = "fused",
     progress: bool = False,
+    env_options: Mapping[str, Any] | None = None,
+    scenarios: tuple[str, ...] = REPORT_SCENARIOS,
 ) -> dict[str, Any]:
     """Run the study, write study.json, study.md and figures into ``out_dir``; return the JSON content.
 
     ``horizon`` (s) cuts every run short (None: each scenario's duration); ``config_overrides``
     replaces fields of both controller configs (e.g. the rotational gains); ``path``: how the runs
-    are computed (see :func:`rollout`); ``progress``: a progress bar (tqdm, stderr) over the runs.
+    are computed (see :func:`rollout`); ``progress``: a progress bar (tqdm, stderr) over the runs;
+    ``env_options``: the env's constructor options (see :func:`rollout`); ``scenarios``: a subset of
+    REPORT_SCENARIOS.
     """
     from tqdm import tqdm
 
@@ -278,15 +291,15 @@ def run_allocator_study(
     overrides = dict(config_overrides or {})
     runs: list[dict[str, Any]] = []
     series: dict[tuple[str, int, str], Rollout] = {}
-    bar = tqdm(total=len(REPORT_SCENARIOS) * len(n_arms_list) * len(APPROACHES), desc="allocator study",
+    bar = tqdm(total=len(scenarios) * len(n_arms_list) * len(APPROACHES), desc="allocator study",
                unit="run", disable=not progress)
-    for name in REPORT_SCENARIOS:
+    for name in scenarios:
         config = load_scenario(name)
         f0 = motion_frequency(config)
         for n in n_arms_list:
             for approach in APPROACHES:
                 bar.set_postfix_str(f"{name}, N = {n}, {approach}")
-                run = rollout(name, n, approach, horizon, overrides, path)
+                run = rollout(name, n, approach, horizon, overrides, path, env_options)
                 bar.update()
                 series[name, n, approach] = run
                 t_start = analysis_start(config, float(run.t[-1]))
@@ -307,12 +320,13 @@ def run_allocator_study(
                     }
                 )
     bar.close()
-    figures = [_plot_scenario(out / f"fig_{name}.png", name, n_arms_list, series) for name in REPORT_SCENARIOS]
+    figures = [_plot_scenario(out / f"fig_{name}.png", name, n_arms_list, series) for name in scenarios]
     result = {
         "horizon_s": horizon,
         "path": path,
         "n_arms": list(n_arms_list),
         "config_overrides": overrides,
+        **({"env_options": dict(env_options)} if env_options else {}),
         "runs": runs,
         "figures": [f.name for f in figures],
     }
