@@ -331,21 +331,30 @@ class CascadeConfig:
 #   docs/robust_base.md); it keeps the reference away from theta = pi, where the log map changes branch.
 ROBUST_JOINT_FLOOR = (1.0, 0.03)  # [N m/rad], [N m s/rad]
 ROBUST_REFERENCE_BOUND = (0.1, 0.5)  # [m], [rad]
-VARIANTS = ("robust", "thesis")
+# "robust-consistent" (an option, not the default; docs/robust_base.md): robust with the floor's answer to a
+# rigid-body error of the object made dynamically consistent (joint_floor_consistent "all"), which removes the
+# floor's nominal internal-wrench excess, and k raised to 2 N m/rad, which restores the wrist's torque margin
+# (0.43 -> 0.74 N m); it costs friction dose (0.41 -> 0.09 N m s/rad).
+CONSISTENT_JOINT_FLOOR = (2.0, 0.03)  # [N m/rad], [N m s/rad]
+VARIANTS = ("robust", "thesis", "robust-consistent")
 
 
 def controller_variant(config: CascadeConfig, variant: str) -> CascadeConfig:
     """``config`` as ``variant``: ``"thesis"`` = unchanged (the thesis-literal loops), ``"robust"`` = with the
-    log-map orientation error, the joint-space floor and the internal-reference bound (ROBUST_*)."""
+    log-map orientation error, the joint-space floor and the internal-reference bound (ROBUST_*),
+    ``"robust-consistent"`` = robust with the consistent floor (CONSISTENT_JOINT_FLOOR)."""
     if variant == "thesis":
         return config
-    if variant != "robust":
+    if variant not in VARIANTS:
         raise ConfigError(f"variant: expected one of {list(VARIANTS)}, got {variant!r}")
-    k, d = ROBUST_JOINT_FLOOR
+    consistent = variant == "robust-consistent"
+    k, d = CONSISTENT_JOINT_FLOOR if consistent else ROBUST_JOINT_FLOOR
+    motion = dataclasses.replace(config.motion, joint_stiffness=k, joint_damping=d,
+                                 joint_floor_consistent="all" if consistent else config.motion.joint_floor_consistent)
     return dataclasses.replace(
         config,
         orientation_error="log",
-        motion=dataclasses.replace(config.motion, joint_stiffness=k, joint_damping=d),
+        motion=motion,
         internal=dataclasses.replace(config.internal, reference_bound=ROBUST_REFERENCE_BOUND),
     )
 

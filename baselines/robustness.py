@@ -146,19 +146,23 @@ def discrete_joint_radius(inertia: float, config: CascadeConfig, delay: int, dt:
     return float(max(abs(np.linalg.eigvals(a))))
 
 
-# The robust variant with one of its three options returned to the thesis's (the ablations of
-# ``coop-envs robustness --variant``): isolates what each option contributes.
-ABLATIONS = ("robust-no-log", "robust-no-floor", "robust-no-bound")
-VARIANT_CHOICES = ("thesis", "robust", *ABLATIONS)
+# The robust variant with one of its three options returned to the thesis's, and robust-consistent with its
+# floor not made consistent (same k, d) (the ablations of ``coop-envs robustness --variant``): isolates what
+# each option contributes.
+ABLATIONS = ("robust-no-log", "robust-no-floor", "robust-no-bound", "robust-plain-floor")
+VARIANT_CHOICES = ("thesis", "robust", "robust-consistent", *ABLATIONS)
 
 
 def variant_config(base: CascadeConfig, name: str) -> CascadeConfig:
-    """``base`` as a :data:`VARIANT_CHOICES` entry: ``thesis``, ``robust`` or an ablation of ``robust``."""
+    """``base`` as a :data:`VARIANT_CHOICES` entry: ``thesis``, ``robust``, ``robust-consistent`` or an ablation."""
     rob = controller_variant(base, "robust")
     if name not in ABLATIONS:
         return controller_variant(base, name)
     if name == "robust-no-log":
         return dataclasses.replace(rob, orientation_error=base.orientation_error)
+    if name == "robust-plain-floor":
+        con = controller_variant(base, "robust-consistent")
+        return dataclasses.replace(con, motion=dataclasses.replace(con.motion, joint_floor_consistent="none"))
     if name == "robust-no-floor":
         return dataclasses.replace(rob, motion=base.motion)
     return dataclasses.replace(rob, internal=base.internal)

@@ -559,10 +559,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--scenario", default="wall_all_loops", help="scenario name or YAML path (default %(default)s)")
     p.add_argument("--controller", default=None, help="controller config (default: the scenario's)")
-    p.add_argument("--variant", nargs="+", choices=("thesis", "robust", "robust-no-log", "robust-no-floor",
-                                                      "robust-no-bound"), default=["thesis", "robust"],
-                   help="controller variants: thesis, robust, or robust with one option returned to the thesis's "
-                        "(robust-no-log, robust-no-floor, robust-no-bound) (default: thesis robust)")
+    p.add_argument("--variant", nargs="+", choices=("thesis", "robust", "robust-consistent", "robust-no-log",
+                                                      "robust-no-floor", "robust-no-bound", "robust-plain-floor"),
+                   default=["thesis", "robust"],
+                   help="controller variants: thesis, robust, robust-consistent (docs/robust_base.md), or robust "
+                        "with one option returned to the thesis's (robust-no-log, robust-no-floor, robust-no-bound), "
+                        "or robust-consistent with the plain floor (robust-plain-floor) (default: thesis robust)")
     p.add_argument("--max-torque", type=positive_float, default=5.0, metavar="NM",
                    help="largest torque tried [N m] (default %(default)s)")
     p.add_argument("--max-damping", type=positive_float, default=2.0, metavar="B",

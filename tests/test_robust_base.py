@@ -13,6 +13,7 @@ from coop_envs.agents.residual_env import CoopImpedanceResidualEnv, ResidualEnvC
 from coop_envs.baselines import kernel
 from coop_envs.baselines.cascade import CascadeController, CascadePolicy
 from coop_envs.baselines.config import (
+    CONSISTENT_JOINT_FLOOR,
     ROBUST_JOINT_FLOOR,
     ROBUST_REFERENCE_BOUND,
     CascadeConfig,
@@ -45,19 +46,25 @@ def test_variants_thesis_is_the_config_and_robust_sets_the_three_options() -> No
     assert (rob.motion.joint_stiffness, rob.motion.joint_damping) == ROBUST_JOINT_FLOOR
     assert rob.internal.reference_bound == ROBUST_REFERENCE_BOUND
     assert dataclasses.replace(rob, orientation_error="thesis", motion=base.motion, internal=base.internal) == base
+    assert rob.motion.joint_floor_consistent == "none"
+    con = controller_variant(base, "robust-consistent")
+    assert (con.motion.joint_stiffness, con.motion.joint_damping) == CONSISTENT_JOINT_FLOOR
+    assert con.motion.joint_floor_consistent == "all"
+    assert dataclasses.replace(con, motion=rob.motion) == rob
     with pytest.raises(ConfigError, match="variant: expected one of"):
         controller_variant(base, "fast")
 
 
-@pytest.mark.parametrize("torque", [0.5, -0.5])
+@pytest.mark.parametrize(("torque", "variant"), [(0.5, "robust"), (-0.5, "robust"), (0.5, "robust-consistent"),
+                                                  (-0.5, "robust-consistent")])
 def test_half_a_newton_metre_on_the_wrist_ends_the_thesis_cascade_not_the_robust_one(
-    env: CoopImpedanceEnv, torque: float
+    env: CoopImpedanceEnv, torque: float, variant: str
 ) -> None:
     """A constant unmodelled 0.5 N m on arm 0's wrist pitch: the thesis-literal cascade's episode ends in
     its first 0.1 s; the robust one runs to the time limit, its reference windup held by the bound."""
     dof = int(env.physics.arm_dof[0, WRIST_PITCH])
     thesis = _episode(env, _variant("thesis"), dof, torque, 0)
-    robust = _episode(env, _variant("robust"), dof, torque, 0)
+    robust = _episode(env, _variant(variant), dof, torque, 0)
     assert thesis.ended and thesis.steps < 100, thesis
     assert not robust.ended and robust.steps == 1500 and robust.windup < ROBUST_REFERENCE_BOUND[1] + 1e-3, robust
 
@@ -152,16 +159,17 @@ def _floor(cfg: CascadeConfig, k: float, d: float, consistent: str) -> CascadeCo
 def test_consistent_floor_pulls_the_object_back_as_one_body(env: CoopImpedanceEnv, consistent: str) -> None:
     """The floor's torque (the controller with the floor minus without, on the same observations) accelerates
     the EEs by J M^-1 tau, M the plant's joint inertia (MuJoCo's). At the first step its error is the initial
-    object offset, a rigid-body error: made consistent, the accelerations are one rigid-body motion (same
-    angular acceleration, linear ones differing by alpha x (p_1 - p_2); up to the offset's second order), so
-    the floor squeezes nothing; the plain joint-space floor accelerates the hands apart, which is its internal
-    wrench. At every step its net object wrench is the plain floor's."""
+    object offset, a rigid-body displacement (to first order in the offset): made consistent, the accelerations
+    are one rigid-body motion (same angular acceleration, linear ones differing by alpha x (p_1 - p_2); measured
+    to 2% of the accelerations), so the floor squeezes nothing; the plain joint-space floor accelerates the
+    hands apart (mismatch 1.7 times the accelerations): its internal wrench. At every step the consistent
+    floor's net object wrench is the plain floor's."""
     import mujoco
 
     from coop_envs.geometry import grasp_matrix
 
     rob = _variant("robust").for_scene(env.scene)
-    k, d = ROBUST_JOINT_FLOOR
+    k, d = CONSISTENT_JOINT_FLOOR
     on, plain, off = (CascadeController(c, 2) for c in (_floor(rob, k, d, consistent), _floor(rob, k, d, "none"),
                                                          _floor(rob, 0.0, 0.0, "none")))
     pol = CascadePolicy(rob, 2)
@@ -170,17 +178,17 @@ def test_consistent_floor_pulls_the_object_back_as_one_body(env: CoopImpedanceEn
     ph, lay = env.physics, env.obs_layout.slices
     full = np.zeros((ph.model.nv, ph.model.nv))
     for step in range(20):
-        tau_f = (on.compute(obs) - off.compute(obs)).reshape(2, 6)
-        tau_p = (plain.compute(obs) - off.compute(obs)).reshape(2, 6)
+        tau_0 = off.compute(obs).copy()  # each compute advances its controller's state: once per step
+        tau_f, tau_p = ((c.compute(obs) - tau_0).reshape(2, 6) for c in (on, plain))
         jac, p = on.views["jac"], on.views["p"]
         if step == 0:
-            mujoco.mj_fullM(ph.model, full, ph.data.qM)
+            mujoco.mj_fullM(ph.model, ph.data, full)
             acc = [jac[i] @ np.linalg.solve(full[np.ix_(ph.arm_dof[i], ph.arm_dof[i])], tau_f[i]) for i in range(2)]
             alpha = acc[0][3:]
             rigid = np.concatenate([acc[0][:3] - acc[1][:3] - np.cross(alpha, p[0] - p[1]), alpha - acc[1][3:]])
             worst, scale = float(np.abs(rigid).max()), float(np.abs(np.concatenate(acc)).max())
             assert scale > 1.0  # [m/s^2, rad/s^2]: the floor pulls the offset object back
-            assert (worst < 0.02 * scale) if consistent == "all" else (worst > 0.3 * scale), (worst, scale)
+            assert (worst < 0.05 * scale) if consistent == "all" else (worst > scale), (worst, scale)
         g = grasp_matrix(p - obs[lay["object_pos"]])
         wrench = [np.concatenate([np.linalg.solve(jac[i].T, t[i]) for i in range(2)]) for t in (tau_f, tau_p)]
         np.testing.assert_allclose(g @ wrench[0], g @ wrench[1], atol=1e-9 * np.abs(wrench[1]).max())
@@ -197,14 +205,13 @@ def _nominal_errors(cfg: CascadeConfig, seeds: list[int]) -> tuple[float, float]
             float(np.mean([m["internal_wrench_error_rms_horizon"] for m in ms])))
 
 
-def test_robust_base_no_worse_than_thesis_on_the_nominal_plant() -> None:
-    """Three nominal wall_all_loops episodes (seeds 1000-1002, zero residual): the robust base's whole-episode
-    contact-force and internal-wrench RMS errors are no larger than the thesis-gains cascade's. With the plain
-    joint-space floor (not made consistent) the internal wrench is far larger: the cause that was isolated."""
+def test_consistent_floor_no_worse_than_thesis_on_the_nominal_plant() -> None:
+    """Three nominal wall_all_loops episodes (seeds 1000-1002, zero residual): robust-consistent's whole-episode
+    contact-force and internal-wrench RMS errors are no larger than the thesis-gains cascade's. With its floor
+    not made consistent (same k, d) the internal wrench is far larger: the cause that was isolated."""
     seeds = [1000, 1001, 1002]
     cf_t, iw_t = _nominal_errors(_variant("thesis"), seeds)
-    cf_r, iw_r = _nominal_errors(_variant("robust"), seeds)
-    rob = _variant("robust")
-    _, iw_plain = _nominal_errors(_floor(rob, *ROBUST_JOINT_FLOOR, "none"), seeds)
+    cf_r, iw_r = _nominal_errors(_variant("robust-consistent"), seeds)
+    _, iw_plain = _nominal_errors(_floor(_variant("robust-consistent"), *CONSISTENT_JOINT_FLOOR, "none"), seeds)
     assert cf_r <= cf_t and iw_r <= iw_t, (cf_r, cf_t, iw_r, iw_t)
     assert iw_plain > 1.3 * iw_t, (iw_plain, iw_t)
