@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.metadata
+from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -215,3 +217,27 @@ def test_consistent_floor_no_worse_than_thesis_on_the_nominal_plant() -> None:
     _, iw_plain = _nominal_errors(_floor(_variant("robust-consistent"), *CONSISTENT_JOINT_FLOOR, "none"), seeds)
     assert cf_r <= cf_t and iw_r <= iw_t, (cf_r, cf_t, iw_r, iw_t)
     assert iw_plain > 1.3 * iw_t, (iw_plain, iw_t)
+
+
+def test_joint_floor_consistent_from_strict_yaml(tmp_path: Path) -> None:
+    """The option loads from a controller YAML; an unknown mode is rejected by name, in YAML and in Python."""
+    good, bad = tmp_path / "good.yaml", tmp_path / "bad.yaml"
+    good.write_text("name: good\nmotion: {joint_stiffness: 2.0, joint_floor_consistent: all}\n")
+    bad.write_text("name: bad\nmotion: {joint_floor_consistent: rigid}\n")
+    assert load_controller_config(good).motion.joint_floor_consistent == "all"
+    with pytest.raises(ConfigError, match="joint_floor_consistent: expected one of"):
+        load_controller_config(bad)
+    with pytest.raises(ConfigError, match="joint_floor_consistent: expected 'none', 'stiffness' or 'all'"):
+        dataclasses.replace(load_controller_config("all_loops").motion, joint_floor_consistent="rigid")
+
+
+@pytest.mark.parametrize("base", ["cascade", "cascade_pi_mfid"])
+def test_consistent_floor_fused_loop_bit_identical(base: str, assert_same_steps: Callable[..., None]) -> None:
+    """robust-consistent (with the identification's previous torques corrected too, cascade_pi_mfid) in the
+    fused compiled loop equals the Python loop, bit for bit, under random joint-torque residuals."""
+    from coop_envs.agents.evaluate import baseline_controller
+    from test_fused import _decisions
+
+    cfg = baseline_controller(base, _variant("robust-consistent"))
+    kw = {"mismatch": "heavy_links", "controller": cfg}
+    assert_same_steps(_decisions(True, 6, 3, 0.5, **kw), _decisions(False, 6, 3, 0.5, **kw))
