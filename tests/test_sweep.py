@@ -145,6 +145,23 @@ def test_variants_apply_their_overrides_and_form_configurations() -> None:
         validate(_sweep(grid={"variant": ["x"]}))
 
 
+def test_reward_ablation_changes_only_the_reward_baseline() -> None:
+    """configs/sweep/residual_reward_ablation.yaml: the no_twin trial is residual_designs_3seeds's
+    weighted_sum trial with env.reward_baseline none and the longer time limit, nothing else; the
+    do-no-harm validation (mismatch, episodes, tolerance) is the same."""
+    from coop_envs.agents.sweep import trial_train_config
+
+    ablation = load_sweep_config("residual_reward_ablation")
+    designs = load_sweep_config("residual_designs_3seeds")
+    assert ablation.train == designs.train and ablation.resources == designs.resources
+    assert ablation.grid == designs.grid and ablation.evaluation == designs.evaluation
+    no_twin = trial_train_config(ablation, validate(ablation), {"variant": "no_twin", "seed": 1})
+    twin = trial_train_config(designs, validate(designs), {"variant": "weighted_sum", "seed": 1})
+    assert twin.env.counterfactual and not no_twin.env.counterfactual
+    assert no_twin.total_timesteps == twin.total_timesteps == 24576 and no_twin.time_limit_s > twin.time_limit_s
+    assert dataclasses.replace(no_twin, env=twin.env, time_limit_s=twin.time_limit_s) == twin
+
+
 def test_optuna_search_suggests_valid_trials_in_the_space() -> None:
     """Tune's OptunaSearch over the sweep's space suggests parameters inside the bounds/choices, and
     each suggestion is a valid trial TrainConfig."""
