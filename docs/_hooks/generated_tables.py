@@ -12,6 +12,7 @@ A page line ``<!-- generated: NAME -->`` is replaced by the table NAME:
 from __future__ import annotations
 
 import re
+from pathlib import Path
 from typing import Any
 
 MARKER = re.compile(r"^<!-- generated: (.+?) -->$", re.MULTILINE)
@@ -76,15 +77,41 @@ TABLES = {
 }
 
 
+class _SourceTree:
+    """Import finder for a checkout without an install: ``coop_envs.baselines``, ``.agents`` and ``.configs``
+    live in the repository's ``baselines/``, ``agents/`` and ``configs/`` (pyproject's package-dir)."""
+
+    def __init__(self, root: Path) -> None:
+        self.dirs = {f"coop_envs.{name}": root / name for name in ("baselines", "agents", "configs")}
+
+    def find_spec(self, fullname: str, path: Any = None, target: Any = None) -> Any:
+        import importlib.util
+
+        where = self.dirs.get(fullname)
+        if where is None:
+            return None
+        return importlib.util.spec_from_file_location(fullname, where / "__init__.py",
+                                                      submodule_search_locations=[str(where)])
+
+
 def on_config(config: Any, **kwargs: Any) -> Any:
-    """Fail at once, in one line, when the package the tables come from is not importable."""
+    """Make the package the tables come from importable: the installed one, else this checkout's source tree
+    (its dependencies must be installed); fail at once, in one line, when neither imports."""
+    import importlib
     import importlib.util
+    import sys
 
     if importlib.util.find_spec("coop_envs") is None:
+        root = Path(config["config_file_path"]).resolve().parent
+        sys.path.insert(0, str(root))
+        sys.meta_path.insert(0, _SourceTree(root))
+    try:
+        importlib.import_module("coop_envs.agents.experiments")
+    except ImportError as exc:
         from mkdocs.exceptions import PluginError
 
-        raise PluginError("generated tables: expected coop_envs importable (pip install -e \".[docs]\" and run "
-                          "mkdocs from that environment), got no module coop_envs")
+        raise PluginError("generated tables: expected coop_envs and its dependencies importable "
+                          f"(pip install -e \".[docs]\"), got {exc}") from exc
     return config
 
 
