@@ -18,10 +18,7 @@ TOL = 1e-12
 
 def _panda() -> pin.Model:
     """Panda arm from example-robot-data's URDF, fingers locked, with armature (7 revolute joints)."""
-    try:
-        dist = importlib.metadata.distribution("example-robot-data")
-    except importlib.metadata.PackageNotFoundError:
-        pytest.skip("example-robot-data (the [robots] extra) is not installed")
+    dist = importlib.metadata.distribution("example-robot-data")  # the [robots] extra, part of the test install
     urdf = dist.locate_file("cmeel.prefix/share/example-robot-data/robots/panda_description/urdf/panda.urdf")
     full = pin.buildModelFromUrdf(str(urdf))
     fingers = [full.getJointId(n) for n in ("panda_finger_joint1", "panda_finger_joint2")]

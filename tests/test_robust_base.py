@@ -5,7 +5,6 @@ the link-mass dead zone as a threshold."""
 from __future__ import annotations
 
 import dataclasses
-import importlib.metadata
 from collections.abc import Callable
 from pathlib import Path
 
@@ -105,11 +104,6 @@ def test_robust_floor_keeps_every_joint_stable_at_q0(arm_model: str) -> None:
     """Every joint's discrete closed loop (diagonal of the model's M(q0), 1 kHz) with the floor has spectral
     radius below 1 with up to two steps of feedback delay, and no larger than under the thesis's gains alone
     (the floor never slows a joint's slowest mode)."""
-    if arm_model != "philips":
-        try:
-            importlib.metadata.distribution("example-robot-data")
-        except importlib.metadata.PackageNotFoundError:
-            pytest.skip("example-robot-data (the [robots] extra) is not installed")
     env = CoopImpedanceEnv(scenario=SCENARIO, arm_model=None if arm_model == "philips" else arm_model)
     cfg = _variant("robust").for_scene(env.scene)
     pol = CascadePolicy(cfg, env.n_arms)
