@@ -112,7 +112,7 @@ STATE_FIELDS = (
     "ob", "tp", "tr", "tv", "tw", "ta", "tdw", "grasp_r", "grasp_rot", "r0", "dinv", "bimp", "simp",
     "hint", "hfilt", "hoff", "hmeas", "gram", "sc", "p", "r", "jac", "jdq", "qdd", "mm", "sm", "sv",
     *CHAIN_WORK_FIELDS, "qpost", *NULLSPACE_FIELDS, "fid_th", "fid_p", "fid_qd", "fid_tau", "fid_v",
-    "fid_m", "fid_mass",
+    "fid_m", "fid_mass", "floor_m",
 )
 PARAM_FIELDS = ("fp", "g6", *Chain._fields, "nskp", "nskd")
 
@@ -130,7 +130,7 @@ def state_shapes(n: int, nj: int, obs_size: int) -> dict[str, tuple[int, ...]]:
         "jdq": (n, 6), "qdd": (n, nj), "mm": (n, nj, nj), "sm": (6, k, k), "sv": (12, k),
         **work, "qpost": (n, nj), **ns,
         "fid_th": (3,), "fid_p": (3, 3), "fid_qd": (n, nj), "fid_tau": (n, nj), "fid_v": (2, nj),
-        "fid_m": (2, nj), "fid_mass": (1,),
+        "fid_m": (2, nj), "fid_mass": (1,), "floor_m": (n, 2, 6, 6),
     }
 
 
@@ -204,6 +204,7 @@ class KernelState(NamedTuple):
     fid_v: Array  # (2, nj) scratch: [RNEA at the measured acceleration, measured acceleration]
     fid_m: Array  # (2, nj) per-joint link-mass estimates (factor - 1) [-] and their RLS covariances
     fid_mass: Array  # (1,) the compensated link-mass error m [-] (updated with the estimates)
+    floor_m: Array  # (n, 2, 6, 6) the consistent floor's Lambda_i and (J_i J_i^T)^-1 at the current step
 
 
 @njit(cache=True, inline="always")
@@ -253,9 +254,9 @@ def unpack(state: tuple, params: tuple) -> tuple[KernelState, KernelParams]:
         NullspaceWork(view2(sf, tab, 38), view2(sf, tab, 39), view2(sf, tab, 40), view2(sf, tab, 41),
                       view1(sf, tab, 42), view1(sf, tab, 43)),
         view1(sf, tab, 44), view2(sf, tab, 45), view2(sf, tab, 46), view2(sf, tab, 47), view2(sf, tab, 48),
-        view2(sf, tab, 49), view1(sf, tab, 50),
+        view2(sf, tab, 49), view1(sf, tab, 50), view4(sf, tab, 51),
     )
-    q = 51  # first params row
+    q = 52  # first params row
     chain = Chain(view4(pf, tab, q + 2), view3(pf, tab, q + 3), view3(pf, tab, q + 4), view2(pf, tab, q + 5),
                   view3(pf, tab, q + 6), view4(pf, tab, q + 7), view2(pf, tab, q + 8), view3(pf, tab, q + 9),
                   view2(pf, tab, q + 10), view2(pf, tab, q + 11))
@@ -1109,8 +1110,11 @@ def _consistent_floor(st: KernelState, n: int, nj: int, p_o: tuple, tau: Array, 
         for k in range(3):
             acc6[k] += f[k]
             acc6[3 + k] += m[k] + st.hmeas[i, 3 + k]
-        _add_ggt(rv, _arm_metric(st, i, nj, True), big, unit, u)
-        _add_ggt(rv, _arm_metric(st, i, nj, False), cmat, unit, u)
+        lam, km = st.floor_m[i, 0], st.floor_m[i, 1]
+        lam[:, :] = _arm_metric(st, i, nj, True)
+        km[:, :] = _arm_metric(st, i, nj, False)
+        _add_ggt(rv, lam, big, unit, u)
+        _add_ggt(rv, km, cmat, unit, u)
     for r in range(6):
         dis6[r] = acc6[r]
     if cholesky(big, 6) <= 0.0 or cholesky(cmat, 6) <= 0.0:
@@ -1121,11 +1125,10 @@ def _consistent_floor(st: KernelState, n: int, nj: int, p_o: tuple, tau: Array, 
     for i in range(n):
         rv = (st.p[i, 0] - p_o[0], st.p[i, 1] - p_o[1], st.p[i, 2] - p_o[2])
         va, vd = _grasp_t(rv, acc6), _grasp_t(rv, dis6)
-        lam = _arm_metric(st, i, nj, True)
+        lam, km = st.floor_m[i, 0], st.floor_m[i, 1]  # computed above, at this step's q
         for r in range(6):
             corr[r] = (lam[r, 0] * va[0] + lam[r, 1] * va[1] + lam[r, 2] * va[2] + lam[r, 3] * va[3]
                        + lam[r, 4] * va[4] + lam[r, 5] * va[5])
-        km = _arm_metric(st, i, nj, False)
         for r in range(6):
             corr[r] -= (km[r, 0] * vd[0] + km[r, 1] * vd[1] + km[r, 2] * vd[2] + km[r, 3] * vd[3]
                         + km[r, 4] * vd[4] + km[r, 5] * vd[5])
