@@ -1,2 +1,2 @@
-"""Residual reinforcement learning on top of the cascade: CoopImpedanceResidual-v1 (residual_env), the
+"""Residual reinforcement learning on top of the cascade: CoopImpedanceResidual-v2 (residual_env), the
 model-mismatch suite (mismatch), stable-baselines3 training (train) and evaluation (evaluate)."""

@@ -8,15 +8,17 @@ Rows (per physics step, µs, unless stated):
 - ``mj_step``: ``mujoco.mj_step`` on the default scene from Python, at the grasp configuration;
 - ``env_step``: ``env.step`` with a zero action on ``gym.make("CoopImpedance-v1")``;
 - ``act_step``: the cascade's ``policy.act(obs)`` then ``env.step`` through the Gym API;
-- ``residual``: ``gym.make("CoopImpedanceResidual-v1")`` with a zero residual, per physics step
+- ``residual``: ``gym.make("CoopImpedanceResidual-v2")`` with a zero residual, per physics step
   (one decision = ``steps_per_decision`` physics steps), and its decisions per second, resets and the
   counterfactual twin excluded (the raw reward);
 - ``controller_p50`` / ``controller_p99``: one ``policy.act`` call, percentiles over the steps of ``act_step``;
-- ``residual_with_resets``: what a learner gets: whole episodes of the residual env with a zero
-  residual and a fresh seed per episode, ``reset`` included (its counterfactual twin, the base
-  controller's episode on the same plant and seed, runs there), per physics step of the learner's
-  env and as decisions/s; ``reset_us`` is one reset, ``reset_fraction_of_episode`` the resets'
-  share of the time.
+- ``residual_with_resets``: what a learner gets from the newest id, ``gym.make("CoopImpedanceResidual-v2")``
+  (no counterfactual twin): whole episodes with a zero residual and a fresh seed per episode, ``reset``
+  included, per physics step of the learner's env and as decisions/s; ``reset_us`` is one reset,
+  ``reset_fraction_of_episode`` the resets' share of the time;
+- ``residual_v1_with_resets``: the same on ``CoopImpedanceResidual-v1``, whose counterfactual twin (the
+  base controller's episode on the same plant and seed) runs in the episode (keys ``residual_v1_*``,
+  ``reset_v1_*``; what ``residual_with_resets`` measured before v2).
 
 Both paths are measured: ``fast`` (the default, compiled) and ``reference`` (``fast=False``, the plain
 Python implementation). Resets are timed only in ``residual_with_resets``.
@@ -53,8 +55,8 @@ import gymnasium as gym
 import numpy as np
 
 PATHS = ("fast", "reference")
-ROWS = ("mj_step_us", "env_step_us", "act_step_us", "residual_step_us", "controller_p50_us", "controller_p99_us",
-        "residual_with_resets_step_us", "reset_us")
+RESIDUAL_ID = "CoopImpedanceResidual-v2"  # the newest residual id: what a user gets
+COUNTERFACTUAL_ID = "CoopImpedanceResidual-v1"  # the counterfactual reward's id (the twin)
 TRAIN_CONFIG = "residual_mfid_ppo_fallback"  # the committed agent's training config
 
 
@@ -131,7 +133,7 @@ def _residual(fast: bool, steps: int, arm_model: str | None = None) -> float:
     """Mean thread CPU time (µs) per physics step of the residual env (default arms, or ``arm_model``'s)
     with a zero residual, its counterfactual twin excluded (the raw reward: the fast path runs the twin
     in an episode's first step, which this row does not time; ``residual_with_resets`` does)."""
-    env = gym.make("CoopImpedanceResidual-v1", fast=fast, arm_model=arm_model, config={"reward_baseline": "none"})
+    env = gym.make(RESIDUAL_ID, fast=fast, arm_model=arm_model, config={"reward_baseline": "none"})
     per = env.unwrapped.steps_per_decision
     zero = np.zeros(env.action_space.shape, np.float32)
     env.reset(seed=0)
@@ -150,11 +152,12 @@ def _residual(fast: bool, steps: int, arm_model: str | None = None) -> float:
     return 1e6 * total / physics_steps
 
 
-def _residual_with_resets(fast: bool, steps: int, arm_model: str | None = None) -> tuple[float, float, float]:
-    """Whole episodes of the residual env (zero residual, seeds 1, 2, ...) until at least ``steps``
-    physics steps: (mean thread CPU µs per physics step with the resets included, mean µs of one
-    reset, the resets' fraction of the total)."""
-    env = gym.make("CoopImpedanceResidual-v1", fast=fast, arm_model=arm_model)
+def _residual_with_resets(fast: bool, steps: int, arm_model: str | None = None, env_id: str = RESIDUAL_ID
+                          ) -> tuple[float, float, float]:
+    """Whole episodes of ``env_id`` (zero residual, seeds 1, 2, ...) until at least ``steps`` physics
+    steps: (mean thread CPU µs per physics step with the resets included, mean µs of one reset, the
+    resets' fraction of the total)."""
+    env = gym.make(env_id, fast=fast, arm_model=arm_model)
     per = env.unwrapped.steps_per_decision
     zero = np.zeros(env.action_space.shape, np.float32)
     env.reset(seed=0)
@@ -187,6 +190,7 @@ def measure(path: str, steps: int, arm_model: str | None = None) -> dict[str, fl
     act_us, p50, p99 = _act_step(fast, steps, arm_model)
     res_us = _residual(fast, steps, arm_model)
     resets_us, reset_us, reset_fraction = _residual_with_resets(fast, steps, arm_model)
+    v1_us, v1_reset_us, v1_reset_fraction = _residual_with_resets(fast, steps, arm_model, COUNTERFACTUAL_ID)
     raw_after = _raw_mj_step(steps, arm_model)
     raw = min(raw, raw_after)  # the same scene before and after: the less disturbed figure
     return {
@@ -205,6 +209,11 @@ def measure(path: str, steps: int, arm_model: str | None = None) -> dict[str, fl
         "residual_with_resets_decisions_per_s": 1e6 / (resets_us * _steps_per_decision()),
         "reset_us": reset_us,
         "reset_fraction_of_episode": reset_fraction,
+        "residual_v1_with_resets_step_us": v1_us,
+        "ratio_residual_v1_env_with_resets_to_mj_step": v1_us / raw,
+        "residual_v1_with_resets_decisions_per_s": 1e6 / (v1_us * _steps_per_decision()),
+        "reset_v1_us": v1_reset_us,
+        "reset_v1_fraction_of_episode": v1_reset_fraction,
     }
 
 
@@ -363,9 +372,12 @@ _LABELS = {
     "residual_step_us": ("residual env, per physics step (no resets, no twin)", "ratio_residual_env_to_mj_step"),
     "controller_p50_us": ("controller p50", None),
     "controller_p99_us": ("controller p99", None),
-    "residual_with_resets_step_us": ("residual env with resets, per physics step",
+    "residual_with_resets_step_us": ("residual env (v2) with resets, per physics step",
                                      "ratio_residual_env_with_resets_to_mj_step"),
-    "reset_us": ("residual env reset (one)", None),
+    "reset_us": ("residual env (v2) reset (one)", None),
+    "residual_v1_with_resets_step_us": ("residual env v1 (counterfactual twin) with resets, per physics step",
+                                        "ratio_residual_v1_env_with_resets_to_mj_step"),
+    "reset_v1_us": ("residual env v1 reset (one)", None),
 }
 
 
@@ -383,8 +395,10 @@ def table(results: dict[str, list[dict[str, float]]]) -> str:
                          f"{min(rs):.2f} | {statistics.median(rs):.2f} |")
         dps = [r["residual_decisions_per_s"] for r in reps]
         lines.append(f"| {path} | residual env decisions/s | {min(dps):.0f} | {statistics.median(dps):.0f} | | |")
-        for key, label in (("residual_with_resets_decisions_per_s", "residual env decisions/s, resets included"),
-                           ("reset_fraction_of_episode", "resets' share of the episode time")):
+        for key, label in (("residual_with_resets_decisions_per_s", "residual env (v2) decisions/s, resets included"),
+                           ("reset_fraction_of_episode", "v2 resets' share of the episode time"),
+                           ("residual_v1_with_resets_decisions_per_s", "residual env v1 decisions/s, resets included"),
+                           ("reset_v1_fraction_of_episode", "v1 resets' share of the episode time")):
             vals = [r[key] for r in reps]
             lines.append(f"| {path} | {label} | {min(vals):.3g} | {statistics.median(vals):.3g} | | |")
     for row in TRAIN_ROWS:

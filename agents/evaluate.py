@@ -338,14 +338,37 @@ def agent_policy(
     return config, act, fallback
 
 
+def deterministic_actor(model: Any) -> Callable[[NDArray[np.float32]], NDArray[np.float32]]:
+    """``model.predict(obs, deterministic=True)[0]`` for one observation of the model's Box space, the
+    same bits (test), without what ``predict`` repeats at every call: the recursive switch of the policy
+    into eval mode (done once here; PPO's MLP policies have no dropout or batch norm either way) and the
+    vectorisation checks. Valid until the model trains again (build a new one after)."""
+    import torch
+
+    policy = model.policy
+    policy.set_training_mode(False)
+    obs_shape, act_shape = policy.observation_space.shape, policy.action_space.shape
+    low, high = policy.action_space.low, policy.action_space.high
+
+    def predict(obs: NDArray[np.float32]) -> NDArray[np.float32]:
+        x = torch.as_tensor(np.array(obs).reshape((-1, *obs_shape)), device=policy.device)
+        with torch.no_grad():
+            a = policy._predict(x, deterministic=True).cpu().numpy().reshape((-1, *act_shape))
+        out = policy.unscale_action(a) if policy.squash_output else np.clip(a, low, high)
+        return out.squeeze(axis=0)  # type: ignore[no-any-return]
+
+    return predict
+
+
 def policy_act(model: Any, vn: Any, sigma: float | None) -> tuple[Act, Fallback | None]:
     """The deterministic action function of an SB3 ``model`` as deployed: observations normalised by
     the VecNormalize ``vn`` (None: raw) and, with ``sigma``, the fallback to the base outside its
     statistics' envelope (needs ``vn``); used by :func:`agent_policy` and by training's do-no-harm
-    validation (with the statistics of that moment)."""
+    validation (with the statistics of that moment). :func:`deterministic_actor` is ``model.predict``."""
+    predict = deterministic_actor(model)
 
     def act(obs: NDArray[np.float32]) -> NDArray[np.float32]:
-        return model.predict(vn.normalize_obs(obs).astype(np.float32) if vn is not None else obs, deterministic=True)[0]
+        return predict(vn.normalize_obs(obs).astype(np.float32) if vn is not None else obs)
 
     if sigma is None:
         return act, None

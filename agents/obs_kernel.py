@@ -1,4 +1,4 @@
-"""The residual learner's observation (CoopImpedanceResidual-v1) as one Numba-compiled call.
+"""The residual learner's observation (CoopImpedanceResidual-v2, -v1, -v0) as one Numba-compiled call.
 
 :func:`observe` computes, from the plant env's float32 observation, what the reference
 ``ResidualObservation.observe_reference`` computes with NumPy (the parts of

@@ -1,4 +1,4 @@
-"""The action of CoopImpedanceResidual-v1: its size for each action space (:func:`action_size`) and
+"""The action of CoopImpedanceResidual-v2 (and -v1, -v0): its size for each action space (:func:`action_size`) and
 the ``setpoint`` action's decoding into the cascade's modulation inputs (:func:`setpoint_indices`,
 :class:`SetpointDecoder`; the channels are described in :mod:`coop_envs.agents.residual_env`). Every
 public name here is re-exported from :mod:`coop_envs.agents.residual_env`.

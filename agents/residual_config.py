@@ -1,4 +1,4 @@
-"""The configuration of CoopImpedanceResidual-v1 (:class:`ResidualEnvConfig`, strict YAML) and what
+"""The configuration of CoopImpedanceResidual-v2 (and -v1, -v0) (:class:`ResidualEnvConfig`, strict YAML) and what
 follows from it alone: the episode's scenario (:func:`residual_scenario`) and the base controller
 (:func:`base_controller_config`, the adaptive baselines of :data:`ADAPTIVE_BASES`).
 
@@ -94,7 +94,7 @@ class CurriculumConfig:
 
 @dataclass(frozen=True)
 class ResidualEnvConfig:
-    """Configuration of CoopImpedanceResidual-v1 (see :mod:`coop_envs.agents.residual_env`); units SI.
+    """Configuration of CoopImpedanceResidual-v2 and -v1 (see :mod:`coop_envs.agents.residual_env`); units SI.
 
     ``arm_model``: the arms (``philips``, or ``panda`` / ``ur5`` with the ``[robots]`` extra) in their
     default layout; the base controller models them (``CascadeConfig.for_scene``). ``torque_scale``

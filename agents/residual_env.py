@@ -1,4 +1,4 @@
-"""CoopImpedanceResidual-v1: a learner modulates (or adds a residual to) the cascade controller.
+"""CoopImpedanceResidual-v2 (and -v1, -v0): a learner modulates (or adds a residual to) the cascade controller.
 
 This module holds the Gymnasium env, :class:`CoopImpedanceResidualEnv`; what it composes lives in the
 modules that own it, and every public name of those is importable from here too: the configuration
@@ -149,6 +149,10 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             registers ``"thesis"``, the thesis-literal cascade; ``-v1`` the default, ``"robust"``).
         rest_reset: the plant env's reset into the welds' rest state (``CoopImpedanceEnv``; ``-v0``
             registers False, the reset of CoopImpedance-v0).
+        default_reward_baseline: the reward baseline of a config that leaves ``reward_baseline`` unset
+            (None); ``CoopImpedanceResidual-v2`` registers ``"none"`` (no counterfactual twin), ``-v1`` and
+            ``-v0`` leave it None (counterfactual with a base). An explicit ``config.reward_baseline`` wins,
+            and a from-scratch config (``base: none``) keeps ``"none"``.
         render_mode: None, ``"rgb_array"`` or ``"human"``: the plant env's, one frame per decision.
     """
 
@@ -166,6 +170,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         arm_model: str | None = None,
         variant: Literal["robust", "thesis"] | None = None,
         rest_reset: bool = True,
+        default_reward_baseline: Literal["counterfactual", "none"] | None = None,
     ) -> None:
         if render_mode not in (None, *self.metadata["render_modes"]):
             modes = self.metadata["render_modes"]
@@ -176,6 +181,12 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             self.config = dataclasses.replace(self.config, arm_model=arm_model)
         if variant is not None:
             self.config = dataclasses.replace(self.config, variant=variant)
+        if default_reward_baseline not in (None, "counterfactual", "none"):
+            raise ConfigError("default_reward_baseline: expected 'counterfactual', 'none' or None, "
+                              f"got {default_reward_baseline!r}")
+        if default_reward_baseline is not None and self.config.reward_baseline is None and self.config.base != "none":
+            # the id's default (CoopImpedanceResidual-v2: "none") for a config that leaves reward_baseline unset
+            self.config = dataclasses.replace(self.config, reward_baseline=default_reward_baseline)
         cfg = self.config
         source = cfg.mismatch if mismatch is None else mismatch
         self.mismatch: MismatchConfig = source if isinstance(source, MismatchConfig) else load_mismatch(source)

@@ -1,4 +1,4 @@
-"""The learner's observation of CoopImpedanceResidual-v1: its layout (:func:`residual_observation_layout`,
+"""The learner's observation of CoopImpedanceResidual-v2 (-v1, -v0): its layout (:func:`residual_observation_layout`,
 the scale of every part), the plant's privileged features (:func:`privileged_features`) and
 :class:`ResidualObservation`, which assembles it from the plant env's observation and owns its state
 (the error integrals, the identification window). Every public name here is re-exported from

@@ -1,4 +1,4 @@
-"""Native vector envs: what ``gym.make_vec("CoopImpedanceResidual-v1", num_envs=N)`` (and the other ids) build.
+"""Native vector envs: what ``gym.make_vec("CoopImpedanceResidual-v2", num_envs=N)`` (and the other ids) build.
 
 :class:`CoopVectorEnv` is a Gymnasium :class:`~gymnasium.vector.VectorEnv` of N copies of one of the
 suite's envs in this process, with Gymnasium 1.x's autoreset (``AutoresetMode.NEXT_STEP``: the step
@@ -199,7 +199,7 @@ def _job(env: Any) -> tuple[Any, ...]:
 
 
 def make_residual_vector_env(num_envs: int = 1, **kwargs: Any) -> CoopResidualVectorEnv:
-    """The ``vector_entry_point`` of CoopImpedanceResidual-v0/v1: ``num_envs`` residual envs built with
+    """The ``vector_entry_point`` of CoopImpedanceResidual-v0/v1/v2: ``num_envs`` residual envs built with
     ``kwargs`` (the id's defaults and ``gym.make_vec``'s keyword arguments)."""
     from coop_envs.agents.residual_env import CoopImpedanceResidualEnv
 

@@ -1,9 +1,11 @@
 """coop-envs: Gymnasium environments for cooperative manipulation with impedance control.
 
-Importing the package registers ``CoopImpedance-v1`` and ``CoopImpedanceResidual-v1`` (the
+Importing the package registers ``CoopImpedance-v1`` and ``CoopImpedanceResidual-v2`` (the
 residual-RL env of ``coop_envs.agents.residual_env``; it needs no torch or stable-baselines3), and their
-previous versions ``-v0`` (docs/versioning.md: v1 resets into the welds' rest state, observes the ideal
-arms at one instant, and the residual env's base is the robust cascade), with Gymnasium's ``register``,
+previous versions (docs/versioning.md: ``CoopImpedance-v0``; ``CoopImpedanceResidual-v1``, whose reward
+is the improvement over a counterfactual base episode, v2's the plain tracking terms; ``-v0``: v1 resets
+into the welds' rest state, observes the ideal arms at one instant, and the residual env's base is the
+robust cascade), with Gymnasium's ``register``,
 the mechanism Gymnasium documents. Gymnasium 1.x has no plugin entry
 points, so a process that never imports the package (a ``SubprocVecEnv`` worker started with spawn or
 forkserver, a Ray worker) finds the ids through their module-qualified form,
@@ -25,11 +27,13 @@ __version__ = "0.1.0"
 _ENV = ("coop_envs.env:CoopImpedanceEnv", "coop_envs.agents.vector_env:make_vector_env")
 _RESIDUAL = ("coop_envs.agents.residual_env:CoopImpedanceResidualEnv",
              "coop_envs.agents.vector_env:make_residual_vector_env")
-# id -> ((entry point, vector entry point), the version's constructor defaults); the newest version takes
-# the class defaults. The vector entry point is what gym.make_vec uses by default (docs/envs/).
+# id -> ((entry point, vector entry point), the version's constructor defaults); CoopImpedance-v1 and
+# CoopImpedanceResidual-v1 take the class defaults, so that configs (which name no id) keep their meaning.
+# The vector entry point is what gym.make_vec uses by default (docs/envs/).
 ENV_IDS: dict[str, tuple[tuple[str, str], dict[str, object]]] = {
     "CoopImpedance-v1": (_ENV, {}),
     "CoopImpedance-v0": (_ENV, {"rest_reset": False, "same_instant_ee": False}),
+    "CoopImpedanceResidual-v2": (_RESIDUAL, {"default_reward_baseline": "none"}),
     "CoopImpedanceResidual-v1": (_RESIDUAL, {}),
     "CoopImpedanceResidual-v0": (_RESIDUAL, {"variant": "thesis", "rest_reset": False}),
 }

@@ -28,7 +28,8 @@ EARLY = dataclasses.replace(SHORT, limits=TerminationLimits(max_position_error=0
 
 
 @pytest.mark.parametrize(("env_id", "cls"), [
-    ("CoopImpedanceResidual-v1", CoopResidualVectorEnv), ("CoopImpedanceResidual-v0", CoopResidualVectorEnv),
+    ("CoopImpedanceResidual-v2", CoopResidualVectorEnv), ("CoopImpedanceResidual-v1", CoopResidualVectorEnv),
+    ("CoopImpedanceResidual-v0", CoopResidualVectorEnv),
     ("CoopImpedance-v1", CoopVectorEnv), ("CoopImpedance-v0", CoopVectorEnv),
 ])
 def test_make_vec_builds_the_native_vector_env(env_id: str, cls: type) -> None:
@@ -38,7 +39,7 @@ def test_make_vec_builds_the_native_vector_env(env_id: str, cls: type) -> None:
     assert type(venv) is cls
     assert venv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
     assert venv.observation_space.shape == (2, *venv.single_observation_space.shape)
-    assert venv.get_attr("rest_reset") == ((env_id.endswith("-v1"),) * 2)
+    assert venv.get_attr("rest_reset") == ((not env_id.endswith("-v0"),) * 2)
     assert type(gym.make_vec(env_id, num_envs=2, vectorization_mode="sync")) is gym.vector.SyncVectorEnv
     venv.close()
 

@@ -1,0 +1,36 @@
+"""The validation's action function (coop_envs.agents.evaluate.deterministic_actor) is SB3's
+``model.predict(obs, deterministic=True)[0]``, bit for bit, for PPO (clipped Gaussian mean) and SAC
+(squashed, unscaled), also after the model trained and with VecNormalize in front (policy_act)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from coop_envs.agents.evaluate import deterministic_actor, policy_act
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+
+@pytest.mark.parametrize("algorithm", [PPO, SAC])
+def test_deterministic_actor_is_predict_bit_for_bit(algorithm: type) -> None:
+    venv = VecNormalize(DummyVecEnv([lambda: gym.make("Pendulum-v1")]))
+    kwargs = {"n_steps": 32, "batch_size": 32, "n_epochs": 1} if algorithm is PPO else {"learning_starts": 24}
+    model = algorithm("MlpPolicy", venv, seed=0, device="cpu", **kwargs)
+    model.learn(32)  # trained weights, not the initial ones; the policy left in training mode by learn
+    if algorithm is PPO:  # means on both sides of the action bound [-2, 2], so that the clip acts
+        model.policy.action_net.bias.data += 2.0
+    rng = np.random.default_rng(0)
+    obs = rng.normal(0.0, 3.0, (200, 3)).astype(np.float32)
+    fast = deterministic_actor(model)
+    expected = [model.predict(o, deterministic=True)[0] for o in obs]
+    got = [fast(o) for o in obs]
+    assert all(e.shape == g.shape == (1,) and e.dtype == g.dtype and e.tobytes() == g.tobytes()
+               for e, g in zip(expected, got, strict=True))
+    if algorithm is PPO:
+        assert 0 < sum(float(e[0]) == 2.0 for e in expected) < len(expected)
+    vn = venv
+    vn.training = False
+    act, _ = policy_act(model, vn, None)
+    assert all(act(o).tobytes() == model.predict(vn.normalize_obs(o).astype(np.float32), deterministic=True)[0].tobytes()
+               for o in obs[:50])
