@@ -75,7 +75,8 @@ class TrainConfig:
     eval_episodes: int = 3  # per plant (nominal, eval_mismatch) and evaluation
     eval_mismatch: str = "randomized"  # training distribution used for the selection score
     harm_tolerance: float = 0.02  # admissible: nominal errors <= (1 + tol) x the base's
-    eval_process: bool = False  # run the do-no-harm validation in another process (agents.selection)
+    # the do-no-harm validation in another process (agents.selection); "auto": when a core is free at the start
+    eval_process: bool | Literal["auto"] = "auto"
     privileged_critic: bool = False  # PPO: the critic also sees the plant's parameters (agents.policies)
     fallback_sigma: float | None = None  # [std devs] base alone outside the training envelope (agents.fallback)
     role: Literal["agent", "teacher"] = "agent"  # teacher: the actor sees the plant's parameters (agents.rma)

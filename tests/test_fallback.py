@@ -127,6 +127,7 @@ def test_training_validates_with_the_fallback(tmp_path: Path) -> None:
         name="fb", algorithm="PPO", env=ResidualEnvConfig(mismatch="randomized", setpoint_channels=("wall",)),
         total_timesteps=64, n_envs=1, n_steps=32, batch_size=32, n_epochs=1, net_arch=(16,), normalize=True,
         eval_every=32, eval_episodes=1, checkpoint_every=64, progress_bar=False, fallback_sigma=1e-12,
+        eval_process=False,
     )
     train(cfg, tmp_path)
     curve = json.loads((tmp_path / "eval.json").read_text())

@@ -218,7 +218,7 @@ def test_do_no_harm_training_with_vecnormalize(tmp_path: Path) -> None:
         name="dnh", algorithm="PPO", env=ResidualEnvConfig(mismatch="randomized"),
         scenarios=("wall_all_loops", "free_motion_internal"), total_timesteps=128, n_envs=2, n_steps=32,
         batch_size=32, n_epochs=1, net_arch=(16,), normalize=True, eval_every=64, eval_episodes=1,
-        checkpoint_every=64, progress_bar=False,
+        checkpoint_every=64, progress_bar=False, eval_process=False,
     )
     path = train(cfg, tmp_path)
     curve = json.loads((tmp_path / "eval.json").read_text())

@@ -1,6 +1,7 @@
-"""The validation's action function (coop_envs.agents.evaluate.deterministic_actor) is SB3's
-``model.predict(obs, deterministic=True)[0]``, bit for bit, for PPO (clipped Gaussian mean) and SAC
-(squashed, unscaled), also after the model trained and with VecNormalize in front (policy_act)."""
+"""What makes training faster without changing what it learns: the validation's action function
+(coop_envs.agents.evaluate.deterministic_actor) is SB3's ``model.predict(obs, deterministic=True)[0]``, bit for
+bit, for PPO (clipped Gaussian mean) and SAC (squashed, unscaled), also after the model trained and with
+VecNormalize in front (policy_act); ``eval_process: auto`` resolves as documented."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from coop_envs.agents.evaluate import deterministic_actor, policy_act
+from coop_envs.agents.train import TrainConfig, validation_in_process
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
@@ -34,3 +36,16 @@ def test_deterministic_actor_is_predict_bit_for_bit(algorithm: type) -> None:
     act, _ = policy_act(model, vn, None)
     assert all(act(o).tobytes() == model.predict(vn.normalize_obs(o).astype(np.float32), deterministic=True)[0].tobytes()
                for o in obs[:50])
+
+
+def test_eval_process_auto_takes_another_process_only_when_a_core_is_free(monkeypatch: pytest.MonkeyPatch) -> None:
+    """True / False are kept; "auto" (the default): another process when at least two CPUs are usable and the
+    1-minute load average leaves one of them idle."""
+    auto = TrainConfig(name="t", algorithm="PPO")
+    assert auto.eval_process == "auto"
+    for cpus, load, expected in ((2, 0.5, True), (2, 1.2, False), (1, 0.0, False), (4, 2.9, True), (4, 3.1, False)):
+        monkeypatch.setattr("os.sched_getaffinity", lambda pid, n=cpus: set(range(n)))
+        monkeypatch.setattr("os.getloadavg", lambda v=load: (v, v, v))
+        assert validation_in_process(auto) is expected, (cpus, load)
+        for fixed in (True, False):
+            assert validation_in_process(TrainConfig(name="t", algorithm="PPO", eval_process=fixed)) is fixed
