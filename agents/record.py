@@ -2,10 +2,10 @@
 
 A dataset holds episodes of one classical controller (``cascade``, ``cascade_pi``, ``cascade_fid``,
 ``cascade_pi_fid``, ``cascade_mfid``, ``cascade_pi_mfid``: :data:`coop_envs.agents.residual_env.ADAPTIVE_BASES`)
-on ``CoopImpedanceResidual-v1`` configured as the from-scratch env at the physics rate
-(:func:`recording_config`: ``base: none``, ``residual: joint_torque``, one decision per 1 ms physics step,
-no history or identification features). Its action is the whole normalised joint torque the
-controller commands, so that the dataset pairs the learner's observation with the classical
+on ``CoopImpedanceResidual-v2`` (the newest id; with ``base: none`` the same env as v1) configured as the
+from-scratch env at the physics rate (:func:`recording_config`: ``base: none``, ``residual: joint_torque``,
+one decision per 1 ms physics step, no history or identification features). Its action is the whole
+normalised joint torque the controller commands, so that the dataset pairs the learner's observation with the classical
 controller's action, on any plant of the mismatch suite (a randomised mismatch draws each episode's
 plant from the episode's seed). The env's spec (id and keyword arguments) is stored with the dataset:
 ``dataset.recover_environment()`` rebuilds the env, and resetting it with an episode's seed and
@@ -39,7 +39,7 @@ from coop_envs.errors import CoopEnvsError
 from coop_envs.params import load_scene
 
 RECORD_POLICIES = tuple(ADAPTIVE_BASES)
-ENV_ID = "CoopImpedanceResidual-v1"
+ENV_ID = "CoopImpedanceResidual-v2"
 
 
 def recording_config(scenario: str, mismatch: str, arm_model: str, controller: str | None) -> dict[str, Any]:

@@ -34,8 +34,8 @@ def test_deterministic_actor_is_predict_bit_for_bit(algorithm: type) -> None:
     vn = venv
     vn.training = False
     act, _ = policy_act(model, vn, None)
-    assert all(act(o).tobytes() == model.predict(vn.normalize_obs(o).astype(np.float32), deterministic=True)[0].tobytes()
-               for o in obs[:50])
+    reference = [model.predict(vn.normalize_obs(o).astype(np.float32), deterministic=True)[0] for o in obs[:50]]
+    assert all(act(o).tobytes() == r.tobytes() for o, r in zip(obs[:50], reference, strict=True))
 
 
 def test_eval_process_auto_takes_another_process_only_when_a_core_is_free(monkeypatch: pytest.MonkeyPatch) -> None:
