@@ -114,6 +114,8 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         width, height: rendered image size (pixels).
         all_internal_wrench_definitions: also report definitions 2 (De Pascali, R29) and 3 (Erhart &
             Hirche, R26/R27) of the internal wrench in ``info`` (see :meth:`internal_wrench_definitions`).
+        fast: the compiled step and the settle's fast path at reset; False: the reference (NumPy)
+            step and settle, with the same bits.
         rest_reset: reset into the rest state of the soft welds (:meth:`CoopPhysics.settle`: the held
             object does not accelerate at t = 0); False: the v0 reset (unstrained welds under the holding
             torques, which accelerate the object at t = 0).
@@ -280,7 +282,7 @@ class CoopImpedanceEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         ph = self.physics
         ph.reset()
         mjwarnings.take()  # drop warnings of the previous episode
-        place_at_grasps(ph, self.scene, self._ik_arms, p_o, r_o, self.rest_reset)
+        place_at_grasps(ph, self.scene, self._ik_arms, p_o, r_o, self.rest_reset, self.fast)
         noise = self.sensor_noise
         self._bias[:] = np.tile(np.concatenate([noise.force_bias, noise.torque_bias]), self.n_arms)
         if noise.random_bias_std > 0:

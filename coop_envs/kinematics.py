@@ -83,10 +83,11 @@ def manipulability(jac: Array) -> float:
 
 
 def place_at_grasps(ph: CoopPhysics, scene: SceneParams, ik_arms: list[ArmModel], p_o: Array, r_o: Array,
-                    rest: bool) -> None:
+                    rest: bool, fast: bool = True) -> None:
     """Put the arms on their grasps of the object pose (p_o, r_o) (IK, elbow-down seeds; ideal EEs directly),
     velocities zero, and hold the object in static equilibrium (CoopImpedanceEnv.reset): with ``rest`` the
-    welds then settle into their rest deformation (:meth:`CoopPhysics.settle`), else they start unstrained."""
+    welds then settle into their rest deformation (:meth:`CoopPhysics.settle`, its fast path or with
+    ``fast=False`` its reference; the same bits), else they start unstrained."""
     frames = grasp_frames(scene, p_o, r_o)
     if scene.arm_model != "ideal":
         q = np.array(
@@ -105,6 +106,6 @@ def place_at_grasps(ph: CoopPhysics, scene: SceneParams, ik_arms: list[ArmModel]
     weight[:3] = scene.object.mass * np.asarray(scene.gravity)
     hold = -(grasp_pinv(grasp_matrix(ph.grasp_points() - p_o)) @ weight).reshape(scene.n_arms, 6)
     if rest:
-        ph.settle(hold)  # the welds' rest deformation: no acceleration at t = 0
+        ph.settle(hold, fast=fast)  # the welds' rest deformation: no acceleration at t = 0
     else:
         ph.hold_static(hold)
