@@ -173,9 +173,9 @@ class CoopPhysics:
             b = self._hold
             for i, (jacp, jacr, site, jac, dof, jac_dof_t, prod) in enumerate(b.arms):
                 mujoco.mj_jacSite(m, d, jacp, jacr, site)
-                np.take(jac, dof, axis=1, out=b.jac_dof[i])
+                jac.take(dof, axis=1, out=b.jac_dof[i])
                 np.matmul(jac_dof_t, wrenches[i], out=prod)
-            np.take(b.qfrc_bias, b.dof, out=b.bias)
+            b.qfrc_bias.take(b.dof, out=b.bias)
             np.add(b.bias, b.prod, out=b.tau)
             np.divide(b.tau, b.gear, out=b.ctrl)
         mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 1)
