@@ -21,6 +21,7 @@ from coop_envs.geometry import orientation_error
 from coop_envs.mjwarnings import DIVERGENCE_WARNING_TYPES
 from coop_envs.params import SceneParams, WallParams
 from coop_envs.scene import arm_joint_names, build_mjcf
+from coop_envs.settle import CompiledHold
 
 Array = NDArray[np.float64]
 
@@ -88,7 +89,6 @@ class CoopPhysics:
         self._wall_force = 0.0
         self._wrenches = np.zeros((n, 6))
         self._rot9 = np.zeros(9)
-        self._hold = _HoldBuffers(self)
 
     def set_scene(self, scene: SceneParams, object_position: Array, object_rotation: Array) -> None:
         """Change the plant's parameters in place: the model of ``scene`` (same arms, joints, welds and
@@ -153,33 +153,6 @@ class CoopPhysics:
         d.xfrc_applied[self.ee_bodies] = wrenches
         d.xfrc_applied[self.ee_bodies, :3] -= m.body_subtreemass[self.ee_bodies, None] * m.opt.gravity
 
-    def _hold_accelerations(self, wrenches: Array) -> None:
-        """:meth:`hold_static`'s commands and the accelerations under them, bit for bit, with MuJoCo's
-        partial pipeline and no allocation; sensors and the lazily evaluated quantities are NOT updated.
-
-        At fixed q and zero velocity the position and velocity stages (kinematics, inertia, constraints,
-        qfrc_bias) are what hold_static's first mj_forward computes and its second recomputes from the
-        same inputs; only the commands change between them, so the second is replaced by the actuation,
-        acceleration and constraint stages (mj_forwardSkip from mjSTAGE_VEL, sensors skipped). The
-        constraint solver's warm start is qacc_warmstart, which neither writes. The torques use the same
-        NumPy operations on buffers of the same layout (J_i^T h_i: the same BLAS gemv call), so the same bits.
-        """
-        m, d = self.model, self.data
-        mujoco.mj_fwdPosition(m, d)
-        mujoco.mj_fwdVelocity(m, d)
-        if self.ideal:
-            self._hold_ideal(wrenches)
-        else:
-            b = self._hold
-            for i, (jacp, jacr, site, jac, dof, jac_dof_t, prod) in enumerate(b.arms):
-                mujoco.mj_jacSite(m, d, jacp, jacr, site)
-                jac.take(dof, axis=1, out=b.jac_dof[i])
-                np.matmul(jac_dof_t, wrenches[i], out=prod)
-            b.qfrc_bias.take(b.dof, out=b.bias)
-            np.add(b.bias, b.prod, out=b.tau)
-            np.divide(b.tau, b.gear, out=b.ctrl)
-        mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 1)
-
     def settle(self, wrenches: Array, tol: float = 1e-10, accept: float = 1e-6, max_iter: int = 1000,
                fast: bool = True) -> int:
         """Relax the held state into the rest state of the soft welds, returning the iterations used.
@@ -198,37 +171,52 @@ class CoopPhysics:
         max |q_dd| is still above ``accept`` after ``max_iter`` iterations it warns, naming it.
 
         ``fast=False`` is the reference: every iteration is :meth:`hold_static` (two mj_forward calls).
-        ``fast=True`` evaluates the iterations with :meth:`_hold_accelerations` (the partial pipeline,
-        about half the physics and a third of the Python work) and ends with one mj_forward, which
-        recomputes the last iteration's state from the same inputs: the same MjData bit for bit and the
-        same iteration count (tests/test_settle.py).
+        ``fast=True`` evaluates the iterations with :class:`coop_envs.settle.CompiledHold` (MuJoCo's
+        partial pipeline, compiled: about half the physics, little Python) and ends with
+        one mj_forward, which recomputes the last iteration's state from the same inputs: the same MjData
+        bit for bit and the same iteration count (tests/test_settle.py). Where MuJoCo cannot be called
+        from compiled code (:func:`coop_envs.mjcall.mj_step_address`) it is the reference.
         """
         m, d = self.model, self.data
+        hold = self._fast_hold if fast else None
         qacc, qpos, qvel = d.qacc, d.qpos, d.qvel
         step = np.zeros(m.nv)
         tau = max(float(m.eq_solref[self.weld_ids, 0].min()), 2.0 * m.opt.timestep)  # MuJoCo's refsafe clamp
         h = 0.5 * tau
         best, best_k = math.inf, 0
+        if hold is not None:
+            if self.ideal:
+                self._hold_ideal(wrenches)  # the same applied wrenches at every q
+            hold.start(wrenches)
         for k in range(max_iter):
-            if fast:
-                self._hold_accelerations(wrenches)
-            else:
+            if hold is None:
                 self.hold_static(wrenches)
-            res = float(np.abs(qacc).max())
+                res = float(np.abs(qacc).max())
+            else:
+                res = hold.accelerations()
             if res < best:
                 best, best_k = res, k
             done = res < tol or (best < accept and k - best_k >= 50)
-            if fast and (done or k == max_iter - 1):
+            if hold is not None and (done or k == max_iter - 1):
                 mujoco.mj_forward(m, d)  # hold_static's closing mj_forward: the sensors of this state
             if done:
                 return k
-            np.multiply(qacc, h, out=step)
-            mujoco.mj_integratePos(m, qpos, step, h)
-            qvel[:] = 0.0
+            if hold is None:
+                np.multiply(qacc, h, out=step)
+                mujoco.mj_integratePos(m, qpos, step, h)
+                qvel[:] = 0.0
+            else:
+                hold.advance(h, k < max_iter - 1)
         if res >= accept:
             warnings.warn(f"settle: expected max |q_dd| < {accept:g} within {max_iter} iterations, got {res:.3g}; "
                           "the reset state is not fully at rest", stacklevel=2)
         return max_iter
+
+    @functools.cached_property
+    def _fast_hold(self) -> CompiledHold | None:
+        """The settle's compiled fast path for this physics (built at the first fast settle), None where
+        it is unavailable."""
+        return CompiledHold.of(self)
 
     def set_ideal_ee_poses(self, positions: Array, quats: Array) -> None:
         """Place the ideal end-effector bodies (free joints) at given world poses."""
@@ -376,23 +364,3 @@ class CoopPhysics:
         e = orientation_error(d.site_xmat[a].reshape(-1, 3, 3), d.site_xmat[b].reshape(-1, 3, 3))
         out[:, 1] = np.linalg.norm(e, axis=1)
         return out
-
-
-class _HoldBuffers:
-    """Preallocated arrays and MjData/MjModel views of :meth:`CoopPhysics._hold_accelerations` (one per
-    physics; MuJoCo's arrays never move, and set_scene and the motor gains write into them in place)."""
-
-    def __init__(self, ph: CoopPhysics) -> None:
-        m, d = ph.model, ph.data
-        n, nj = ph.arm_dof.shape
-        self.dof = np.ascontiguousarray(ph.arm_dof.ravel())
-        self.jac = np.zeros((n, 6, m.nv))
-        # J_i[:, dof_i] in the layout NumPy's fancy indexing gives (Fortran order), so that its transpose
-        # times h_i is the same BLAS call as hold_static's jac[:, dof].T @ wrenches[i]
-        self.jac_dof = [np.zeros((6, nj), order="F") for _ in range(n)]
-        self.prod = np.zeros(n * nj)
-        self.bias = np.zeros(n * nj)
-        self.tau = np.zeros(m.nu)
-        self.qfrc_bias, self.ctrl, self.gear = d.qfrc_bias, d.ctrl, m.actuator_gear[:, 0]
-        self.arms = [(self.jac[i, :3], self.jac[i, 3:], int(ph.arm_sites[i]), self.jac[i], ph.arm_dof[i],
-                      self.jac_dof[i].T, self.prod[nj * i : nj * i + nj]) for i in range(n)]

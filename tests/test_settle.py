@@ -103,6 +103,7 @@ def test_fast_settle_is_the_reference_byte_for_byte(arm_model: str, plant: str,
         states.append(a["qpos"])
         assert np.abs(fast.physics.data.qacc).max() < 1e-6
     assert len(set(states)) == len(SEEDS)
+    assert fast.physics._fast_hold is not None  # the compiled path ran, not the reference in its place
     assert [f for f, _ in settle_calls] == [False, True] * len(SEEDS)
     counts = [k for _, k in settle_calls]
     assert counts[0::2] == counts[1::2] and min(counts) > 10
