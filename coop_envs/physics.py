@@ -172,10 +172,12 @@ class CoopPhysics:
 
         ``fast=False`` is the reference: every iteration is :meth:`hold_static` (two mj_forward calls).
         ``fast=True`` evaluates the iterations with :class:`coop_envs.settle.CompiledHold` (MuJoCo's
-        partial pipeline, compiled: about half the physics, little Python) and ends with
-        one mj_forward, which recomputes the last iteration's state from the same inputs: the same MjData
-        bit for bit and the same iteration count (tests/test_settle.py). Where MuJoCo cannot be called
-        from compiled code (:func:`coop_envs.mjcall.mj_step_address`) it is the reference.
+        partial pipeline, compiled) and ends with one mj_forward, which recomputes the last iteration's
+        state from the same inputs: the same MjData bit for bit and the same iteration count
+        (tests/test_settle.py). A reset of the default residual env took 7.3-7.7 ms of CPU with the
+        reference settle and takes 3.4-3.5 ms with the fast one (``coop-envs bench``, docs/benchmarks.md).
+        Where MuJoCo cannot be called from compiled code (:func:`coop_envs.mjcall.mj_step_address`) it
+        is the reference.
         """
         m, d = self.model, self.data
         hold = self._fast_hold if fast else None
