@@ -44,8 +44,9 @@ def _env(arm_model: str, plant: PlantMismatch, **kwargs: Any) -> CoopImpedanceEn
     return env
 
 
-# The constraint Jacobian's sparse structure (MuJoCo's XNV arena fields): allocated but never written
-# with a dense Jacobian (these models: nv < 60), so they hold whatever the arena's memory held before.
+# The constraint Jacobian's sparse structure (MuJoCo's XNV arena fields): allocated but not written with
+# a dense Jacobian (these models: nv < 60), so they hold whatever the arena's memory held before; after
+# other tests, two reference envs' first resets differ in them too.
 SPARSE_ONLY = {f"efc_{m}_{f}" for m in ("J", "Y", "AR") for f in ("rownnz", "rowadr", "colind")} | {"efc_J_rowsuper"}
 
 
