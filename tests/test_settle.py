@@ -163,3 +163,14 @@ def test_episodes_are_unchanged_by_the_fast_settle(env_id: str, kwargs: dict[str
     assert len(fast) == len(reference) > 100
     for a, b in zip(fast, reference, strict=True):
         np.testing.assert_equal(a, b)
+
+
+def test_fast_settle_falls_back_to_the_reference_without_compiled_mujoco(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where MuJoCo's functions cannot be called from compiled code (no library of the bindings' version),
+    a fast env's settle is the reference path, with the reference's state."""
+    monkeypatch.setattr("coop_envs.settle.mj_function_address", lambda name: None)
+    envs = [_env("philips", PLANTS["nominal"], fast=f) for f in (False, True)]
+    for env in envs:
+        env.reset(seed=5)
+    assert envs[1].physics._fast_hold is None
+    _assert_same_state(*(_state(e.physics.model, e.physics.data) for e in envs))
