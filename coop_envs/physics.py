@@ -109,6 +109,13 @@ class CoopPhysics:
             setattr(m.stat, name, getattr(new.stat, name))
         self.scene = scene
 
+    def __getstate__(self) -> dict[str, object]:
+        """The physics without the settle's compiled fast path, which holds this MjData's address and views
+        of its arrays (a copy builds its own at its first fast settle)."""
+        state = dict(self.__dict__)
+        state.pop("_fast_hold", None)
+        return state
+
     # --- state -----------------------------------------------------------------------------------
     def reset(self) -> None:
         """Default state, warning counters cleared."""

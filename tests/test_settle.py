@@ -5,6 +5,7 @@ array, the solver statistics and warnings, and the iteration count; and whole ep
 from __future__ import annotations
 
 import dataclasses
+import pickle
 from typing import Any
 
 import gymnasium as gym
@@ -174,3 +175,19 @@ def test_fast_settle_falls_back_to_the_reference_without_compiled_mujoco(monkeyp
         env.reset(seed=5)
     assert envs[1].physics._fast_hold is None
     _assert_same_state(*(_state(e.physics.model, e.physics.data) for e in envs))
+
+
+def test_a_pickled_env_settles_on_its_own_mujoco_data() -> None:
+    """An env pickled after a fast settle (as for a worker process) settles its copy's MjData, not the
+    original's: the copy's resets are the reference's, and the original's state is untouched."""
+    ref = _env("philips", PLANTS["nominal"], fast=False)
+    env = _env("philips", PLANTS["nominal"], fast=True)
+    env.reset(seed=1)
+    before = _state(env.physics.model, env.physics.data)
+    copy = pickle.loads(pickle.dumps(env))
+    for seed in (4, 6):
+        ref.reset(seed=seed)
+        copy.reset(seed=seed)
+        _assert_same_state(_state(ref.physics.model, ref.physics.data), _state(copy.physics.model, copy.physics.data))
+    assert copy.physics._fast_hold is not None and copy.physics._fast_hold is not env.physics._fast_hold
+    _assert_same_state(before, _state(env.physics.model, env.physics.data))
