@@ -120,7 +120,7 @@ class CompiledHold:
         self.step = np.zeros(m.nv)
         self.qfrc_bias, self.ctrl, self.gear = d.qfrc_bias, d.ctrl, m.actuator_gear[:, 0]
         self.qacc, self.qpos, self.qvel = d.qacc, d.qpos, d.qvel
-        self.wrenches: list[NDArray[np.float64]] = []
+        self.products: list[tuple[NDArray[np.float64], ...]] = []  # (J_i[:, dof_i]^T, h_i, out) per arm
 
     @classmethod
     def of(cls, ph: CoopPhysics) -> CompiledHold | None:
@@ -133,13 +133,14 @@ class CompiledHold:
 
     def start(self, wrenches: NDArray[np.float64]) -> None:
         """A settle holding ``wrenches`` (n, 6) begins: the first iteration's position and velocity stages."""
-        self.wrenches = [wrenches[i] for i in range(self.dof.shape[0])] if self.dof.shape[1] else []
+        n, nj = self.dof.shape
+        self.products = [(self.jac_dof_t[i], wrenches[i], self.prod[i]) for i in range(n)] if nj else []
         prepare(self.fn, self.m, self.d, self.sites, self.dof, self.jac, self.jac_dof_t, self.qfrc_bias, self.bias)
 
     def accelerations(self) -> float:
         """The holding commands at the current q and the accelerations under them: max |q_dd|."""
-        for i, h in enumerate(self.wrenches):
-            np.matmul(self.jac_dof_t[i], h, out=self.prod[i])
+        for jac_dof_t, h, out in self.products:
+            np.matmul(jac_dof_t, h, out=out)
         return float(accelerations(self.fn, self.m, self.d, self.skipstage, self.bias, self.prod_flat, self.gear,
                                    self.ctrl, self.qacc))
 
