@@ -182,7 +182,7 @@ class CoopPhysics:
         partial pipeline, compiled) and ends with one mj_forward, which recomputes the last iteration's
         state from the same inputs: the same MjData bit for bit and the same iteration count
         (tests/test_settle.py). A reset of the default residual env took 7.3-7.7 ms of CPU with the
-        reference settle and takes 3.4-3.5 ms with the fast one (``coop-envs bench``, docs/benchmarks.md).
+        reference settle and takes 3.0-3.5 ms with the fast one (``coop-envs bench``, docs/benchmarks.md).
         Where MuJoCo cannot be called from compiled code (:func:`coop_envs.mjcall.mj_step_address`) it
         is the reference.
         """
