@@ -30,6 +30,8 @@ import numpy as np
 import pinocchio as pin
 from coop_envs.baselines.config import CascadeConfig
 from coop_envs.baselines.kernel import (
+    FF_DESIRED_CONTACT,
+    FF_DESIRED_INTERNAL,
     FORM_CORRECTED,
     FORM_MEASURED,
     FORM_MODEL,
@@ -77,6 +79,7 @@ from coop_envs.baselines.kernel import (
     G_SEL,
     G_SO,
     IP_CONTACT,
+    IP_FEEDFORWARD,
     IP_FLOOR_GRASP,
     IP_FORM,
     IP_FRAME,
@@ -119,6 +122,8 @@ Array = NDArray[np.float64]
 _FORMS = {"model": FORM_MODEL, "measured": FORM_MEASURED, "corrected": FORM_CORRECTED}
 _FRAMES = {"hand": FRAME_HAND, "world": FRAME_WORLD, "retune": FRAME_RETUNE}
 _FLOOR_MODES = {"none": 0, "stiffness": 1, "all": 2}
+_FEEDFORWARDS = {"measured": 0, "desired_internal": FF_DESIRED_INTERNAL, "desired_contact": FF_DESIRED_CONTACT,
+                 "desired": FF_DESIRED_INTERNAL | FF_DESIRED_CONTACT}
 _OBS_OFFSETS = {
     IP_Q: "q", IP_QD: "qd", IP_WRENCH: "wrench", IP_OBJ_POS: "object_pos", IP_OBJ_QUAT: "object_quat",
     IP_CONTACT: "contact_force", IP_REF_POS: "ref_pos", IP_REF_ROT: "ref_rot", IP_REF_VEL: "ref_vel",
@@ -207,6 +212,7 @@ class CascadeController:
         ip[IP_FRAME] = _FRAMES[cfg.internal.frame]
         ip[IP_LOG] = cfg.orientation_error == "log"
         ip[IP_FLOOR_GRASP] = _FLOOR_MODES[cfg.motion.joint_floor_consistent]
+        ip[IP_FEEDFORWARD] = _FEEDFORWARDS[cfg.motion.wrench_feedforward]
         return ip
 
     def _float_params(self) -> Array:

@@ -50,6 +50,14 @@ class MotionLoopConfig:
     # Lambda_i the model's EE inertia), which squeeze nothing; its answer to the hands' errors relative to
     # each other is kept (docs/robust_base.md).
     joint_floor_consistent: Literal["none", "stiffness", "all"] = "none"
+    # The wrench h_ff of the feedforward tau += J^T h_ff (T3.19). "measured": the measured wrenches (the
+    # thesis's). With a plant motor gain g the plant applies g J^T h, so (g - 1) of the measured wrench is fed
+    # back positively through the stiff grasp and the wall (docs/robust_base.md, "Motor gain errors").
+    # "desired_internal": their internal part (I - G^+ G) h replaced by the desired internal wrench;
+    # "desired_contact": the measured contact force in their net part replaced by the object loop's desired one,
+    # the difference distributed dynamically consistently (Lambda_i G_i^T a_o, as the consistent floor: every EE
+    # accelerated as one rigid body); "desired": both.
+    wrench_feedforward: Literal["measured", "desired_internal", "desired_contact", "desired"] = "measured"
 
     def __post_init__(self) -> None:
         _pd("motion.kp", self.kp)
@@ -61,6 +69,9 @@ class MotionLoopConfig:
         if self.joint_floor_consistent not in ("none", "stiffness", "all"):
             raise ConfigError("motion.joint_floor_consistent: expected 'none', 'stiffness' or 'all', got "
                               f"{self.joint_floor_consistent!r}")
+        if self.wrench_feedforward not in ("measured", "desired_internal", "desired_contact", "desired"):
+            raise ConfigError("motion.wrench_feedforward: expected 'measured', 'desired_internal', 'desired_contact'"
+                              f" or 'desired', got {self.wrench_feedforward!r}")
 
 
 
@@ -336,13 +347,17 @@ ROBUST_REFERENCE_BOUND = (0.1, 0.5)  # [m], [rad]
 # floor's nominal internal-wrench excess, and k raised to 2 N m/rad, which restores the wrist's torque margin
 # (0.43 -> 0.74 N m); it costs friction dose (0.41 -> 0.09 N m s/rad).
 CONSISTENT_JOINT_FLOOR = (2.0, 0.03)  # [N m/rad], [N m s/rad]
-VARIANTS = ("robust", "thesis", "robust-consistent")
+# "robust-contact-ff" (an option, not the default; docs/robust_base.md, "Motor gain errors"): robust with the
+# contact force fed forward as desired, not as measured (wrench_feedforward "desired_contact"), which removes the
+# positive feedback (g - 1) f_contact of a plant motor gain g through the wall.
+VARIANTS = ("robust", "thesis", "robust-consistent", "robust-contact-ff")
 
 
 def controller_variant(config: CascadeConfig, variant: str) -> CascadeConfig:
     """``config`` as ``variant``: ``"thesis"`` = unchanged (the thesis-literal loops), ``"robust"`` = with the
     log-map orientation error, the joint-space floor and the internal-reference bound (ROBUST_*),
-    ``"robust-consistent"`` = robust with the consistent floor (CONSISTENT_JOINT_FLOOR)."""
+    ``"robust-consistent"`` = robust with the consistent floor (CONSISTENT_JOINT_FLOOR),
+    ``"robust-contact-ff"`` = robust with the desired contact force fed forward (wrench_feedforward)."""
     if variant == "thesis":
         return config
     if variant not in VARIANTS:
@@ -351,6 +366,8 @@ def controller_variant(config: CascadeConfig, variant: str) -> CascadeConfig:
     k, d = CONSISTENT_JOINT_FLOOR if consistent else ROBUST_JOINT_FLOOR
     motion = dataclasses.replace(config.motion, joint_stiffness=k, joint_damping=d,
                                  joint_floor_consistent="all" if consistent else config.motion.joint_floor_consistent)
+    if variant == "robust-contact-ff":
+        motion = dataclasses.replace(motion, wrench_feedforward="desired_contact")
     return dataclasses.replace(
         config,
         orientation_error="log",

@@ -65,7 +65,12 @@ IP_OBJECT_ON, IP_FORM, IP_INTERNAL_ON, IP_FRAME, IP_LOG = 16, 17, 18, 19, 20  # 
 # consistent (_consistent_floor, after every arm's torques are known; MotionLoopConfig.joint_floor_consistent):
 # 0 off, 1 its stiffness's, 2 its stiffness's and damping's.
 IP_FLOOR_GRASP = 21
-IP_SIZE = 22
+# IP_FEEDFORWARD: the wrench h_ff fed forward as J^T h_ff (MotionLoopConfig.wrench_feedforward), bits: 0 = the
+# measured wrenches (T3.19); FF_DESIRED_INTERNAL: their internal part replaced by the desired internal wrench;
+# FF_DESIRED_CONTACT: the measured contact force in their net part replaced by the object loop's desired one.
+IP_FEEDFORWARD = 22
+IP_SIZE = 23
+FF_DESIRED_INTERNAL, FF_DESIRED_CONTACT = 1, 2
 FORM_MODEL, FORM_MEASURED, FORM_CORRECTED = 0, 1, 2
 FRAME_HAND, FRAME_WORLD, FRAME_RETUNE = 0, 1, 2
 
@@ -747,6 +752,7 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
     retune = ip[IP_FRAME] == FRAME_RETUNE
     floor = fp[FP_JK] > 0.0 or fp[FP_JD] > 0.0
     floor_grasp = floor and ip[IP_FLOOR_GRASP] != 0  # the consistent floor needs M(q) every step
+    ff_contact = (ip[IP_FEEDFORWARD] & FF_DESIRED_CONTACT) != 0  # and so does the consistent contact feedforward
 
     # 1. The controller's arm model at the measured state.
     for i in range(n):
@@ -756,7 +762,7 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
         chain_jacobian(wk, st.p[i], st.jac[i])
         chain_velocities(wk, qd, st.p[i], st.jdq[i])
         chain_link_inertias(ch, wk)
-        if first or retune or nj != 6 or floor_grasp:
+        if first or retune or nj != 6 or floor_grasp or ff_contact:
             chain_crba(ch, wk, st.mm[i])
 
     if first:
@@ -835,6 +841,7 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
     f_meas = ob[ip[IP_CONTACT] + 2]
     form = ip[IP_FORM]
     log = ip[IP_LOG] != 0
+    f_ff = f_c  # the contact force fed forward with FF_DESIRED_CONTACT: the object loop's f_d when it runs
     if ip[IP_OBJECT_ON] != 0:
         od_p, od_r, od_v, od_w = _row(st.tp, SLOT_OD), _mat(st.tr[SLOT_OD]), _row(st.tv, SLOT_OD), _row(st.tw, SLOT_OD)
         dxr, lm, ld, dvr = orientation_terms(log, od_r, rc, od_w, wc)
@@ -847,6 +854,7 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
             f_d = s_env * pen_d + b_env * od_v[2] if pen_d > 0.0 else 0.0
             if form == FORM_CORRECTED:
                 f_d += st.sc[0]
+        f_ff = f_d
         df = f_c - f_d
         dd = st.sv[1]
         for k in range(3):
@@ -885,6 +893,25 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
     # Link-mass compensation (certainty equivalence on the regressor RNEA_model), in free motion and in
     # contact: the model's inverse dynamics times 1 + m (m of _mass_compensation, held with the estimates).
     mass = st.fid_mass[0]
+
+    # The feedforward's contact-force replacement dw = [0, 0, f_ff - f_meas, 0, 0, 0] (object wrench; the wall's
+    # normal force acts along z through the object's centre), distributed dynamically consistently: arm i's
+    # share Lambda_i G_i^T a_o, a_o = (sum_j G_j Lambda_j G_j^T)^-1 dw (st.sv[1]; Lambda_i in st.floor_m[i, 0]),
+    # which accelerates every EE as one rigid body and so squeezes nothing.
+    ffm = ip[IP_FEEDFORWARD]
+    if ffm & FF_DESIRED_CONTACT:
+        big, y = st.sm[4], st.sv[1]
+        for r in range(6):
+            y[r] = 0.0
+            for c in range(6):
+                big[r, c] = 0.0
+        for i in range(n):
+            lam = st.floor_m[i, 0]
+            lam[:, :] = _arm_metric(st, i, nj, True)
+            _add_ggt((st.p[i, 0] - p_o[0], st.p[i, 1] - p_o[1], st.p[i, 2] - p_o[2]), lam, big, st.sv[9], st.sv[8])
+        if cholesky(big, 6) > 0.0:
+            y[2] = f_ff - f_meas
+            cholesky_solve(big, y, y, 6)
 
     singular = 0
     kp, kv = g6[G_KP], g6[G_KV]
@@ -1001,10 +1028,21 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
                 lu_solve(lu, st.piv, vel, dqd, 6)
             else:
                 _damped(jac, vel, dqd, lam2, st, nj)
+        hff = st.sv[8]  # the fed-forward wrench (IP_FEEDFORWARD)
+        for r in range(6):
+            hff[r] = ob[owr + 6 * i + r]
+        if ffm & FF_DESIRED_INTERNAL:
+            for k in range(6):
+                hff[k] += mod[m_hint + 6 * i + k] + ob[ip[IP_REF_HINT] + 6 * i + k] + st.hoff[i, k] - st.hint[i, k]
+        if ffm & FF_DESIRED_CONTACT:
+            va, lam = _grasp_t((st.p[i, 0] - p_o[0], st.p[i, 1] - p_o[1], st.p[i, 2] - p_o[2]), st.sv[1]), st.floor_m[i, 0]
+            for r in range(6):
+                hff[r] += (lam[r, 0] * va[0] + lam[r, 1] * va[1] + lam[r, 2] * va[2] + lam[r, 3] * va[3]
+                           + lam[r, 4] * va[4] + lam[r, 5] * va[5])
         for a in range(nj):
             acc = 0.0
             for r in range(6):
-                acc += jac[r, a] * ob[owr + 6 * i + r]
+                acc += jac[r, a] * hff[r]
             if mass != 0.0:
                 tq[a] *= 1.0 + mass
             tq[a] += acc + mod[m_tau + i * nj + a]

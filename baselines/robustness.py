@@ -7,7 +7,8 @@ thing added that the controller does not model:
   from the first step on, both signs); the largest magnitude the controller survives (episode not
   ended early), by bisection;
 - :func:`friction_dose`: viscous friction b [N m s/rad] in every plant joint; the smallest b that ends
-  an episode, by bisection.
+  an episode, by bisection;
+- :func:`gain_margin`: a uniform plant motor gain g = 1 +- e on every joint; the largest e survived, by bisection.
 
 :func:`discrete_joint_radius` is the stated method behind the robust variant's joint-space floor
 (:data:`coop_envs.baselines.config.ROBUST`): the spectral radius of one joint's discrete closed loop
@@ -116,6 +117,27 @@ def friction_dose(config: CascadeConfig, scenario: str, arm_model: str | None, m
     return _bisect(survives, max_damping, tol)
 
 
+def gain_margin(config: CascadeConfig, scenario: str, arm_model: str | None, max_error: float, tol: float,
+                seed: int = 0) -> float:
+    """The largest error e of a uniform plant motor gain (MuJoCo ``actuator_gear``: every joint of every arm applies
+    g times the commanded torque) that ``config`` survives on ``scenario`` with g = 1 + e and with g = 1 - e, up to
+    ``max_error`` (< 1), to ``tol``."""
+    env = CoopImpedanceEnv(scenario=scenario, arm_model=arm_model)
+    gear = env.physics.model.actuator_gear
+
+    def survives(e: float) -> bool:
+        for g in (1.0 + e, 1.0 - e):
+            gear[:, 0] = g
+            if _episode(env, config, None, 0.0, seed).ended:
+                return False
+        return True
+
+    try:
+        return _bisect(survives, max_error, tol)
+    finally:
+        env.close()
+
+
 def nominal_windup(config: CascadeConfig, scenario: str, arm_model: str | None, seed: int = 0) -> Outcome:
     """One nominal episode (no added torque)."""
     env = CoopImpedanceEnv(scenario=scenario, arm_model=arm_model)
@@ -150,11 +172,13 @@ def discrete_joint_radius(inertia: float, config: CascadeConfig, delay: int, dt:
 # floor not made consistent (same k, d) (the ablations of ``coop-envs robustness --variant``): isolates what
 # each option contributes.
 ABLATIONS = ("robust-no-log", "robust-no-floor", "robust-no-bound", "robust-plain-floor")
-VARIANT_CHOICES = ("thesis", "robust", "robust-consistent", *ABLATIONS)
+VARIANT_CHOICES = ("thesis", "robust", "robust-consistent", "robust-contact-ff", *ABLATIONS)
+MAX_GAIN_ERROR = 0.5  # [-], the largest motor gain error the gain margin tries (g in [0.5, 1.5])
 
 
 def variant_config(base: CascadeConfig, name: str) -> CascadeConfig:
-    """``base`` as a :data:`VARIANT_CHOICES` entry: ``thesis``, ``robust``, ``robust-consistent`` or an ablation."""
+    """``base`` as a :data:`VARIANT_CHOICES` entry: ``thesis``, ``robust``, ``robust-consistent``,
+    ``robust-contact-ff`` or an ablation."""
     rob = controller_variant(base, "robust")
     if name not in ABLATIONS:
         return controller_variant(base, name)
@@ -170,8 +194,8 @@ def variant_config(base: CascadeConfig, name: str) -> CascadeConfig:
 
 def robustness_table(variants: dict[str, CascadeConfig], scenario: str, arm_model: str | None, max_torque: float,
                      max_damping: float, tol: float, seed: int) -> dict[str, dict[str, object]]:
-    """Per variant: the torque margin of every joint of every arm, the friction dose, and the nominal
-    episode's windup (the rows of ``coop-envs robustness``)."""
+    """Per variant: the torque margin of every joint of every arm, the friction dose, the motor gain margin
+    (:func:`gain_margin`, up to MAX_GAIN_ERROR) and the nominal episode's windup (the rows of ``coop-envs robustness``)."""
     from tqdm import tqdm
 
     env = CoopImpedanceEnv(scenario=scenario, arm_model=arm_model)
@@ -185,6 +209,7 @@ def robustness_table(variants: dict[str, CascadeConfig], scenario: str, arm_mode
         out[name] = {
             "torque_margin": margins,
             "friction_dose": friction_dose(cfg, scenario, arm_model, max_damping, tol, seed),
+            "gain_margin": gain_margin(cfg, scenario, arm_model, MAX_GAIN_ERROR, tol, seed),
             "nominal_windup_rad": nominal.windup,
             "nominal_windup_m": nominal.windup_position,
             "nominal_ended": nominal.ended,
@@ -212,7 +237,8 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         for j in range(nj):
             cells = "  ".join(f"{table[v]['torque_margin'][i][j]:>15.3g}" for v in names)  # type: ignore[index]
             print(f"{f'arm {i} joint {j + 1}':>26}  {cells}")
-    for key, label in (("friction_dose", "friction dose [N m s/rad]"), ("nominal_windup_rad", "nominal windup [rad]"),
+    for key, label in (("friction_dose", "friction dose [N m s/rad]"), ("gain_margin", "motor gain error, 1 +- [-]"),
+                       ("nominal_windup_rad", "nominal windup [rad]"),
                        ("nominal_windup_m", "nominal windup [m]")):
         print(f"{label:>26}  " + "  ".join(f"{table[v][key]:>15.3g}" for v in names))
     out = Path(args.out)

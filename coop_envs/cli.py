@@ -561,16 +561,19 @@ def build_parser() -> argparse.ArgumentParser:
         help="the cascade's margins against unmodelled joint torques and friction (thesis vs robust)",
         description=(
             "Per joint of every arm, the largest constant unmodelled torque (both signs) the cascade survives "
-            "on a scenario, and the plant joint friction at which it breaks, by bisection; for the "
+            "on a scenario, the plant joint friction at which it breaks and the largest uniform motor gain error "
+            "(1 +- e) it survives, by bisection; for the "
             "thesis-literal and the robust variant (coop_envs.baselines.robustness). Writes robustness.json."
         ),
     )
     p.add_argument("--scenario", default="wall_all_loops", help="scenario name or YAML path (default %(default)s)")
     p.add_argument("--controller", default=None, help="controller config (default: the scenario's)")
-    p.add_argument("--variant", nargs="+", choices=("thesis", "robust", "robust-consistent", "robust-no-log",
-                                                      "robust-no-floor", "robust-no-bound", "robust-plain-floor"),
+    p.add_argument("--variant", nargs="+", choices=("thesis", "robust", "robust-consistent", "robust-contact-ff",
+                                                      "robust-no-log", "robust-no-floor", "robust-no-bound",
+                                                      "robust-plain-floor"),
                    default=["thesis", "robust"],
-                   help="controller variants: thesis, robust, robust-consistent (docs/robust_base.md), or robust "
+                   help="controller variants: thesis, robust, robust-consistent, robust-contact-ff "
+                        "(docs/robust_base.md), or robust "
                         "with one option returned to the thesis's (robust-no-log, robust-no-floor, robust-no-bound), "
                         "or robust-consistent with the plain floor (robust-plain-floor) (default: thesis robust)")
     p.add_argument("--max-torque", type=positive_float, default=5.0, metavar="NM",
