@@ -48,6 +48,7 @@ from coop_envs.baselines.kernel import (
     FP_FID_MINFO,
     FP_FID_MJOINTS,
     FP_FID_MMAX,
+    FP_FF_ALPHA,
     FP_FID_P0,
     FP_FRIC_B,
     FP_FRIC_C,
@@ -238,6 +239,8 @@ class CascadeController:
         fp[FP_FID_MJOINTS] = fid.mass_min_joints
         fp[FP_JK], fp[FP_JD] = cfg.motion.joint_stiffness, cfg.motion.joint_damping
         fp[FP_RB_T], fp[FP_RB_R] = cfg.internal.reference_bound
+        fh = cfg.motion.contact_feedforward_split_hz
+        fp[FP_FF_ALPHA] = 0.0 if fh == 0 else 1.0 - math.exp(-2.0 * math.pi * fh * cfg.timestep)
         return fp
 
     def _gain_rows(self) -> Array:

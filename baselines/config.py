@@ -58,11 +58,15 @@ class MotionLoopConfig:
     # the difference distributed dynamically consistently (Lambda_i G_i^T a_o, as the consistent floor: every EE
     # accelerated as one rigid body); "desired": both.
     wrench_feedforward: Literal["measured", "desired_internal", "desired_contact", "desired"] = "measured"
+    # With "desired_contact"/"desired": the cutoff [Hz] of a first-order low-pass on the contact-force replacement
+    # whose output is distributed statically (by G^+, no internal part: balanced by the grasp when the wall blocks
+    # the motion), the rest dynamically consistently as above; 0 = all of it consistently.
+    contact_feedforward_split_hz: float = 0.0
 
     def __post_init__(self) -> None:
         _pd("motion.kp", self.kp)
         _pd("motion.kv", self.kv)
-        for name in ("joint_stiffness", "joint_damping"):
+        for name in ("joint_stiffness", "joint_damping", "contact_feedforward_split_hz"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ConfigError(f"motion.{name}: expected a finite number >= 0, got {v}")
@@ -349,7 +353,10 @@ ROBUST_REFERENCE_BOUND = (0.1, 0.5)  # [m], [rad]
 CONSISTENT_JOINT_FLOOR = (2.0, 0.03)  # [N m/rad], [N m s/rad]
 # "robust-contact-ff" (an option, not the default; docs/robust_base.md, "Motor gain errors"): robust with the
 # contact force fed forward as desired, not as measured (wrench_feedforward "desired_contact"), which removes the
-# positive feedback (g - 1) f_contact of a plant motor gain g through the wall.
+# positive feedback (g - 1) f_contact of a plant motor gain g through the wall; the replacement's part below
+# 0.5 Hz distributed statically (of 0, 0.2, 0.5 and 2 Hz the one whose nominal internal-wrench RMS, seeds
+# 1000-1019, is within 1% of robust's; all consistently: +13%).
+CONTACT_FF_SPLIT_HZ = 0.5  # [Hz]
 VARIANTS = ("robust", "thesis", "robust-consistent", "robust-contact-ff")
 
 
@@ -367,7 +374,8 @@ def controller_variant(config: CascadeConfig, variant: str) -> CascadeConfig:
     motion = dataclasses.replace(config.motion, joint_stiffness=k, joint_damping=d,
                                  joint_floor_consistent="all" if consistent else config.motion.joint_floor_consistent)
     if variant == "robust-contact-ff":
-        motion = dataclasses.replace(motion, wrench_feedforward="desired_contact")
+        motion = dataclasses.replace(motion, wrench_feedforward="desired_contact",
+                                     contact_feedforward_split_hz=CONTACT_FF_SPLIT_HZ)
     return dataclasses.replace(
         config,
         orientation_error="log",

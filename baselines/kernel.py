@@ -87,7 +87,10 @@ FP_FID_DM, FP_FID_MMAX, FP_FID_MINFO, FP_FID_MJOINTS = 23, 24, 25, 26
 # Joint-space stiffness/damping floor [N m/rad, N m s/rad] of the motion loop and the internal loop's
 # reference bound [m, rad] (0 = unbounded) (MotionLoopConfig.joint_floor, InternalLoopConfig.reference_bound).
 FP_JK, FP_JD, FP_RB_T, FP_RB_R = 27, 28, 29, 30
-FP_SIZE = 31
+# FF_DESIRED_CONTACT's split: the per-step factor of the low-pass whose output is distributed statically (by G^+),
+# the rest dynamically consistently (0: all of it consistently) (MotionLoopConfig.contact_feedforward_split_hz).
+FP_FF_ALPHA = 31
+FP_SIZE = 32
 
 # --- Rows of KernelParams.g6 (diagonals of 6x6 gains). ---
 G_KP, G_KV, G_SEL, G_SO, G_BO, G_DOINV, G_S0, G_B0 = 0, 1, 2, 3, 4, 5, 6, 7
@@ -117,7 +120,7 @@ STATE_FIELDS = (
     "ob", "tp", "tr", "tv", "tw", "ta", "tdw", "grasp_r", "grasp_rot", "r0", "dinv", "bimp", "simp",
     "hint", "hfilt", "hoff", "hmeas", "gram", "sc", "p", "r", "jac", "jdq", "qdd", "mm", "sm", "sv",
     *CHAIN_WORK_FIELDS, "qpost", *NULLSPACE_FIELDS, "fid_th", "fid_p", "fid_qd", "fid_tau", "fid_v",
-    "fid_m", "fid_mass", "floor_m",
+    "fid_m", "fid_mass", "floor_m", "ffc",
 )
 PARAM_FIELDS = ("fp", "g6", *Chain._fields, "nskp", "nskd")
 
@@ -135,7 +138,7 @@ def state_shapes(n: int, nj: int, obs_size: int) -> dict[str, tuple[int, ...]]:
         "jdq": (n, 6), "qdd": (n, nj), "mm": (n, nj, nj), "sm": (6, k, k), "sv": (12, k),
         **work, "qpost": (n, nj), **ns,
         "fid_th": (3,), "fid_p": (3, 3), "fid_qd": (n, nj), "fid_tau": (n, nj), "fid_v": (2, nj),
-        "fid_m": (2, nj), "fid_mass": (1,), "floor_m": (n, 2, 6, 6),
+        "fid_m": (2, nj), "fid_mass": (1,), "floor_m": (n, 2, 6, 6), "ffc": (1,),
     }
 
 
@@ -210,6 +213,7 @@ class KernelState(NamedTuple):
     fid_m: Array  # (2, nj) per-joint link-mass estimates (factor - 1) [-] and their RLS covariances
     fid_mass: Array  # (1,) the compensated link-mass error m [-] (updated with the estimates)
     floor_m: Array  # (n, 2, 6, 6) the consistent floor's Lambda_i and (J_i J_i^T)^-1 at the current step
+    ffc: Array  # (1,) the low-passed contact-force replacement f_ff - f_meas of FF_DESIRED_CONTACT [N]
 
 
 @njit(cache=True, inline="always")
@@ -259,9 +263,9 @@ def unpack(state: tuple, params: tuple) -> tuple[KernelState, KernelParams]:
         NullspaceWork(view2(sf, tab, 38), view2(sf, tab, 39), view2(sf, tab, 40), view2(sf, tab, 41),
                       view1(sf, tab, 42), view1(sf, tab, 43)),
         view1(sf, tab, 44), view2(sf, tab, 45), view2(sf, tab, 46), view2(sf, tab, 47), view2(sf, tab, 48),
-        view2(sf, tab, 49), view1(sf, tab, 50), view4(sf, tab, 51),
+        view2(sf, tab, 49), view1(sf, tab, 50), view4(sf, tab, 51), view1(sf, tab, 52),
     )
-    q = 52  # first params row
+    q = 53  # first params row
     chain = Chain(view4(pf, tab, q + 2), view3(pf, tab, q + 3), view3(pf, tab, q + 4), view2(pf, tab, q + 5),
                   view3(pf, tab, q + 6), view4(pf, tab, q + 7), view2(pf, tab, q + 8), view3(pf, tab, q + 9),
                   view2(pf, tab, q + 10), view2(pf, tab, q + 11))
@@ -782,6 +786,7 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
             st.fid_m[0, a] = 0.0
             st.fid_m[1, a] = fp[FP_FID_P0]
         st.fid_mass[0] = 0.0
+        st.ffc[0] = 0.0
 
     # Commanded object trajectory x_oc, with the set-point modulation and the cascade_pi z offset.
     o = ip[IP_REF_POS]
@@ -895,23 +900,28 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
     mass = st.fid_mass[0]
 
     # The feedforward's contact-force replacement dw = [0, 0, f_ff - f_meas, 0, 0, 0] (object wrench; the wall's
-    # normal force acts along z through the object's centre), distributed dynamically consistently: arm i's
-    # share Lambda_i G_i^T a_o, a_o = (sum_j G_j Lambda_j G_j^T)^-1 dw (st.sv[1]; Lambda_i in st.floor_m[i, 0]),
-    # which accelerates every EE as one rigid body and so squeezes nothing.
+    # normal force acts along z through the object's centre). Its low-passed part (st.ffc, FP_FF_ALPHA) is
+    # distributed statically, arm i's share G_i^T (G G^T)^-1 dw_lp (st.sv[0]), which has no internal part; the rest
+    # dynamically consistently, Lambda_i G_i^T a_o, a_o = (sum_j G_j Lambda_j G_j^T)^-1 (dw - dw_lp) (st.sv[1];
+    # Lambda_i in st.floor_m[i, 0]), which accelerates every EE as one rigid body and so squeezes nothing.
     ffm = ip[IP_FEEDFORWARD]
     if ffm & FF_DESIRED_CONTACT:
-        big, y = st.sm[4], st.sv[1]
+        big, y, ys = st.sm[4], st.sv[1], st.sv[0]
         for r in range(6):
-            y[r] = 0.0
+            y[r] = ys[r] = 0.0
             for c in range(6):
                 big[r, c] = 0.0
         for i in range(n):
             lam = st.floor_m[i, 0]
             lam[:, :] = _arm_metric(st, i, nj, True)
             _add_ggt((st.p[i, 0] - p_o[0], st.p[i, 1] - p_o[1], st.p[i, 2] - p_o[2]), lam, big, st.sv[9], st.sv[8])
+        dfc = f_ff - f_meas
+        st.ffc[0] += fp[FP_FF_ALPHA] * (dfc - st.ffc[0])
         if cholesky(big, 6) > 0.0:
-            y[2] = f_ff - f_meas
+            y[2] = dfc - st.ffc[0]
             cholesky_solve(big, y, y, 6)
+        ys[2] = st.ffc[0]
+        cholesky_solve(gram, ys, ys, 6)
 
     singular = 0
     kp, kv = g6[G_KP], g6[G_KV]
@@ -1035,10 +1045,11 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
             for k in range(6):
                 hff[k] += mod[m_hint + 6 * i + k] + ob[ip[IP_REF_HINT] + 6 * i + k] + st.hoff[i, k] - st.hint[i, k]
         if ffm & FF_DESIRED_CONTACT:
-            va, lam = _grasp_t((st.p[i, 0] - p_o[0], st.p[i, 1] - p_o[1], st.p[i, 2] - p_o[2]), st.sv[1]), st.floor_m[i, 0]
+            rv = (st.p[i, 0] - p_o[0], st.p[i, 1] - p_o[1], st.p[i, 2] - p_o[2])
+            va, vs, lam = _grasp_t(rv, st.sv[1]), _grasp_t(rv, st.sv[0]), st.floor_m[i, 0]
             for r in range(6):
                 hff[r] += (lam[r, 0] * va[0] + lam[r, 1] * va[1] + lam[r, 2] * va[2] + lam[r, 3] * va[3]
-                           + lam[r, 4] * va[4] + lam[r, 5] * va[5])
+                           + lam[r, 4] * va[4] + lam[r, 5] * va[5]) + vs[r]
         for a in range(nj):
             acc = 0.0
             for r in range(6):
