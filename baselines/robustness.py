@@ -195,7 +195,8 @@ def variant_config(base: CascadeConfig, name: str) -> CascadeConfig:
 def robustness_table(variants: dict[str, CascadeConfig], scenario: str, arm_model: str | None, max_torque: float,
                      max_damping: float, tol: float, seed: int) -> dict[str, dict[str, object]]:
     """Per variant: the torque margin of every joint of every arm, the friction dose, the motor gain margin
-    (:func:`gain_margin`, up to MAX_GAIN_ERROR) and the nominal episode's windup (the rows of ``coop-envs robustness``)."""
+    (:func:`gain_margin`, up to MAX_GAIN_ERROR) and the nominal episode's windup (the rows of
+    ``coop-envs robustness``)."""
     from tqdm import tqdm
 
     env = CoopImpedanceEnv(scenario=scenario, arm_model=arm_model)

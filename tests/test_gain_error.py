@@ -10,14 +10,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from coop_envs.baselines.config import controller_variant, load_controller_config
+from coop_envs.baselines.config import CascadeConfig, controller_variant, load_controller_config
 from coop_envs.baselines.robustness import _episode
 
 from coop_envs.env import CoopImpedanceEnv
 from coop_envs.errors import ConfigError
 
 
-def _variant(name: str):  # noqa: ANN202 - CascadeConfig
+def _variant(name: str) -> CascadeConfig:
     return controller_variant(load_controller_config("all_loops"), name)
 
 
