@@ -913,7 +913,7 @@ def step_unpacked(obs: Array, st: KernelState, prm: KernelParams, mod: Array, ta
                 big[r, c] = 0.0
         for i in range(n):
             lam = st.floor_m[i, 0]
-            lam[:, :] = _arm_metric(st, i, nj, True)
+            lam[:, :] = _arm_metric(st, i, nj, True)[:6, :6]
             _add_ggt((st.p[i, 0] - p_o[0], st.p[i, 1] - p_o[1], st.p[i, 2] - p_o[2]), lam, big, st.sv[9], st.sv[8])
         dfc = f_ff - f_meas
         st.ffc[0] += fp[FP_FF_ALPHA] * (dfc - st.ffc[0])
@@ -1160,8 +1160,8 @@ def _consistent_floor(st: KernelState, n: int, nj: int, p_o: tuple, tau: Array, 
             acc6[k] += f[k]
             acc6[3 + k] += m[k] + st.hmeas[i, 3 + k]
         lam, km = st.floor_m[i, 0], st.floor_m[i, 1]
-        lam[:, :] = _arm_metric(st, i, nj, True)
-        km[:, :] = _arm_metric(st, i, nj, False)
+        lam[:, :] = _arm_metric(st, i, nj, True)[:6, :6]
+        km[:, :] = _arm_metric(st, i, nj, False)[:6, :6]
         _add_ggt(rv, lam, big, unit, u)
         _add_ggt(rv, km, cmat, unit, u)
     for r in range(6):

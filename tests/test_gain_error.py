@@ -69,3 +69,25 @@ def test_contact_ff_fused_loop_bit_identical(assert_same_steps: Callable[..., No
     fast = _decisions(True, 35, 3, 0.05, **kw)
     assert_same_steps(fast, _decisions(False, 35, 3, 0.05, **kw))
     assert max(float(np.abs(step[4]["contact_force"]).max()) for step in fast[1:36]) > 1.0
+
+
+@pytest.mark.parametrize("variant", ["robust-contact-ff", "robust-consistent"])
+def test_consistent_distributions_on_a_redundant_arm(variant: str) -> None:
+    """On the 7-joint Panda the consistent distributions (contact feedforward, consistent floor) hold each arm's
+    EE inertia Lambda_i = (J M^-1 J^T)^-1 (6x6 of the 7x7 scratch; the copy once failed for 7 joints), equal to
+    numpy's from the controller's own J and M; the torques stay finite."""
+    from coop_envs.baselines.cascade import CascadePolicy
+
+    env = CoopImpedanceEnv(scenario="wall_all_loops", arm_model="panda")
+    pol = CascadePolicy(_variant(variant).for_scene(env.scene), env.n_arms)
+    obs, _ = env.reset(seed=0)
+    pol.reset(0)
+    for _ in range(20):
+        obs, *_ = env.step(pol.act(obs))
+    views = pol.controller.views
+    assert np.all(np.isfinite(pol.controller.tau))
+    for i in range(env.n_arms):
+        jac, mm = views["jac"][i], views["mm"][i]
+        lam = np.linalg.inv(jac @ np.linalg.solve(mm, jac.T))
+        np.testing.assert_allclose(views["floor_m"][i, 0], lam, rtol=1e-9, atol=1e-9 * np.abs(lam).max())
+    env.close()
