@@ -14,7 +14,8 @@ output torque buffer, and computes, without allocating and without np.linalg:
 5. the internal-force impedance (T3.33): x_id -> x_ir, with D_i, S_i, B_i constant in the hand frame
    (default), frozen in world axes at q_i0 (thesis-literal) or re-tuned from Lambda_i(q) every step;
 6. task-space inverse dynamics (T3.18/T3.19) to the joint accelerations, with the damped inverse of
-   J near singularities, and RNEA: tau = M qdd + C qd + g + J^T h (+ the torque residual);
+   J near singularities, and RNEA: tau = M qdd + C qd + g + J^T h_ff (+ the torque residual), h_ff the
+   measured wrenches or, with IP_FEEDFORWARD, parts of them replaced by desired ones;
 7. the integration of the loop states and of the cascade_pi set-point adaptation.
 
 Small-matrix maths is scalar: 3-vectors and 3x3 matrices are tuples (row-major), 6x6 systems are
