@@ -21,6 +21,7 @@ from coop_envs.geometry import orientation_error
 from coop_envs.mjwarnings import DIVERGENCE_WARNING_TYPES
 from coop_envs.params import SceneParams, WallParams
 from coop_envs.scene import arm_joint_names, build_mjcf
+from coop_envs.settle import CompiledHold
 
 Array = NDArray[np.float64]
 
@@ -108,6 +109,13 @@ class CoopPhysics:
             setattr(m.stat, name, getattr(new.stat, name))
         self.scene = scene
 
+    def __getstate__(self) -> dict[str, object]:
+        """The physics without the settle's compiled fast path, which holds this MjData's address and views
+        of its arrays (a copy builds its own at its first fast settle)."""
+        state = dict(self.__dict__)
+        state.pop("_fast_hold", None)
+        return state
+
     # --- state -----------------------------------------------------------------------------------
     def reset(self) -> None:
         """Default state, warning counters cleared."""
@@ -134,8 +142,7 @@ class CoopPhysics:
         m, d = self.model, self.data
         mujoco.mj_forward(m, d)  # qfrc_bias = gravity at zero velocity; site Jacobians at q
         if self.ideal:
-            d.xfrc_applied[self.ee_bodies] = wrenches
-            d.xfrc_applied[self.ee_bodies, :3] -= m.body_subtreemass[self.ee_bodies, None] * m.opt.gravity
+            self._hold_ideal(wrenches)
         else:
             jac = np.zeros((6, m.nv))
             tau = np.zeros(m.nu)
@@ -147,7 +154,14 @@ class CoopPhysics:
             d.ctrl[:] = tau / m.actuator_gear[:, 0]
         mujoco.mj_forward(m, d)
 
-    def settle(self, wrenches: Array, tol: float = 1e-10, accept: float = 1e-6, max_iter: int = 1000) -> int:
+    def _hold_ideal(self, wrenches: Array) -> None:
+        """The ideal EEs' applied wrenches h_i - m_i g (:meth:`hold_static`)."""
+        m, d = self.model, self.data
+        d.xfrc_applied[self.ee_bodies] = wrenches
+        d.xfrc_applied[self.ee_bodies, :3] -= m.body_subtreemass[self.ee_bodies, None] * m.opt.gravity
+
+    def settle(self, wrenches: Array, tol: float = 1e-10, accept: float = 1e-6, max_iter: int = 1000,
+               fast: bool = True) -> int:
         """Relax the held state into the rest state of the soft welds, returning the iterations used.
 
         Under :meth:`hold_static`'s commands, unstrained welds do not hold the object at rest: a soft
@@ -162,26 +176,56 @@ class CoopPhysics:
         the welds' residual by about 1 - (h/tau)^2 = 3/4, independently of dt; a redundant arm's
         self-motion (no weld restrains it) converges more slowly (Panda: about 200 iterations). If
         max |q_dd| is still above ``accept`` after ``max_iter`` iterations it warns, naming it.
+
+        ``fast=False`` is the reference: every iteration is :meth:`hold_static` (two mj_forward calls).
+        ``fast=True`` evaluates the iterations with :class:`coop_envs.settle.CompiledHold` (MuJoCo's
+        partial pipeline, compiled) and ends with one mj_forward, which recomputes the last iteration's
+        state from the same inputs: the same MjData bit for bit and the same iteration count
+        (tests/test_settle.py). A reset of the default residual env took 7.3-7.7 ms of CPU with the
+        reference settle and takes 3.0-3.5 ms with the fast one (``coop-envs bench``, docs/benchmarks.md).
+        Where MuJoCo cannot be called from compiled code (:func:`coop_envs.mjcall.mj_step_address`) it
+        is the reference.
         """
         m, d = self.model, self.data
+        hold = self._fast_hold if fast else None
+        qacc, qpos, qvel = d.qacc, d.qpos, d.qvel
         step = np.zeros(m.nv)
         tau = max(float(m.eq_solref[self.weld_ids, 0].min()), 2.0 * m.opt.timestep)  # MuJoCo's refsafe clamp
         h = 0.5 * tau
         best, best_k = math.inf, 0
+        if hold is not None:
+            if self.ideal:
+                self._hold_ideal(wrenches)  # the same applied wrenches at every q
+            hold.start(wrenches)
         for k in range(max_iter):
-            self.hold_static(wrenches)
-            res = float(np.abs(d.qacc).max())
+            if hold is None:
+                self.hold_static(wrenches)
+                res = float(np.abs(qacc).max())
+            else:
+                res = hold.accelerations()
             if res < best:
                 best, best_k = res, k
-            if res < tol or (best < accept and k - best_k >= 50):
+            done = res < tol or (best < accept and k - best_k >= 50)
+            if hold is not None and (done or k == max_iter - 1):
+                mujoco.mj_forward(m, d)  # hold_static's closing mj_forward: the sensors of this state
+            if done:
                 return k
-            np.multiply(d.qacc, h, out=step)
-            mujoco.mj_integratePos(m, d.qpos, step, h)
-            d.qvel[:] = 0.0
+            if hold is None:
+                np.multiply(qacc, h, out=step)
+                mujoco.mj_integratePos(m, qpos, step, h)
+                qvel[:] = 0.0
+            else:
+                hold.advance(h, k < max_iter - 1)
         if res >= accept:
             warnings.warn(f"settle: expected max |q_dd| < {accept:g} within {max_iter} iterations, got {res:.3g}; "
                           "the reset state is not fully at rest", stacklevel=2)
         return max_iter
+
+    @functools.cached_property
+    def _fast_hold(self) -> CompiledHold | None:
+        """The settle's compiled fast path for this physics (built at the first fast settle), None where
+        it is unavailable."""
+        return CompiledHold.of(self)
 
     def set_ideal_ee_poses(self, positions: Array, quats: Array) -> None:
         """Place the ideal end-effector bodies (free joints) at given world poses."""
