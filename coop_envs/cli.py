@@ -413,10 +413,18 @@ def _cmd_study(args: argparse.Namespace) -> int:
 
 
 # --- the parser -------------------------------------------------------------------------------------
+# The cascade's variants (coop_envs.baselines.config.VARIANTS) and the robustness study's one-option
+# ablations (coop_envs.baselines.robustness.ABLATIONS), spelled here so that --help imports no baseline;
+# tests/test_cli.py checks that they are the library's.
+CASCADE_VARIANTS = ("robust", "thesis", "robust-consistent", "robust-contact-ff")
+ROBUSTNESS_ABLATIONS = ("robust-no-log", "robust-no-floor", "robust-no-bound", "robust-plain-floor")
+
+
 def _add_variant(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--variant", choices=("robust", "thesis"), default=None,
+    p.add_argument("--variant", choices=CASCADE_VARIANTS, default=None,
                    help="the cascade's variant: robust (default; log-map orientation error, joint-space floor, "
-                        "bounded internal reference) or thesis (the thesis-literal loops); not with --policy residual "
+                        "bounded internal reference), thesis (the thesis-literal loops), robust-consistent or "
+                        "robust-contact-ff (docs/robust_base.md); not with --policy residual "
                         "(an agent's base is its run's)")
 
 
@@ -568,9 +576,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--scenario", default="wall_all_loops", help="scenario name or YAML path (default %(default)s)")
     p.add_argument("--controller", default=None, help="controller config (default: the scenario's)")
-    p.add_argument("--variant", nargs="+", choices=("thesis", "robust", "robust-consistent", "robust-contact-ff",
-                                                      "robust-no-log", "robust-no-floor", "robust-no-bound",
-                                                      "robust-plain-floor"),
+    p.add_argument("--variant", nargs="+", choices=(*CASCADE_VARIANTS, *ROBUSTNESS_ABLATIONS),
                    default=["thesis", "robust"],
                    help="controller variants: thesis, robust, robust-consistent, robust-contact-ff "
                         "(docs/robust_base.md), or robust "

@@ -241,3 +241,15 @@ def test_compile_notice_on_cold_cache_only(tmp_path: Path) -> None:
     assert cold.stderr.index("foreign code compiled") < cold.stderr.index("coop-envs: compiling")
     assert any((tmp_path / "numba-cache").rglob("*.nbi"))  # the cache the warm run loads
     assert "compiling" not in warm.stderr, warm.stderr
+
+
+def test_cli_variant_choices_are_the_librarys() -> None:
+    """The CLI spells the variants out (so that --help imports no baseline); they must be the library's."""
+    from coop_envs import cli
+    from coop_envs.baselines import config, robustness
+
+    assert set(cli.CASCADE_VARIANTS) == set(config.VARIANTS)
+    assert set((*cli.CASCADE_VARIANTS, *cli.ROBUSTNESS_ABLATIONS)) == set(robustness.VARIANT_CHOICES)
+    parser = cli.build_parser()
+    for variant in config.VARIANTS:
+        assert parser.parse_args(["evaluate", "--variant", variant]).variant == variant
