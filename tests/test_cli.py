@@ -245,8 +245,9 @@ def test_compile_notice_on_cold_cache_only(tmp_path: Path) -> None:
 
 def test_cli_variant_choices_are_the_librarys() -> None:
     """The CLI spells the variants out (so that --help imports no baseline); they must be the library's."""
-    from coop_envs import cli
     from coop_envs.baselines import config, robustness
+
+    from coop_envs import cli
 
     assert set(cli.CASCADE_VARIANTS) == set(config.VARIANTS)
     assert set((*cli.CASCADE_VARIANTS, *cli.ROBUSTNESS_ABLATIONS)) == set(robustness.VARIANT_CHOICES)
