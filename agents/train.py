@@ -36,7 +36,7 @@ the envelope is the VecNormalize statistics at that moment); the actions trainin
 policy's own. With ``eval_process`` the validation runs in a spawned process on snapshots of the policy
 (:mod:`coop_envs.agents.selection`): training does not wait for it, the curve and the selection are
 the same. ``eval_process: auto`` (the default) does so when a core is free at the start
-(:func:`validation_in_process`; ``run.json`` records the choice as ``validation_in_process``).
+(:func:`validation_in_another_process`; ``run.json`` records the choice as ``validation_in_another_process``).
 
 With ``constraint`` (PPO-Lagrangian, :mod:`coop_envs.agents.constrained`) every worker is wrapped in
 :class:`~coop_envs.agents.constrained.LagrangianReward` and a callback updates the multiplier after each
@@ -286,17 +286,17 @@ def save_model(model: Any, path: Path) -> None:
         model.save(tmp)
 
 
-def _do_no_harm_callback(config: TrainConfig, out_dir: Path, in_process: bool) -> Any:
+def _do_no_harm_callback(config: TrainConfig, out_dir: Path, separate: bool) -> Any:
     """The SB3 callback of the do-no-harm selection (module docstring): evaluates every
     ``eval_every`` decisions, keeps the best admissible policy as ``model.zip``, writes ``eval.json``;
-    with ``in_process`` (:func:`validation_in_process`) in another process (:mod:`coop_envs.agents.selection`).
+    with ``separate`` (:func:`validation_in_another_process`) in another process (:mod:`coop_envs.agents.selection`).
     Its ``evaluate()`` takes the current policy as a candidate, its ``close()`` waits for the pending ones."""
     from coop_envs.agents.evaluate import policy_act
     from coop_envs.agents.selection import Selection, SelectionProcess
     from stable_baselines3.common.callbacks import BaseCallback
 
     envs = tuple(dict.fromkeys(worker_env_config(config, k) for k in range(config.n_envs)))
-    selection = SelectionProcess(config, envs, out_dir) if in_process else Selection(config, envs, out_dir)
+    selection = SelectionProcess(config, envs, out_dir) if separate else Selection(config, envs, out_dir)
 
     class DoNoHarm(BaseCallback):
         def _on_training_start(self) -> None:
@@ -326,15 +326,16 @@ def _do_no_harm_callback(config: TrainConfig, out_dir: Path, in_process: bool) -
     return DoNoHarm()
 
 
-def validation_in_process(config: TrainConfig) -> bool:
+def validation_in_another_process(config: TrainConfig) -> bool:
     """Whether the do-no-harm validation runs in another process: ``eval_process`` True / False, or with
     "auto" when a core is free now: this process may run on at least two CPUs and the 1-minute load
-    average leaves at least one of them idle (on a loaded machine the second process would take the
-    training's CPU instead of a free core's; docs/benchmarks.md)."""
+    average leaves at least one of them idle (where the load is unknown, no). On a machine without a free
+    core the other process cost more CPU than it took off the training thread (docs/benchmarks.md)."""
     if config.eval_process != "auto":
         return bool(config.eval_process)
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return cpus >= 2 and cpus - os.getloadavg()[0] >= 1.0
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float(cpus)
+    return cpus >= 2 and cpus - load >= 1.0
 
 
 def _gradient_steps(model: Any, config: TrainConfig) -> int:
@@ -525,8 +526,8 @@ def train(config: TrainConfig, out_dir: Path, resume: Path | None = None, callba
             builtin.append(_time_limit_callback(config.time_limit_s))
         if config.constraint is not None:
             builtin.append(dual_ascent_callback(config.constraint, out_dir))
-        in_process = validation_in_process(config) if config.eval_every else None
-        selector = _do_no_harm_callback(config, out_dir, bool(in_process)) if config.eval_every else None
+        separate = validation_in_another_process(config) if config.eval_every else None
+        selector = _do_no_harm_callback(config, out_dir, bool(separate)) if config.eval_every else None
         if selector is not None:
             builtin.append(selector)
         if config.progress_bar:
@@ -566,7 +567,7 @@ def train(config: TrainConfig, out_dir: Path, resume: Path | None = None, callba
             "gradient_steps_per_s": updates / wall,
             "torch_threads": config.torch_threads,
             "selected": "do-no-harm (eval.json)" if selector is not None else "last",
-            "validation_in_process": in_process,  # eval_process as resolved ("auto"); None: no validation
+            "validation_in_another_process": separate,  # eval_process as resolved ("auto"); None: no validation
         }
         atomic_write_text(out_dir / "run.json", json.dumps(run, indent=2))
     return path

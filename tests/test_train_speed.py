@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from coop_envs.agents.evaluate import deterministic_actor, policy_act
-from coop_envs.agents.train import TrainConfig, validation_in_process
+from coop_envs.agents.train import TrainConfig, validation_in_another_process
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
@@ -46,6 +46,6 @@ def test_eval_process_auto_takes_another_process_only_when_a_core_is_free(monkey
     for cpus, load, expected in ((2, 0.5, True), (2, 1.2, False), (1, 0.0, False), (4, 2.9, True), (4, 3.1, False)):
         monkeypatch.setattr("os.sched_getaffinity", lambda pid, n=cpus: set(range(n)))
         monkeypatch.setattr("os.getloadavg", lambda v=load: (v, v, v))
-        assert validation_in_process(auto) is expected, (cpus, load)
+        assert validation_in_another_process(auto) is expected, (cpus, load)
         for fixed in (True, False):
-            assert validation_in_process(TrainConfig(name="t", algorithm="PPO", eval_process=fixed)) is fixed
+            assert validation_in_another_process(TrainConfig(name="t", algorithm="PPO", eval_process=fixed)) is fixed
