@@ -59,7 +59,7 @@ nav:
   - Installation: install.md
   - Environments:
       - CoopImpedance-v1: envs/CoopImpedance-v0.md
-      - CoopImpedanceResidual-v1: envs/CoopImpedanceResidual-v0.md
+      - CoopImpedanceResidual-v2: envs/CoopImpedanceResidual-v0.md
       - Versioning: versioning.md
   - Scenarios and the thesis:
       - Scenarios: scenarios.md

@@ -621,7 +621,8 @@ def build_parser() -> argparse.ArgumentParser:
         "train",
         help="train a residual (or from-scratch) agent with stable-baselines3",
         description=(
-            "Train an agent on CoopImpedanceResidual-v1 from a training config. Ctrl-C / SIGTERM stop "
+            "Train an agent on the residual env from a training config (its env section over "
+            "CoopImpedanceResidual-v1's defaults; env.reward_baseline: none is v2's reward). Ctrl-C / SIGTERM stop "
             "training and save model.zip, run.json and a checkpoint."
         ),
     )
@@ -660,7 +661,7 @@ def build_parser() -> argparse.ArgumentParser:
         "record",
         help="record a classical controller's episodes as a Minari dataset (offline RL, imitation)",
         description=(
-            "Record episodes of a classical controller on CoopImpedanceResidual-v1 (the from-scratch action: "
+            "Record episodes of a classical controller on CoopImpedanceResidual-v2 (the from-scratch action: "
             "the whole joint torque, one decision per physics step) as a Minari dataset: observations, actions, "
             "rewards, terminations, truncations and infos, with the env's spec (dataset.recover_environment()). "
             "Needs the [datasets] extra."
