@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,7 +13,6 @@ from coop_envs.baselines.config import CascadeConfig, controller_variant, load_c
 from coop_envs.baselines.robustness import _episode
 
 from coop_envs.env import CoopImpedanceEnv
-from coop_envs.errors import ConfigError
 
 
 def _variant(name: str) -> CascadeConfig:
@@ -25,18 +23,6 @@ def test_contact_ff_variant_is_robust_with_the_desired_contact_force_fed_forward
     rob, ff = _variant("robust"), _variant("robust-contact-ff")
     assert rob.motion.wrench_feedforward == "measured" and ff.motion.wrench_feedforward == "desired_contact"
     assert dataclasses.replace(ff, motion=rob.motion) == rob
-
-
-def test_wrench_feedforward_from_strict_yaml(tmp_path: Path) -> None:
-    """The option loads from a controller YAML; an unknown value is rejected by name, in YAML and in Python."""
-    good, bad = tmp_path / "good.yaml", tmp_path / "bad.yaml"
-    good.write_text("name: good\nmotion: {wrench_feedforward: desired_contact}\n")
-    bad.write_text("name: bad\nmotion: {wrench_feedforward: desired_force}\n")
-    assert load_controller_config(good).motion.wrench_feedforward == "desired_contact"
-    with pytest.raises(ConfigError, match="wrench_feedforward: expected one of"):
-        load_controller_config(bad)
-    with pytest.raises(ConfigError, match="wrench_feedforward: expected 'measured'"):
-        dataclasses.replace(load_controller_config("all_loops").motion, wrench_feedforward="desired_force")
 
 
 @pytest.fixture(scope="module")

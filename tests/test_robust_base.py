@@ -213,16 +213,21 @@ def test_consistent_floor_no_worse_than_thesis_on_the_nominal_plant() -> None:
     assert iw_plain > 1.3 * iw_t, (iw_plain, iw_t)
 
 
-def test_joint_floor_consistent_from_strict_yaml(tmp_path: Path) -> None:
-    """The option loads from a controller YAML; an unknown mode is rejected by name, in YAML and in Python."""
-    good, bad = tmp_path / "good.yaml", tmp_path / "bad.yaml"
-    good.write_text("name: good\nmotion: {joint_stiffness: 2.0, joint_floor_consistent: all}\n")
-    bad.write_text("name: bad\nmotion: {joint_floor_consistent: rigid}\n")
-    assert load_controller_config(good).motion.joint_floor_consistent == "all"
-    with pytest.raises(ConfigError, match="joint_floor_consistent: expected one of"):
-        load_controller_config(bad)
-    with pytest.raises(ConfigError, match="joint_floor_consistent: expected 'none', 'stiffness' or 'all'"):
-        dataclasses.replace(load_controller_config("all_loops").motion, joint_floor_consistent="rigid")
+@pytest.mark.parametrize(("option", "good", "bad", "python_message"), [
+    ("joint_floor_consistent", "all", "rigid", "expected 'none', 'stiffness' or 'all'"),
+    ("wrench_feedforward", "desired_contact", "desired_force", "expected 'measured'"),
+])
+def test_motion_option_from_strict_yaml(tmp_path: Path, option: str, good: str, bad: str, python_message: str) -> None:
+    """The motion loop's options load from a controller YAML; an unknown value is rejected by name, in YAML and
+    in Python."""
+    good_yaml, bad_yaml = tmp_path / "good.yaml", tmp_path / "bad.yaml"
+    good_yaml.write_text(f"name: good\nmotion: {{{option}: {good}}}\n")
+    bad_yaml.write_text(f"name: bad\nmotion: {{{option}: {bad}}}\n")
+    assert getattr(load_controller_config(good_yaml).motion, option) == good
+    with pytest.raises(ConfigError, match=f"{option}: expected one of"):
+        load_controller_config(bad_yaml)
+    with pytest.raises(ConfigError, match=f"{option}: {python_message}"):
+        dataclasses.replace(load_controller_config("all_loops").motion, **{option: bad})
 
 
 @pytest.mark.parametrize("base", ["cascade", "cascade_pi_mfid"])
