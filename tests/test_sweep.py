@@ -162,6 +162,25 @@ def test_reward_ablation_changes_only_the_reward_baseline() -> None:
     assert dataclasses.replace(no_twin, env=twin.env, time_limit_s=twin.time_limit_s) == twin
 
 
+def test_v2_fast_sweep_is_the_reward_ablation_with_the_fast_layout() -> None:
+    """configs/sweep/residual_v2_fast_3seeds.yaml: its trial is residual_reward_ablation's no_twin trial
+    with residual_mfid_ppo_v2_fast's throughput layout (8 native workers x 128 steps: the same 1024
+    decisions per PPO update, validation in another process) and nothing else; one trial at a time."""
+    from coop_envs.agents.sweep import trial_train_config
+
+    fast = load_sweep_config("residual_v2_fast_3seeds")
+    ablation = load_sweep_config("residual_reward_ablation")
+    assert fast.overrides == ablation.overrides and fast.grid == ablation.grid
+    assert fast.evaluation == ablation.evaluation and fast.resources.max_concurrent_trials == 1
+    trial = trial_train_config(fast, validate(fast), {"seed": 2})
+    no_twin = trial_train_config(ablation, validate(ablation), {"variant": "no_twin", "seed": 2})
+    assert trial.n_envs * trial.n_steps == no_twin.n_envs * no_twin.n_steps == 1024
+    assert trial.vec_env == "native" and trial.eval_process is True and no_twin.eval_process == "auto"
+    assert trial.total_timesteps == 24576 and trial.env == no_twin.env
+    layout = {"n_envs": trial.n_envs, "n_steps": trial.n_steps, "vec_env": trial.vec_env, "eval_process": True}
+    assert dataclasses.replace(no_twin, name=trial.name, description=trial.description, **layout) == trial
+
+
 def test_optuna_search_suggests_valid_trials_in_the_space() -> None:
     """Tune's OptunaSearch over the sweep's space suggests parameters inside the bounds/choices, and
     each suggestion is a valid trial TrainConfig."""
