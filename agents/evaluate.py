@@ -24,7 +24,10 @@ evaluates the bare network. ``evaluation.json`` records the fraction of decision
 
 ``--model zero`` (:data:`ZERO_RESIDUAL`) is the zero residual on the default residual env, on any
 arms: agent and ``cascade`` baseline then coincide (an improvement of exactly 0), a check of the
-residual env and the mismatch suite on arms without a trained agent.
+residual env and the mismatch suite on arms without a trained agent. ``--variant V`` (only with
+``--model zero``; a trained agent's base is its run's) sets that env's ``ResidualEnvConfig.variant``,
+so that agent and every baseline run on the cascade variant V (``controller_variant``);
+``evaluation.json`` records it as ``variant``.
 
 Metrics per episode (N, m, rad; RMS over the whole episode, which starts in static equilibrium):
 ``contact_force_error_rms`` ||f_ext - f_ext,c||; ``internal_wrench_error_rms`` the reward's
@@ -441,17 +444,28 @@ def _observation_size(config: ResidualEnvConfig, arm_model: str) -> int:
                                        config.privileged).size
 
 
-def agent_env_config(model_path: str | Path, arm_model: str | None = None) -> ResidualEnvConfig:
+def agent_env_config(
+    model_path: str | Path, arm_model: str | None = None, variant: str | None = None
+) -> ResidualEnvConfig:
     """The env config an agent runs in: its run's (for :data:`ZERO_RESIDUAL` the default
-    ResidualEnvConfig), on ``arm_model``'s arms (None: the run's).
+    ResidualEnvConfig), on ``arm_model``'s arms (None: the run's); for :data:`ZERO_RESIDUAL` with
+    the base controller's ``variant`` (None: the default's, robust).
 
     Raises ConfigError "expected an observation of size X, got Y" when a trained agent would meet
-    other arms than its own.
+    other arms than its own, and "expected --model zero, got ..." for a ``variant`` with a trained
+    agent (its base is its run's).
     """
     if str(model_path) == ZERO_RESIDUAL:
         default = ResidualEnvConfig()
+        if variant is not None:
+            default = dataclasses.replace(default, variant=variant)
         return default if arm_model is None else dataclasses.replace(default, arm_model=arm_model)
     trained = run_config(model_path).env
+    if variant is not None:
+        raise ConfigError(
+            f"--variant: expected --model {ZERO_RESIDUAL} (a trained agent's base is its run's), got the agent "
+            f"{model_path}, trained on variant {trained.variant!r}"
+        )
     if arm_model is None or arm_model == trained.arm_model:
         return trained
     want, got = _observation_size(trained, trained.arm_model), _observation_size(trained, arm_model)
@@ -464,18 +478,23 @@ def agent_env_config(model_path: str | Path, arm_model: str | None = None) -> Re
     )
 
 
-def held_out_seeds(seed: int, episodes: int) -> list[int]:
-    """The reset seeds of ``episodes`` held-out episodes from ``seed``: HELD_OUT_SEED_BASE + seed + k."""
-    return [HELD_OUT_SEED_BASE + seed + k for k in range(episodes)]
+def held_out_seeds(seed: int, episodes: int, base: int = HELD_OUT_SEED_BASE) -> list[int]:
+    """The reset seeds of ``episodes`` held-out episodes from ``seed``: HELD_OUT_SEED_BASE + seed + k
+    (``base``: another base, e.g. training-mix seeds for design work, which must not use held-out ones)."""
+    return [base + seed + k for k in range(episodes)]
 
 
 def evaluation_env_config(
-    model_path: str | Path, scenario: str | None = None, controller: str | None = None, arm_model: str | None = None
+    model_path: str | Path,
+    scenario: str | None = None,
+    controller: str | None = None,
+    arm_model: str | None = None,
+    variant: str | None = None,
 ) -> ResidualEnvConfig:
-    """The env config an evaluation of ``model_path`` runs (:func:`agent_env_config`), its scenario /
-    base controller replaced by ``scenario`` / ``controller`` (None: the run's), for evaluation
-    (:func:`evaluation_config`)."""
-    env_config = agent_env_config(model_path, arm_model)
+    """The env config an evaluation of ``model_path`` runs (:func:`agent_env_config`, ``variant``
+    only for :data:`ZERO_RESIDUAL`), its scenario / base controller replaced by ``scenario`` /
+    ``controller`` (None: the run's), for evaluation (:func:`evaluation_config`)."""
+    env_config = agent_env_config(model_path, arm_model, variant)
     if scenario is not None:
         env_config = dataclasses.replace(env_config, scenario=scenario, controller=controller)
     elif controller is not None:
@@ -523,24 +542,30 @@ def evaluate_agent(
     baselines: tuple[str, ...] = DEFAULT_BASELINES,
     arm_model: str | None = None,
     fallback_sigma: float | None = None,
+    variant: str | None = None,
+    seed_base: int = HELD_OUT_SEED_BASE,
 ) -> tuple[dict[str, Any], dict[str, Rollout]]:
     """Agent and baselines on ``episodes`` held-out episodes of ``mismatch``: summary and first rollouts.
 
     ``model_path``: a model.zip, or :data:`ZERO_RESIDUAL`. ``scenario`` / ``controller`` replace the
     run's env scenario / base controller (None: the run's); ``arm_model`` the arms (see
-    :func:`agent_env_config`; None: the run's); ``fallback_sigma`` the envelope of the fallback to the
-    base (:mod:`coop_envs.agents.fallback`; None: the run's; ``math.inf``: none). The document's
-    ``fallback`` gives its sigma and the fraction of the agent's decisions that fell back (null without one).
+    :func:`agent_env_config`; None: the run's); ``variant`` the base controller's variant, for agent
+    and baselines alike (only with :data:`ZERO_RESIDUAL`; None: the default env's, robust);
+    ``fallback_sigma`` the envelope of the fallback to the base (:mod:`coop_envs.agents.fallback`;
+    None: the run's; ``math.inf``: none). ``seed_base``: episode k's reset seed is seed_base + seed +
+    k (default the held-out HELD_OUT_SEED_BASE; design work passes a training-mix base, e.g. 95000).
+    The document's ``fallback`` gives its sigma and the fraction of the agent's decisions that fell
+    back (null without one).
     """
     if episodes < 1:
         raise ConfigError(f"episodes: expected >= 1, got {episodes}")
     mm = mismatch if isinstance(mismatch, MismatchConfig) else load_mismatch(mismatch)
-    env_config = evaluation_env_config(model_path, scenario, controller, arm_model)
+    env_config = evaluation_env_config(model_path, scenario, controller, arm_model, variant)
     act, fallback = (None, None) if str(model_path) == ZERO_RESIDUAL else agent_policy(model_path, fallback_sigma)[1:]
     agent_env = CoopImpedanceResidualEnv(env_config, mismatch=mm, record=True)
     if act is None:
         act = zero_policy(agent_env.action_space.shape)
-    seeds = held_out_seeds(seed, episodes)
+    seeds = held_out_seeds(seed, episodes, seed_base)
     rollouts = {"agent": run_episodes(agent_env, act, seeds, f"{mm.name} / agent")}
     for name, env in baseline_envs(env_config, mm, baselines).items():
         rollouts[name] = run_episodes(env, zero_policy(env.action_space.shape), seeds, f"{mm.name} / {name}")
@@ -553,6 +578,7 @@ def evaluate_agent(
         "scenario": agent_env.scenario.name,
         "arm_model": env_config.arm_model,
         "controller": agent_env.controller_config.name,
+        "variant": env_config.variant,
         "episodes": episodes,
         "seeds": seeds,
         "summary": summarize(per_ep),
@@ -630,7 +656,7 @@ def cmd_evaluate_agent(args: Any) -> int:
     for mm in check_mismatches(args.mismatch):
         doc, first = evaluate_agent(
             args.model, mm, args.episodes, args.seed, scenario=args.scenario, controller=args.controller,
-            arm_model=args.arm_model, fallback_sigma=args.fallback_sigma,
+            arm_model=args.arm_model, fallback_sigma=args.fallback_sigma, variant=args.variant,
         )
         print_summary(f"{mm.name} / {doc['scenario']}", doc["summary"])
         if doc["fallback"] is not None:

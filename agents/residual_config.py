@@ -119,7 +119,7 @@ class ResidualEnvConfig:
     scenario: str = DEFAULT_SCENARIO
     arm_model: str = "philips"  # philips | panda | ur5 (the last two: the [robots] extra)
     controller: str | None = None  # controller config name or YAML (default: the scenario's)
-    variant: Literal["robust", "thesis"] = "robust"  # the base controller's variant (controller_variant)
+    variant: Literal["robust", "thesis", "robust-consistent", "robust-contact-ff"] = "robust"  # controller_variant
     mismatch: str = "nominal"  # configs/mismatch/NAME.yaml or a path
     initial_offset_std: tuple[float, float] = (0.002, 0.01)  # [m], [rad]
     decision_hz: float = 50.0

@@ -265,8 +265,6 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if args.controller is not None:
         _check_controller(args.controller)
     if args.policy == "residual":
-        if args.variant is not None:
-            raise CoopEnvsError("--variant: only used with --policy cascade (an agent's base is its run's config)")
         from coop_envs.agents.evaluate import (
             ZERO_RESIDUAL,
             agent_env_config,
@@ -285,7 +283,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         if args.fallback_sigma is not None and (args.model == ZERO_RESIDUAL or not run_config(args.model).normalize):
             raise CoopEnvsError("--fallback-sigma: expected an agent trained with normalize: true (its statistics "
                                 f"are the envelope), got {args.model}")
-        agent_env_config(args.model, args.arm_model)  # the agent's arms (raises for others)
+        agent_env_config(args.model, args.arm_model, args.variant)  # the agent's arms and variant (raises for others)
         check_mismatches(args.mismatch)
         args.out = output_dir(args.out)
         return cmd_evaluate_agent(args)
@@ -424,8 +422,8 @@ def _add_variant(p: argparse.ArgumentParser) -> None:
     p.add_argument("--variant", choices=CASCADE_VARIANTS, default=None,
                    help="the cascade's variant: robust (default; log-map orientation error, joint-space floor, "
                         "bounded internal reference), thesis (the thesis-literal loops), robust-consistent or "
-                        "robust-contact-ff (docs/robust_base.md); not with --policy residual "
-                        "(an agent's base is its run's)")
+                        "robust-contact-ff (docs/robust_base.md); with --policy residual only for --model zero "
+                        "(agent and every baseline on that variant; a trained agent's base is its run's)")
 
 
 def _add_seed(p: argparse.ArgumentParser, what: str) -> None:
