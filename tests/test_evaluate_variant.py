@@ -19,8 +19,8 @@ from coop_envs.agents.evaluate import (
 )
 from coop_envs.agents.mismatch import MismatchConfig, PlantMismatch, load_mismatch
 from coop_envs.baselines.config import controller_variant, load_controller_config
-from coop_envs.cli import main
 
+from coop_envs.cli import main
 from coop_envs.errors import ConfigError
 
 
