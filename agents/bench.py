@@ -30,8 +30,8 @@ process, with its do-no-harm validation in the training process, in another proc
 of the whole run in the training thread's CPU time (env construction, validation in that thread,
 checkpoints and PPO updates included; torch on one thread as the config says).
 
-With ``--vector-envs N`` (> 0) each repeat also times, in its own process, N residual envs (default
-config, fresh seeds, same-step resets and their counterfactual twins included) driven through SB3's
+With ``--vector-envs N`` (> 0) each repeat also times, in its own process, N residual envs
+(``CoopImpedanceResidual-v2``, fresh seeds, same-step resets included) driven through SB3's
 ``VecEnv`` API by a PPO ``MlpPolicy``'s ``predict`` on the batch (torch on one thread), for
 ``steps // steps_per_decision`` vector steps, the two taking turns: the native vector env (``gym.make_vec``, one
 compiled call per decision of all N, :mod:`coop_envs.agents.vector_env`, in
@@ -43,11 +43,13 @@ native / DummyVecEnv ratio, and each per physics step as a ratio to raw ``mj_ste
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import statistics
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -157,7 +159,9 @@ def _residual_with_resets(fast: bool, steps: int, arm_model: str | None = None, 
     """Whole episodes of ``env_id`` (zero residual, seeds 1, 2, ...) until at least ``steps`` physics
     steps: (mean thread CPU µs per physics step with the resets included, mean µs of one reset, the
     resets' fraction of the total)."""
-    env = gym.make(env_id, fast=fast, arm_model=arm_model)
+    with warnings.catch_warnings():  # v1 is timed on purpose: not Gymnasium's "out of date" notice
+        warnings.filterwarnings("ignore", message=".*is out of date", category=DeprecationWarning)
+        env = gym.make(env_id, fast=fast, arm_model=arm_model)
     per = env.unwrapped.steps_per_decision
     zero = np.zeros(env.action_space.shape, np.float32)
     env.reset(seed=0)
@@ -280,8 +284,9 @@ def vector_throughput(n: int, steps: int) -> dict[str, float]:
 
     torch.set_num_threads(1)
     raw = _raw_mj_step(2000)
-    envs = {"native": SB3VecEnv(gym.make_vec("CoopImpedanceResidual-v1", num_envs=n)),
-            "dummy": DummyVecEnv([CoopImpedanceResidualEnv for _ in range(n)])}
+    envs = {"native": SB3VecEnv(gym.make_vec(RESIDUAL_ID, num_envs=n)),
+            "dummy": DummyVecEnv([functools.partial(CoopImpedanceResidualEnv, default_reward_baseline="none")
+                                  for _ in range(n)])}  # v2's env, without gym.make's wrappers
     model = PPO("MlpPolicy", envs["native"], device="cpu", seed=0)
     obs, times = {}, {name: [0.0, 0.0] for name in envs}
     for name, venv in envs.items():
