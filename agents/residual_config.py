@@ -17,7 +17,7 @@ from typing import Any, Literal
 
 import numpy as np
 from coop_envs.agents.mismatch import MismatchConfig, PlantMismatch
-from coop_envs.baselines.config import CascadeConfig, controller_variant, load_controller_config
+from coop_envs.baselines.config import CascadeConfig, Variant, controller_variant, load_controller_config
 from numpy.typing import NDArray
 
 from coop_envs.config import from_dict, load_yaml, non_negative, positive
@@ -119,7 +119,7 @@ class ResidualEnvConfig:
     scenario: str = DEFAULT_SCENARIO
     arm_model: str = "philips"  # philips | panda | ur5 (the last two: the [robots] extra)
     controller: str | None = None  # controller config name or YAML (default: the scenario's)
-    variant: Literal["robust", "thesis", "robust-consistent", "robust-contact-ff"] = "robust"  # controller_variant
+    variant: Variant = "robust"  # controller_variant
     mismatch: str = "nominal"  # configs/mismatch/NAME.yaml or a path
     initial_offset_std: tuple[float, float] = (0.002, 0.01)  # [m], [rad]
     decision_hz: float = 50.0

@@ -113,7 +113,7 @@ from coop_envs.agents.residual_observation import (  # noqa: F401 (re-exported)
     residual_observation_layout,
 )
 from coop_envs.baselines.cascade import CascadePolicy
-from coop_envs.baselines.config import CascadeConfig
+from coop_envs.baselines.config import CascadeConfig, Variant
 from coop_envs.baselines.fused import RESIDUAL_TERMS, FusedLoop, reward_weight_vector
 from gymnasium import spaces
 from gymnasium.error import ResetNeeded
@@ -168,7 +168,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
         controller: CascadeConfig | None = None,
         render_mode: str | None = None,
         arm_model: str | None = None,
-        variant: Literal["robust", "thesis"] | None = None,
+        variant: Variant | None = None,
         rest_reset: bool = True,
         default_reward_baseline: Literal["counterfactual", "none"] | None = None,
     ) -> None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -357,7 +358,8 @@ CONSISTENT_JOINT_FLOOR = (2.0, 0.03)  # [N m/rad], [N m s/rad]
 # 0.5 Hz distributed statically (of 0, 0.2, 0.5 and 2 Hz the one whose nominal internal-wrench RMS, seeds
 # 1000-1019, is within 1% of robust's; all consistently: +13%).
 CONTACT_FF_SPLIT_HZ = 0.5  # [Hz]
-VARIANTS = ("robust", "thesis", "robust-consistent", "robust-contact-ff")
+Variant = Literal["robust", "thesis", "robust-consistent", "robust-contact-ff"]
+VARIANTS: tuple[Variant, ...] = typing.get_args(Variant)
 
 
 def controller_variant(config: CascadeConfig, variant: str) -> CascadeConfig:
