@@ -17,7 +17,7 @@ from typing import Any, Literal
 
 import numpy as np
 from coop_envs.agents.mismatch import MismatchConfig, PlantMismatch
-from coop_envs.baselines.config import CascadeConfig, Variant, controller_variant, load_controller_config
+from coop_envs.baselines.config import VARIANTS, CascadeConfig, Variant, controller_variant, load_controller_config
 from numpy.typing import NDArray
 
 from coop_envs.config import from_dict, load_yaml, non_negative, positive
@@ -157,6 +157,8 @@ class ResidualEnvConfig:
         if self.arm_model not in ARM_MODELS or self.arm_model == "ideal":
             names = [a for a in ARM_MODELS if a != "ideal"]
             raise ConfigError(f"arm_model: expected one of {names}, got {self.arm_model!r}")
+        if self.variant not in VARIANTS:
+            raise ConfigError(f"variant: expected one of {list(VARIANTS)}, got {self.variant!r}")
         if self.torque_scale is not None:
             nj = joint_count(self.arm_model)
             if len(self.torque_scale) != nj:

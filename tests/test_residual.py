@@ -82,6 +82,9 @@ def test_wall_channels_hold_only_the_gated_wall_set_points() -> None:
     for bad in (("wall", "pose"), ("nope",), ()):
         with pytest.raises(ConfigError, match="setpoint_channels"):
             ResidualEnvConfig(setpoint_channels=bad)
+    with pytest.raises(ConfigError, match=r"variant: expected one of \['robust', 'thesis', 'robust-consistent', "
+                       r"'robust-contact-ff'\], got 'robust-ff'"):
+        ResidualEnvConfig(variant="robust-ff")  # type: ignore[arg-type]
 
 
 def test_friction_channel_stops_the_joint_friction_damage() -> None:
