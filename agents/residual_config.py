@@ -17,7 +17,7 @@ from typing import Any, Literal
 
 import numpy as np
 from coop_envs.agents.mismatch import MismatchConfig, PlantMismatch
-from coop_envs.baselines.config import CascadeConfig, controller_variant, load_controller_config
+from coop_envs.baselines.config import VARIANTS, CascadeConfig, Variant, controller_variant, load_controller_config
 from numpy.typing import NDArray
 
 from coop_envs.config import from_dict, load_yaml, non_negative, positive
@@ -119,7 +119,7 @@ class ResidualEnvConfig:
     scenario: str = DEFAULT_SCENARIO
     arm_model: str = "philips"  # philips | panda | ur5 (the last two: the [robots] extra)
     controller: str | None = None  # controller config name or YAML (default: the scenario's)
-    variant: Literal["robust", "thesis"] = "robust"  # the base controller's variant (controller_variant)
+    variant: Variant = "robust"  # controller_variant
     mismatch: str = "nominal"  # configs/mismatch/NAME.yaml or a path
     initial_offset_std: tuple[float, float] = (0.002, 0.01)  # [m], [rad]
     decision_hz: float = 50.0
@@ -157,6 +157,8 @@ class ResidualEnvConfig:
         if self.arm_model not in ARM_MODELS or self.arm_model == "ideal":
             names = [a for a in ARM_MODELS if a != "ideal"]
             raise ConfigError(f"arm_model: expected one of {names}, got {self.arm_model!r}")
+        if self.variant not in VARIANTS:
+            raise ConfigError(f"variant: expected one of {list(VARIANTS)}, got {self.variant!r}")
         if self.torque_scale is not None:
             nj = joint_count(self.arm_model)
             if len(self.torque_scale) != nj:
