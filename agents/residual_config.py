@@ -212,6 +212,28 @@ def as_env_config(value: ResidualEnvConfig | Mapping[str, Any] | str | Path | No
     return load_yaml(ResidualEnvConfig, value)
 
 
+def with_overrides(
+    config: ResidualEnvConfig,
+    arm_model: str | None = None,
+    variant: Variant | None = None,
+    default_reward_baseline: Literal["counterfactual", "none"] | None = None,
+) -> ResidualEnvConfig:
+    """``config`` with the residual env's constructor overrides: ``arm_model`` and ``variant`` replace its
+    fields (None: kept); ``default_reward_baseline`` is the id's default for a config that leaves
+    ``reward_baseline`` unset (None) and has a base (``CoopImpedanceResidual-v2`` registers ``"none"``)."""
+    if default_reward_baseline not in (None, "counterfactual", "none"):
+        raise ConfigError("default_reward_baseline: expected 'counterfactual', 'none' or None, "
+                          f"got {default_reward_baseline!r}")
+    changes: dict[str, Any] = {}
+    if arm_model is not None:
+        changes["arm_model"] = arm_model
+    if variant is not None:
+        changes["variant"] = variant
+    if default_reward_baseline is not None and config.reward_baseline is None and config.base != "none":
+        changes["reward_baseline"] = default_reward_baseline
+    return dataclasses.replace(config, **changes) if changes else config
+
+
 def residual_scenario(config: ResidualEnvConfig) -> ScenarioConfig:
     """The config's scenario with ``initial_offset_std`` as its random initial-offset parts."""
     scenario = load_scenario(config.scenario)

@@ -74,7 +74,6 @@ as a contact-force error, as on a real set-up.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, ClassVar, Literal
@@ -104,6 +103,7 @@ from coop_envs.agents.residual_config import (  # noqa: F401 (re-exported)
     base_controller_config,
     residual_scenario,
     with_adaptation,
+    with_overrides,
 )
 from coop_envs.agents.residual_observation import (  # noqa: F401 (re-exported)
     PRIVILEGED_SCALES,
@@ -149,10 +149,8 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             registers ``"thesis"``, the thesis-literal cascade; ``-v1`` the default, ``"robust"``).
         rest_reset: the plant env's reset into the welds' rest state (``CoopImpedanceEnv``; ``-v0``
             registers False, the reset of CoopImpedance-v0).
-        default_reward_baseline: the reward baseline of a config that leaves ``reward_baseline`` unset
-            (None); ``CoopImpedanceResidual-v2`` registers ``"none"`` (no counterfactual twin), ``-v1`` and
-            ``-v0`` leave it None (counterfactual with a base). An explicit ``config.reward_baseline`` wins,
-            and a from-scratch config (``base: none``) keeps ``"none"``.
+        default_reward_baseline: the reward baseline of a config that leaves it unset (``-v2`` registers
+            ``"none"``, no counterfactual twin; ``-v1``, ``-v0`` None: counterfactual; :func:`with_overrides`).
         render_mode: None, ``"rgb_array"`` or ``"human"``: the plant env's, one frame per decision.
     """
 
@@ -176,18 +174,7 @@ class CoopImpedanceResidualEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]
             modes = self.metadata["render_modes"]
             raise ConfigError(f"render_mode: expected one of {modes} or None, got {render_mode!r}")
         self.render_mode = render_mode
-        self.config = as_env_config(config)
-        if arm_model is not None:
-            self.config = dataclasses.replace(self.config, arm_model=arm_model)
-        if variant is not None:
-            self.config = dataclasses.replace(self.config, variant=variant)
-        if default_reward_baseline not in (None, "counterfactual", "none"):
-            raise ConfigError("default_reward_baseline: expected 'counterfactual', 'none' or None, "
-                              f"got {default_reward_baseline!r}")
-        if default_reward_baseline is not None and self.config.reward_baseline is None and self.config.base != "none":
-            # the id's default (CoopImpedanceResidual-v2: "none") for a config that leaves reward_baseline unset
-            self.config = dataclasses.replace(self.config, reward_baseline=default_reward_baseline)
-        cfg = self.config
+        self.config = cfg = with_overrides(as_env_config(config), arm_model, variant, default_reward_baseline)
         source = cfg.mismatch if mismatch is None else mismatch
         self.mismatch: MismatchConfig = source if isinstance(source, MismatchConfig) else load_mismatch(source)
         self.record = record
