@@ -99,22 +99,6 @@ def mj_function_address(name: str) -> int | None:
     return ctypes.cast(getattr(lib, name), ctypes.c_void_p).value
 
 
-@intrinsic
-def call_mj_step(typingctx, fn_address, model_address, data_address):  # type: ignore[no-untyped-def]
-    """``mj_step(m, d)`` through the function's address (all three arguments are integers); any other
-    ``void f(const mjModel*, mjData*)`` (mj_forward, mj_fwdPosition, mj_fwdVelocity) alike."""
-    sig = types.void(types.intp, types.intp, types.intp)
-
-    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
-        i8p = ir.IntType(8).as_pointer()
-        fnty = ir.FunctionType(ir.VoidType(), [i8p, i8p])
-        fn = builder.inttoptr(args[0], fnty.as_pointer())
-        builder.call(fn, [builder.inttoptr(args[1], i8p), builder.inttoptr(args[2], i8p)])
-        return context.get_dummy_value()
-
-    return sig, codegen
-
-
 _I8P = ir.IntType(8).as_pointer()
 _I32 = ir.IntType(32)
 _F64P = ir.DoubleType().as_pointer()
@@ -124,6 +108,19 @@ def _call(builder: Any, fn_address: Any, arg_types: list[Any], args: list[Any]) 
     """Emit a call of the void C function at ``fn_address`` (an integer) with LLVM ``args``."""
     fnty = ir.FunctionType(ir.VoidType(), arg_types)
     builder.call(builder.inttoptr(fn_address, fnty.as_pointer()), args)
+
+
+@intrinsic
+def call_mj_step(typingctx, fn_address, model_address, data_address):  # type: ignore[no-untyped-def]
+    """``mj_step(m, d)`` through the function's address (all three arguments are integers); any other
+    ``void f(const mjModel*, mjData*)`` (mj_forward, mj_fwdPosition, mj_fwdVelocity) alike."""
+    sig = types.void(types.intp, types.intp, types.intp)
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        _call(builder, args[0], [_I8P, _I8P], [builder.inttoptr(args[1], _I8P), builder.inttoptr(args[2], _I8P)])
+        return context.get_dummy_value()
+
+    return sig, codegen
 
 
 @intrinsic
