@@ -135,7 +135,7 @@ def _residual(fast: bool, steps: int, arm_model: str | None = None) -> float:
     """Mean thread CPU time (µs) per physics step of the residual env (default arms, or ``arm_model``'s)
     with a zero residual, its counterfactual twin excluded (the raw reward: the fast path runs the twin
     in an episode's first step, which this row does not time; ``residual_with_resets`` does)."""
-    env = gym.make(RESIDUAL_ID, fast=fast, arm_model=arm_model, config={"reward_baseline": "none"})
+    env = gym.make(RESIDUAL_ID, fast=fast, arm_model=arm_model)  # v2: no twin
     per = env.unwrapped.steps_per_decision
     zero = np.zeros(env.action_space.shape, np.float32)
     env.reset(seed=0)
