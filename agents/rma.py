@@ -180,11 +180,10 @@ class Distiller:
         """The do-no-harm validation of training (:class:`~coop_envs.agents.evaluate.Validator`: validation
         seeds, nominal and the run's ``eval_mismatch``, each scenario) for the student's env configs."""
         from coop_envs.agents.evaluate import Validator
-        from coop_envs.agents.train import worker_env_config
+        from coop_envs.agents.train import validation_envs
 
         cfg = self.student_cfg
-        envs = tuple(dict.fromkeys(worker_env_config(cfg, k) for k in range(cfg.n_envs)))
-        return Validator(envs, cfg.eval_mismatch, cfg.eval_episodes, cfg.harm_tolerance)
+        return Validator(validation_envs(cfg), cfg.eval_mismatch, cfg.eval_episodes, cfg.harm_tolerance)
 
     def validate(self, validator: Any) -> dict[str, Any]:
         """The student as deployed (its fallback_sigma) through ``validator``: admissible, score, rows."""

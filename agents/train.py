@@ -119,6 +119,12 @@ def worker_env_config(config: TrainConfig, k: int) -> ResidualEnvConfig:
     return replace(config.env, scenario=config.scenarios[k % len(config.scenarios)], controller=None)
 
 
+def validation_envs(config: TrainConfig) -> tuple[ResidualEnvConfig, ...]:
+    """The distinct env configs of the workers (:func:`worker_env_config`), in worker order: what the
+    do-no-harm validation runs (one per scenario)."""
+    return tuple(dict.fromkeys(worker_env_config(config, k) for k in range(config.n_envs)))
+
+
 def make_vec_env(config: TrainConfig) -> Any:
     """The training vector env: ``n_envs`` workers of CoopImpedanceResidual-v1, seeded seed + k
     (Monitor-wrapped; with ``constraint`` in :class:`LagrangianReward`; ``vec_env: native``: the native vector
@@ -295,7 +301,7 @@ def _do_no_harm_callback(config: TrainConfig, out_dir: Path, separate: bool) -> 
     from coop_envs.agents.selection import Selection, SelectionProcess
     from stable_baselines3.common.callbacks import BaseCallback
 
-    envs = tuple(dict.fromkeys(worker_env_config(config, k) for k in range(config.n_envs)))
+    envs = validation_envs(config)
     selection = SelectionProcess(config, envs, out_dir) if separate else Selection(config, envs, out_dir)
 
     class DoNoHarm(BaseCallback):
