@@ -172,13 +172,12 @@ def discrete_joint_radius(inertia: float, config: CascadeConfig, delay: int, dt:
 # floor not made consistent (same k, d) (the ablations of ``coop-envs robustness --variant``): isolates what
 # each option contributes.
 ABLATIONS = ("robust-no-log", "robust-no-floor", "robust-no-bound", "robust-plain-floor")
-VARIANT_CHOICES = ("thesis", "robust", "robust-consistent", "robust-contact-ff", *ABLATIONS)
 MAX_GAIN_ERROR = 0.5  # [-], the largest motor gain error the gain margin tries (g in [0.5, 1.5])
 
 
 def variant_config(base: CascadeConfig, name: str) -> CascadeConfig:
-    """``base`` as a :data:`VARIANT_CHOICES` entry: ``thesis``, ``robust``, ``robust-consistent``,
-    ``robust-contact-ff`` or an ablation."""
+    """``base`` as a cascade variant (:data:`coop_envs.baselines.config.VARIANTS`) or one of the
+    :data:`ABLATIONS`."""
     rob = controller_variant(base, "robust")
     if name not in ABLATIONS:
         return controller_variant(base, name)

@@ -250,7 +250,7 @@ def test_cli_variant_choices_are_the_librarys() -> None:
     from coop_envs import cli
 
     assert set(cli.CASCADE_VARIANTS) == set(config.VARIANTS)
-    assert set((*cli.CASCADE_VARIANTS, *cli.ROBUSTNESS_ABLATIONS)) == set(robustness.VARIANT_CHOICES)
+    assert cli.ROBUSTNESS_ABLATIONS == robustness.ABLATIONS
     parser = cli.build_parser()
     for variant in config.VARIANTS:
         assert parser.parse_args(["evaluate", "--variant", variant]).variant == variant
