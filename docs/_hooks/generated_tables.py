@@ -78,11 +78,14 @@ TABLES = {
 
 
 class _SourceTree:
-    """Import finder for a checkout without an install: ``coop_envs.baselines``, ``.agents`` and ``.configs``
-    live in the repository's ``baselines/``, ``agents/`` and ``configs/`` (pyproject's package-dir)."""
+    """Import finder for a checkout without an install: the packages of pyproject's
+    ``[tool.setuptools.package-dir]`` (``coop_envs.baselines`` in ``baselines/``, ...) from the checkout."""
 
     def __init__(self, root: Path) -> None:
-        self.dirs = {f"coop_envs.{name}": root / name for name in ("baselines", "agents", "configs")}
+        import tomllib
+
+        mapping = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["package-dir"]
+        self.dirs = {name: root / where for name, where in mapping.items() if name != where}
 
     def find_spec(self, fullname: str, path: Any = None, target: Any = None) -> Any:
         import importlib.util
