@@ -32,6 +32,9 @@ def _pd(name: str, diag: tuple[float, ...]) -> None:
         raise ConfigError(f"{name}: expected a positive definite (all entries > 0) diagonal, got {list(diag)}")
 
 
+WrenchFeedforward = Literal["measured", "desired_internal", "desired_contact", "desired"]  # MotionLoopConfig
+
+
 @dataclass(frozen=True)
 class MotionLoopConfig:
     """Task-space inverse dynamics (T3.18, T3.19): K_p [1/s^2], K_v [1/s] (error dynamics T3.23)."""
@@ -58,7 +61,7 @@ class MotionLoopConfig:
     # "desired_contact": the measured contact force in their net part replaced by the object loop's desired one,
     # the difference distributed dynamically consistently (Lambda_i G_i^T a_o, as the consistent floor: every EE
     # accelerated as one rigid body); "desired": both.
-    wrench_feedforward: Literal["measured", "desired_internal", "desired_contact", "desired"] = "measured"
+    wrench_feedforward: WrenchFeedforward = "measured"
     # With "desired_contact"/"desired": the cutoff [Hz] of a first-order low-pass on the contact-force replacement
     # whose output is distributed statically (by G^+, no internal part: balanced by the grasp when the wall blocks
     # the motion), the rest dynamically consistently as above; 0 = all of it consistently.
@@ -74,9 +77,10 @@ class MotionLoopConfig:
         if self.joint_floor_consistent not in ("none", "stiffness", "all"):
             raise ConfigError("motion.joint_floor_consistent: expected 'none', 'stiffness' or 'all', got "
                               f"{self.joint_floor_consistent!r}")
-        if self.wrench_feedforward not in ("measured", "desired_internal", "desired_contact", "desired"):
-            raise ConfigError("motion.wrench_feedforward: expected 'measured', 'desired_internal', 'desired_contact'"
-                              f" or 'desired', got {self.wrench_feedforward!r}")
+        if self.wrench_feedforward not in typing.get_args(WrenchFeedforward):
+            *first, last = (repr(v) for v in typing.get_args(WrenchFeedforward))
+            raise ConfigError(f"motion.wrench_feedforward: expected {', '.join(first)} or {last}, "
+                              f"got {self.wrench_feedforward!r}")
 
 
 
